@@ -1,0 +1,107 @@
+"""Rollout buffers that carry the rollout-time policy entropy next to SB3's fields.
+
+ERPPO's regularizer compares the entropy of the policy being optimized, H(π_θ), with the entropy of the
+policy that collected the rollout, H(π_θk) (paper Eq. (mappo2)). The rollout-time entropy is computed once at
+the start of ``ERPPO.train()`` (the weights are still the rollout weights then) and stored here, so that each
+minibatch gets the values of its own samples after SB3's shuffling.
+
+The pattern follows sb3-contrib's ``MaskableRolloutBuffer``: allocate in ``reset``, flatten with the other
+fields in ``get``, return an extended NamedTuple from ``_get_samples``. The shuffling itself is SB3's, untouched,
+so ERPPO with the term off draws exactly the same minibatches as PPO.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+from typing import NamedTuple
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import DictRolloutBuffer, RolloutBuffer
+from stable_baselines3.common.type_aliases import TensorDict
+from stable_baselines3.common.vec_env import VecNormalize
+
+
+class ERRolloutBufferSamples(NamedTuple):
+    observations: th.Tensor
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    old_entropy: th.Tensor
+
+
+class ERDictRolloutBufferSamples(NamedTuple):
+    observations: TensorDict
+    actions: th.Tensor
+    old_values: th.Tensor
+    old_log_prob: th.Tensor
+    advantages: th.Tensor
+    returns: th.Tensor
+    old_entropy: th.Tensor
+
+
+class _OldEntropyMixin:
+    """The shared part: one extra ``(buffer_size, n_envs)`` field, ``old_entropy``."""
+
+    buffer_size: int
+    n_envs: int
+    generator_ready: bool
+    old_entropy: np.ndarray
+    _old_entropy_flat: bool
+
+    def _reset_old_entropy(self) -> None:
+        self.old_entropy = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+        self._old_entropy_flat = False
+
+    def set_old_entropy(self, entropy: np.ndarray) -> None:
+        """Store the rollout-time entropy, shaped ``(buffer_size, n_envs)`` like the other fields."""
+        if self._old_entropy_flat:
+            raise RuntimeError("set_old_entropy() must be called before the buffer is read with get()")
+        entropy = np.asarray(entropy, dtype=np.float32)
+        if entropy.shape != self.old_entropy.shape:
+            raise ValueError(f"old entropy has shape {entropy.shape}, the buffer needs {self.old_entropy.shape}")
+        self.old_entropy[...] = entropy
+
+    def _flatten_old_entropy(self) -> None:
+        if not self._old_entropy_flat:
+            self.old_entropy = self.swap_and_flatten(self.old_entropy)  # type: ignore[attr-defined]
+            self._old_entropy_flat = True
+
+
+class ERRolloutBuffer(_OldEntropyMixin, RolloutBuffer):
+    """SB3's ``RolloutBuffer`` plus the rollout-time entropy ``old_entropy``."""
+
+    def reset(self) -> None:
+        self._reset_old_entropy()
+        super().reset()
+
+    def get(self, batch_size: int | None = None) -> Generator[ERRolloutBufferSamples, None, None]:  # type: ignore[override]
+        self._flatten_old_entropy()
+        return super().get(batch_size)  # type: ignore[return-value]
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ERRolloutBufferSamples:  # type: ignore[override]
+        samples = super()._get_samples(batch_inds, env)
+        return ERRolloutBufferSamples(*samples, old_entropy=self.to_torch(self.old_entropy[batch_inds].flatten()))
+
+
+class ERDictRolloutBuffer(_OldEntropyMixin, DictRolloutBuffer):
+    """SB3's ``DictRolloutBuffer`` plus the rollout-time entropy ``old_entropy``."""
+
+    def reset(self) -> None:
+        self._reset_old_entropy()
+        super().reset()
+
+    def get(self, batch_size: int | None = None) -> Generator[ERDictRolloutBufferSamples, None, None]:  # type: ignore[override]
+        self._flatten_old_entropy()
+        return super().get(batch_size)  # type: ignore[return-value]
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ERDictRolloutBufferSamples:
+        samples = super()._get_samples(batch_inds, env)
+        return ERDictRolloutBufferSamples(*samples, old_entropy=self.to_torch(self.old_entropy[batch_inds].flatten()))
+
+
+__all__ = ["ERDictRolloutBuffer", "ERDictRolloutBufferSamples", "ERRolloutBuffer", "ERRolloutBufferSamples"]
