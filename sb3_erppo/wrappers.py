@@ -1,0 +1,166 @@
+"""VecEnv wrapper that gives every UAV the learned ambiguity map M̂ as an observation (the paper's inductive bias).
+
+:class:`AmbiguityObservation` adds the key ``"ambiguity"`` to each sub-env's Dict observation: element 0 is
+M̂ = q_Θ(x, t, W) at the UAV's own pose (the value ERPPO gates its L1/L2 term on), the next elements M̂ at a few
+offsets around it (by default ±``neighbourhood`` metres along x, y and z: 7 values), so the actor can see in which
+direction ambiguity falls. Poses, step index and weather come from the step infos (and ``venv.reset_infos`` after a
+reset: SB3's ``VecEnv.reset`` returns no infos), all sub-envs are predicted in one batched call in the main
+process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal step's own info).
+
+Place it directly on the simulator's VecEnv (under ``VecNormalize``/``VecFrameStack``: those do not forward
+``reset_infos``), and if you do normalize observations, leave ``"ambiguity"`` out of ``norm_obs_keys`` so the gate
+still sees a probability.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from sb3_erppo.dsa import FEATURE_NAMES, WEATHER_KEYS, DSALearner
+
+__all__ = ["AMBIGUITY_KEY", "AmbiguityObservation", "neighbourhood_offsets"]
+
+AMBIGUITY_KEY = "ambiguity"
+
+
+def neighbourhood_offsets(neighbourhood: float) -> np.ndarray:
+    """Offsets (m, 3) in metres: the centre first, then ±``neighbourhood`` along x, y and z (m = 7);
+    ``neighbourhood = 0`` gives the centre alone (m = 1)."""
+    if not np.isfinite(neighbourhood) or neighbourhood < 0:
+        raise ValueError(f"neighbourhood must be a finite distance >= 0 in metres, got {neighbourhood!r}")
+    if neighbourhood == 0:
+        return np.zeros((1, 3))
+    d = float(neighbourhood)
+    return np.array([[0, 0, 0], [d, 0, 0], [-d, 0, 0], [0, d, 0], [0, -d, 0], [0, 0, d], [0, 0, -d]], dtype=np.float64)
+
+
+class AmbiguityObservation(VecEnvWrapper):
+    """Add ``"ambiguity"`` = M̂ at the UAV's pose and its neighbourhood to every Dict observation.
+
+    :param venv: a VecEnv with Dict observations whose infos carry ``"pose"``, ``"step"`` and ``"weather"``
+        (the simulator's VecEnvs do, per sub-env, and in ``reset_infos``)
+    :param learner: the :class:`~sb3_erppo.dsa.DSALearner` (shared with a :class:`~sb3_erppo.callbacks.DSACallback`
+        that retrains it in place: the wrapper always uses its current weights). Until it is fitted the key holds
+        ``default_value``.
+    :param neighbourhood: distance [m] of the ±x, ±y, ±z neighbours (default 10 m, ten steps at the paper's
+        1 m/step: where the UAV can be soon). Ignored when ``offsets`` is given.
+    :param offsets: explicit (m, 3) offsets in metres; row 0 should be (0, 0, 0) (element 0 is what ERPPO reads)
+    :param default_value: M̂ reported while the learner is not fitted or a sub-env's info lacks its pose
+        (0.5 = "don't know"; set 0.0 to keep ERPPO on its L2 branch until the map exists)
+    :param bounds: ``{"x": (lo, hi), "y": ..., "z": ...}``: neighbour positions are clipped into these; default
+        from the learner's training metadata (area and altitude band), else no clipping
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        learner: DSALearner,
+        neighbourhood: float = 10.0,
+        offsets: np.ndarray | Sequence[Sequence[float]] | None = None,
+        default_value: float = 0.5,
+        bounds: Mapping[str, Sequence[float]] | None = None,
+    ) -> None:
+        if not isinstance(venv.observation_space, spaces.Dict):
+            raise ValueError(
+                f"AmbiguityObservation needs a Dict observation space, got {type(venv.observation_space).__name__}"
+            )
+        if AMBIGUITY_KEY in venv.observation_space.spaces:
+            raise ValueError(f"the observation space already has a key {AMBIGUITY_KEY!r}")
+        if not isinstance(learner, DSALearner):
+            raise ValueError(f"learner must be a DSALearner, got {type(learner).__name__}")
+        if not (np.isfinite(default_value) and 0.0 <= default_value <= 1.0):
+            raise ValueError(f"default_value must be in [0, 1], got {default_value!r}")
+        if offsets is None:
+            self.offsets = neighbourhood_offsets(neighbourhood)
+        else:
+            self.offsets = np.asarray(offsets, dtype=np.float64)
+            if self.offsets.ndim != 2 or self.offsets.shape[1] != 3 or len(self.offsets) < 1 or not np.isfinite(self.offsets).all():
+                raise ValueError(f"offsets must be a finite (m >= 1, 3) array of metres, got shape {self.offsets.shape}")
+        self.learner = learner
+        self.default_value = float(default_value)
+        self._bounds = None if bounds is None else {k: tuple(map(float, v)) for k, v in bounds.items()}
+        ambiguity_space = spaces.Box(0.0, 1.0, (len(self.offsets),), dtype=np.float32)
+        observation_space = spaces.Dict({**venv.observation_space.spaces, AMBIGUITY_KEY: ambiguity_space})
+        super().__init__(venv, observation_space=observation_space)
+
+    # -- helpers ---------------------------------------------------------------------------------------------
+    @property
+    def n_values(self) -> int:
+        return len(self.offsets)
+
+    def _clip_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        bounds = self._bounds
+        if bounds is None:
+            meta = self.learner.metadata
+            fb = meta.get("feature_bounds") or {}
+            area, alt = meta.get("area_size"), meta.get("max_altitude")
+            bounds = {
+                "x": tuple(fb.get("x", (0.0, area) if area is not None else (-np.inf, np.inf))),
+                "y": tuple(fb.get("y", (0.0, area) if area is not None else (-np.inf, np.inf))),
+                "z": tuple(fb.get("z", (0.0, alt) if alt is not None else (0.0, np.inf))),
+            }
+        lo = np.array([bounds[k][0] for k in ("x", "y", "z")], dtype=np.float64)
+        hi = np.array([bounds[k][1] for k in ("x", "y", "z")], dtype=np.float64)
+        return lo, hi
+
+    def ambiguity_from_infos(self, infos: Sequence[Mapping[str, Any]]) -> np.ndarray:
+        """(len(infos), m) float32 M̂ values for a list of per-sub-env infos, one batched ``predict`` call."""
+        n = len(infos)
+        out = np.full((n, self.n_values), self.default_value, dtype=np.float32)
+        if not self.learner.is_fitted or n == 0:
+            return out
+        rows = [i for i, info in enumerate(infos) if info is not None and "pose" in info and "weather" in info]
+        if not rows:
+            return out
+        pose = np.asarray([infos[i]["pose"] for i in rows], dtype=np.float64).reshape(len(rows), 3)
+        step = np.asarray([infos[i].get("step", 0) for i in rows], dtype=np.float64)
+        weather = np.asarray([[float(infos[i]["weather"][k]) for k in WEATHER_KEYS] for i in rows], dtype=np.float64)
+        lo, hi = self._clip_bounds()
+        points = np.clip(pose[:, None, :] + self.offsets[None, :, :], lo, hi)  # (r, m, 3)
+        m = self.n_values
+        features = np.empty((len(rows), m, len(FEATURE_NAMES)), dtype=np.float32)
+        features[..., :3] = points
+        features[..., 3] = step[:, None]
+        features[..., 4:] = weather[:, None, :]
+        values = self.learner.predict(features.reshape(-1, len(FEATURE_NAMES))).reshape(len(rows), m)
+        out[rows] = np.clip(values, 0.0, 1.0)
+        return out
+
+    def _augment(self, obs: VecEnvObs, infos: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+        if not isinstance(obs, dict):
+            raise ValueError(f"expected Dict observations from the wrapped VecEnv, got {type(obs).__name__}")
+        out = dict(obs)
+        out[AMBIGUITY_KEY] = self.ambiguity_from_infos(infos)
+        return out
+
+    # -- VecEnv API ------------------------------------------------------------------------------------------
+    def reset(self) -> VecEnvObs:
+        obs = self.venv.reset()
+        self.reset_infos = list(self.venv.reset_infos)
+        return self._augment(obs, self.reset_infos)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        reset_infos = list(getattr(self.venv, "reset_infos", [{} for _ in range(self.num_envs)]))
+        # the observation of a finished sub-env is already the next episode's first: its pose is in reset_infos
+        # (fall back to the step info where the venv does not fill reset_infos)
+        current = [
+            reset_infos[i] if dones[i] and i < len(reset_infos) and "pose" in reset_infos[i] else infos[i]
+            for i in range(self.num_envs)
+        ]
+        obs = self._augment(obs, current)
+        done_idx = [i for i in range(self.num_envs) if dones[i] and isinstance(infos[i].get("terminal_observation"), dict)]
+        if done_idx:
+            terminal_values = self.ambiguity_from_infos([infos[i] for i in done_idx])
+            for row, i in enumerate(done_idx):
+                terminal = dict(infos[i]["terminal_observation"])
+                terminal[AMBIGUITY_KEY] = terminal_values[row]
+                infos[i]["terminal_observation"] = terminal
+        self.reset_infos = reset_infos
+        return obs, rewards, dones, infos
