@@ -56,7 +56,9 @@ _ENTROPY_CHUNK = 8192
 def _check_er_coef(value: float, where: str = "er_coef") -> float:
     value = float(value)
     if not np.isfinite(value) or value < 0.0:
-        raise ValueError(f"{where}={value!r} is not allowed: the entropy-regularization coefficient must be a finite number >= 0")
+        raise ValueError(
+            f"{where}={value!r} is not allowed: the entropy-regularization coefficient must be a finite number >= 0"
+        )
     return value
 
 
@@ -495,4 +497,4 @@ class ERPPO(PPO):
         )
 
 
-__all__ = ["ER_ENTROPIES", "ER_GATINGS", "ERPPO"]
+__all__ = ["ERPPO", "ER_ENTROPIES", "ER_GATINGS"]

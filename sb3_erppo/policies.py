@@ -110,7 +110,9 @@ class RoutedMlpExtractor(nn.Module):
         self.to(get_device(device))
 
     @staticmethod
-    def _mlp(in_dim: int, layers: Sequence[int], activation_fn: type[nn.Module], layer_norm: bool) -> tuple[nn.Sequential, int]:
+    def _mlp(
+        in_dim: int, layers: Sequence[int], activation_fn: type[nn.Module], layer_norm: bool
+    ) -> tuple[nn.Sequential, int]:
         modules: list[nn.Module] = []
         last = in_dim
         for width in layers:

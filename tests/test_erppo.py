@@ -50,7 +50,7 @@ def dict_venv(n_envs: int = 2, seed: int = 0, **env_kwargs) -> DummyVecEnv:
 def test_signature_extends_ppo() -> None:
     ppo_params = list(inspect.signature(PPO.__init__).parameters.values())
     erppo_params = list(inspect.signature(ERPPO.__init__).parameters.values())
-    for ppo_param, erppo_param in zip(ppo_params, erppo_params):
+    for ppo_param, erppo_param in zip(ppo_params, erppo_params, strict=False):
         assert (ppo_param.name, ppo_param.default, ppo_param.kind) == (erppo_param.name, erppo_param.default, erppo_param.kind)
     new = {p.name for p in erppo_params[len(ppo_params) :]}
     assert {"er_coef", "ambiguity_threshold", "er_gating", "er_entropy", "ambiguity_key"} <= new

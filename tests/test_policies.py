@@ -102,7 +102,7 @@ def test_value_normalizer_tracks_returns() -> None:
         normalizer.update(th.as_tensor(rng.normal(50.0, 4.0, 256)))
     mean, var = normalizer.mean_var()
     assert mean.item() == pytest.approx(50.0, abs=0.5) and np.sqrt(var.item()) == pytest.approx(4.0, rel=0.1)
-    with pytest.raises(ValueError, match="beta=1.5"):
+    with pytest.raises(ValueError, match=r"beta=1\.5"):
         ValueNormalizer(beta=1.5)
 
 
