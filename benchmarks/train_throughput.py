@@ -1,0 +1,163 @@
+"""Training throughput of ERPPO against SB3's PPO on the same environment and settings.
+
+Frames per second of ``learn()`` (environment steps collected and trained on, per wall-clock second) for:
+
+- ``ppo``: SB3's PPO with SB3's ``MultiInputPolicy``;
+- ``erppo_off``: ERPPO with ``er_coef=0`` (the drop-in: must cost nothing);
+- ``erppo_policy``: ERPPO with ``er_entropy="policy"`` (one extra actor forward pass over the rollout per update);
+- ``erppo_detection``: ERPPO with ``er_entropy="detection"``;
+- ``erppo_cc``: ERPPO with ``CentralizedCriticPolicy`` (MAPPO-style routing).
+
+The contestants run interleaved, in a rotating order, ``--repeats`` times each, so that drifts of the machine's
+speed hit all of them alike; the report gives the median frames/s and the median of the per-round ratios to PPO.
+
+The environment is ``maritime_env.make_vec_env`` (batched backend) wrapped with the DSA ambiguity observation
+when both are importable; ``--env dict`` uses a small synthetic Dict env instead (tests/dict_envs.py).
+
+Run: ``python benchmarks/train_throughput.py`` (writes ``benchmarks/results/train_throughput.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
+
+from benchmarks._machine import machine_info, write_json  # noqa: E402
+from sb3_erppo import ERPPO  # noqa: E402
+
+
+class _ConstantAmbiguity:
+    """Stand-in DSA learner: M̂ from a fixed smooth function of the features (no training needed)."""
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        features = np.asarray(features, dtype=np.float32)
+        return 1.0 / (1.0 + np.exp(-(features[:, 2] / 250.0 - 1.0)))
+
+
+def make_env(kind: str, n_envs: int, seed: int) -> tuple[VecEnv, str]:
+    if kind == "maritime":
+        import maritime_env
+
+        venv = maritime_env.make_vec_env(n_envs, seed=seed, backend="batched")
+        description = f"maritime_env.make_vec_env({n_envs}, backend='batched') (paper preset, {venv.num_envs} sub-envs)"
+        try:
+            from sb3_erppo.dsa import DSALearner
+            from sb3_erppo.wrappers import AmbiguityObservation
+
+            learner = DSALearner()
+            rng = np.random.default_rng(0)
+            from sb3_erppo.dsa import DetectionDataset  # noqa: F401  (the wrapper needs a fitted learner)
+
+            features = rng.uniform(0, 1, (512, 8)).astype(np.float32) * np.array(
+                [500, 500, 500, 200, 1, 0.3, 6000, 80], np.float32
+            )
+            labels = (features[:, 2] > 250).astype(np.float32)
+            learner.fit_arrays(features, labels, epochs=1) if hasattr(learner, "fit_arrays") else None
+            venv = AmbiguityObservation(venv, learner)
+            description += " + AmbiguityObservation"
+        except Exception as error:  # the wrapper is optional here; the report says which env ran
+            description += f" (no ambiguity wrapper: {type(error).__name__}: {error})"
+        return venv, description
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from tests.dict_envs import AmbiguityDictEnv
+
+    return make_vec_env(AmbiguityDictEnv, n_envs=n_envs, seed=seed, env_kwargs={"ambiguity_value": None}), (
+        f"tests.dict_envs.AmbiguityDictEnv x {n_envs} (DummyVecEnv)"
+    )
+
+
+CONTESTANTS: dict[str, tuple[type, str, dict[str, Any]]] = {
+    "ppo": (PPO, "MultiInputPolicy", {}),
+    "erppo_off": (ERPPO, "MultiInputPolicy", {"er_coef": 0.0}),
+    "erppo_policy": (ERPPO, "MultiInputPolicy", {"er_coef": 1.0, "er_entropy": "policy"}),
+    "erppo_detection": (ERPPO, "MultiInputPolicy", {"er_coef": 1.0, "er_entropy": "detection"}),
+    "erppo_cc": (ERPPO, "CentralizedCriticPolicy", {"er_coef": 1.0}),
+}
+
+
+def time_one(name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, seed: int) -> float:
+    cls, policy, extra = CONTESTANTS[name]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=4, seed=seed, device="cpu", **extra)
+        model.learn(n_steps * venv.num_envs)  # warm-up: first rollout, allocations
+        start = time.perf_counter()
+        model.learn(timesteps, reset_num_timesteps=False)
+        elapsed = time.perf_counter() - start
+    return timesteps / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", choices=["maritime", "dict"], default="maritime")
+    parser.add_argument("--n-envs", type=int, default=8, help="vectorized environments (maritime: x n_uavs sub-envs)")
+    parser.add_argument("--n-steps", type=int, default=128)
+    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--updates", type=int, default=4, help="timed PPO updates per contestant and round")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--contestants", nargs="+", default=list(CONTESTANTS), choices=list(CONTESTANTS))
+    parser.add_argument("--output", default="train_throughput.json")
+    args = parser.parse_args()
+
+    th.set_num_threads(1)  # the same for every contestant; the env and torch share the machine's cores
+    fps: dict[str, list[float]] = {name: [] for name in args.contestants}
+    ratios: dict[str, list[float]] = {name: [] for name in args.contestants if name != "ppo"}
+    description = ""
+    for round_index in range(args.repeats):
+        shift = round_index % len(args.contestants)
+        order = args.contestants[shift:] + args.contestants[:shift]
+        this_round = {}
+        for name in order:
+            venv, description = make_env(args.env, args.n_envs, seed=round_index)
+            timesteps = args.updates * args.n_steps * venv.num_envs
+            this_round[name] = time_one(name, venv, timesteps, args.n_steps, args.batch_size, seed=round_index)
+            venv.close()
+            print(f"round {round_index} {name:16s} {this_round[name]:10.0f} frames/s", flush=True)
+        for name, value in this_round.items():
+            fps[name].append(value)
+            if name != "ppo" and "ppo" in this_round:
+                ratios[name].append(value / this_round["ppo"])
+
+    summary = {
+        name: {
+            "median_fps": statistics.median(values),
+            "all_fps": values,
+            **(
+                {"median_ratio_to_ppo": statistics.median(ratios[name]), "all_ratios_to_ppo": ratios[name]}
+                if ratios.get(name)
+                else {}
+            ),
+        }
+        for name, values in fps.items()
+    }
+    payload = {
+        "benchmark": "train_throughput",
+        "env": description,
+        "settings": vars(args) | {"torch_threads": 1, "n_epochs": 4},
+        "results": summary,
+        "target": "erppo_policy median_ratio_to_ppo >= 0.95",
+        "machine": machine_info(),
+    }
+    path = write_json(args.output, payload)
+    for name, entry in summary.items():
+        ratio = entry.get("median_ratio_to_ppo")
+        print(f"{name:16s} median {entry['median_fps']:10.0f} frames/s" + (f"   ratio to PPO {ratio:.3f}" if ratio else ""))
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
