@@ -364,7 +364,9 @@ class DetectionDataset:
                 f"{path}: field 'version' is {version!r}; this sb3_erppo reads versions 1..{DATASET_SCHEMA_VERSION}"
             )
         if header.get("feature_names") != list(FEATURE_NAMES):
-            raise ValueError(f"{path}: field 'feature_names' is {header.get('feature_names')!r}, expected {list(FEATURE_NAMES)}")
+            raise ValueError(
+                f"{path}: field 'feature_names' is {header.get('feature_names')!r}, expected {list(FEATURE_NAMES)}"
+            )
         for name in ("features", "confidences", "labels"):
             if name not in arrays:
                 raise ValueError(f"{path}: missing field {name!r}")
@@ -527,7 +529,8 @@ class DSALearner:
         y_train = torch.as_tensor(train.labels, dtype=torch.float32, device=self.device)
         optimizer = torch.optim.Adam(self.net.parameters(), lr=float(lr))
         generator = torch.Generator(device="cpu").manual_seed(int(seed))
-        history: dict[str, list[float]] = {k: [] for k in ("epoch", "train_loss", "train_mse", "val_loss", "val_auc", "epoch_time_s")}
+        history_keys = ("epoch", "train_loss", "train_mse", "val_loss", "val_auc", "epoch_time_s")
+        history: dict[str, list[float]] = {k: [] for k in history_keys}
         n = len(train)
         bs = min(int(batch_size), n)
         epoch_iter: Iterable[int] = range(int(epochs))
@@ -721,7 +724,9 @@ class DSALearner:
             raise ValueError(f"{path}: field 'schema' is {got!r}, expected {LEARNER_SCHEMA!r}")
         version = payload.get("version")
         if not isinstance(version, int) or not 1 <= version <= LEARNER_SCHEMA_VERSION:
-            raise ValueError(f"{path}: field 'version' is {version!r}; this sb3_erppo reads versions 1..{LEARNER_SCHEMA_VERSION}")
+            raise ValueError(
+                f"{path}: field 'version' is {version!r}; this sb3_erppo reads versions 1..{LEARNER_SCHEMA_VERSION}"
+            )
         try:
             learner = cls(payload["hidden_sizes"], payload["activation"], device=device, seed=payload.get("seed", 0))
             learner.metadata = json.loads(payload["metadata"])

@@ -80,7 +80,8 @@ class AmbiguityObservation(VecEnvWrapper):
             self.offsets = neighbourhood_offsets(neighbourhood)
         else:
             self.offsets = np.asarray(offsets, dtype=np.float64)
-            if self.offsets.ndim != 2 or self.offsets.shape[1] != 3 or len(self.offsets) < 1 or not np.isfinite(self.offsets).all():
+            shape_ok = self.offsets.ndim == 2 and self.offsets.shape[1] == 3 and len(self.offsets) >= 1
+            if not shape_ok or not np.isfinite(self.offsets).all():
                 raise ValueError(f"offsets must be a finite (m >= 1, 3) array of metres, got shape {self.offsets.shape}")
         self.learner = learner
         self.default_value = float(default_value)

@@ -59,7 +59,7 @@ def test_dataset_split_and_concatenate():
     assert len(train) == 800 and len(val) == 200
     both = DetectionDataset.concatenate([train, val])
     assert sorted(map(tuple, both.features.tolist())) == sorted(map(tuple, ds.features.tolist()))
-    t2, v2 = ds.split(0.2, seed=3)
+    _t2, v2 = ds.split(0.2, seed=3)
     np.testing.assert_array_equal(v2.features, val.features)
     with pytest.raises(ValueError, match="val_fraction"):
         ds.split(1.0)
@@ -114,7 +114,7 @@ def test_dataset_load_rejects_bad_files(tmp_path, mutate, match):
 def test_dataset_load_rejects_garbage(tmp_path):
     path = tmp_path / "garbage.npz"
     path.write_bytes(b"not a zip file at all")
-    with pytest.raises(ValueError, match="garbage.npz"):
+    with pytest.raises(ValueError, match=r"garbage\.npz"):
         DetectionDataset.load(path)
     np.savez(tmp_path / "noheader.npz", features=np.zeros((2, 8)))
     with pytest.raises(ValueError, match="header"):
@@ -264,7 +264,7 @@ def test_learner_save_load_roundtrip(tmp_path, fitted):
 def test_learner_load_rejects_bad_files(tmp_path, fitted):
     _, learner, _ = fitted
     (tmp_path / "junk.pt").write_bytes(b"\x00junk")
-    with pytest.raises(ValueError, match="junk.pt"):
+    with pytest.raises(ValueError, match=r"junk\.pt"):
         DSALearner.load(tmp_path / "junk.pt")
     torch.save({"schema": "other"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="schema"):
@@ -277,7 +277,7 @@ def test_learner_load_rejects_bad_files(tmp_path, fitted):
         DSALearner.load(tmp_path / "future.pt")
     data = (tmp_path / "good.pt").read_bytes()
     (tmp_path / "truncated.pt").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match="truncated.pt"):
+    with pytest.raises(ValueError, match=r"truncated\.pt"):
         DSALearner.load(tmp_path / "truncated.pt")
 
 

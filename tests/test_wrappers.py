@@ -1,6 +1,8 @@
 """AmbiguityObservation on a tiny fake multi-UAV env that emits the simulator's info keys (and on the real
 simulator's VecEnv when maritime_env provides make_vec_env)."""
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -18,7 +20,7 @@ class FakeUAVEnv(gym.Env):
     """One UAV over a 500 m square with one person at a fixed spot: its locational probability falls with
     altitude and fog, so the labels carry signal. Emits the simulator's info keys."""
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, max_steps: int = 12, k: int = 4):
         self.observation_space = spaces.Dict(
@@ -130,7 +132,7 @@ def test_steps_stay_in_space_and_terminal_observation(learner):
     saw_terminal = False
     rng = np.random.default_rng(0)
     for _ in range(12):
-        obs, rewards, dones, infos = venv.step(rng.uniform(-1, 1, (3, 3)).astype(np.float32))
+        obs, _rewards, dones, infos = venv.step(rng.uniform(-1, 1, (3, 3)).astype(np.float32))
         for i in range(3):
             assert venv.observation_space.contains({k: v[i] for k, v in obs.items()})
             if dones[i]:
