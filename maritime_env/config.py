@@ -1,0 +1,306 @@
+"""Configuration of the maritime search simulator: one dataclass, validated, plus named presets.
+
+Every field has a docstring that says what it means physically and why its default is what it is.
+``MaritimeSearchConfig.validate()`` (called by ``__post_init__``) raises ``ValueError`` naming the key, the value
+and what is allowed, so a typo in an experiment file fails loudly instead of silently training on nonsense.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ACTION_TYPES", "DETECTORS", "PRESETS", "REWARDS", "WEATHER_SCALES", "MaritimeSearchConfig", "make_config"]
+
+#: Allowed values of the string-valued fields.
+ACTION_TYPES = ("continuous", "discrete")
+DETECTORS = ("analytic", "image")
+REWARDS = ("detections", "information")
+
+#: The scale of each weather/sea-state quantity (what a value *can* be, not what an episode draws).
+#: fog and rain are AirSim's 0-1 sliders; wave length and amplitude are the Unreal ocean's units (cm).
+WEATHER_SCALES: dict[str, tuple[float, float]] = {
+    "fog": (0.0, 1.0),
+    "rain": (0.0, 1.0),
+    "wave_length": (100.0, 20000.0),
+    "wave_amplitude": (0.0, 300.0),
+}
+
+_RANGE_TO_WEATHER = {
+    "fog_range": "fog",
+    "rain_range": "rain",
+    "wave_length_range": "wave_length",
+    "wave_amplitude_range": "wave_amplitude",
+}
+
+
+@dataclass(frozen=True)
+class MaritimeSearchConfig:
+    """All the knobs of :mod:`maritime_env`. Defaults are the paper's table (preset ``"paper"``).
+
+    Units: metres, seconds, one step = ``step_duration_s`` seconds; weather in the paper's simulator units
+    (fog/rain sliders 0-1, wave length/amplitude in cm).
+    """
+
+    # --- the paper's environment table (supplement, Table "configurations") ---
+    n_uavs: int = 5
+    """Number of UAVs (agents ``uav_0 … uav_{n-1}``). Paper: 5."""
+    n_persons: int = 2
+    """Persons in the water to find (class 0). Paper: 2."""
+    n_ships: int = 1
+    """Ships (class 1). Paper: 1; the first ship's initial position is shared with every UAV in its observation."""
+    area_size: float = 500.0
+    """Side of the square search area [m]; positions live in [0, area_size]². Paper: 500 m × 500 m."""
+    max_altitude: float = 500.0
+    """Top of the altitude band [m]. Paper: 500 m."""
+    max_steps: int = 200
+    """Episode length before truncation. Paper: 200."""
+    max_speed: float = 1.0
+    """Largest displacement per step along each axis [m/step]. Paper: 1 m/step."""
+    fog_range: tuple[float, float] = (0.0, 0.3)
+    """Fog slider drawn uniformly per episode. Paper: [0, 0.3] (above 0.3 the detector fails outright)."""
+    rain_range: tuple[float, float] = (0.0, 1.0)
+    """Rain slider drawn uniformly per episode. Paper: [0, 1]."""
+    wave_length_range: tuple[float, float] = (521.0, 6000.0)
+    """Wave length [cm] drawn uniformly per episode. Paper: [521, 6000]."""
+    wave_amplitude_range: tuple[float, float] = (4.0, 80.0)
+    """Wave amplitude [cm] drawn uniformly per episode; significant wave height H = 2·amplitude. Paper: [4, 80]."""
+
+    # --- interface choices ---
+    action_type: str = "continuous"
+    """``"continuous"``: Box(-1, 1, (3,)) velocity × max_speed; ``"discrete"``: Discrete(7) hover/±x/±y/±z."""
+    detector: str = "analytic"
+    """``"analytic"``: the vectorized physics detector; ``"image"``: render each camera frame and run the OpenCV
+    detector on it (slow, for validation and figures)."""
+    reward: str = "detections"
+    """``"detections"``: paper's reward, number of ground-truth objects detected (correct class) in the image;
+    ``"information"``: increase of the team's best locational probability per object (paper Eq. (value))."""
+    team_reward: bool = True
+    """Share one reward among all UAVs. With ``reward="detections"`` the team reward counts *distinct* objects
+    detected by any UAV this step, so five UAVs staring at the ship earn no more than one (it rewards spreading
+    out), and a centralized critic that sees only the global state can predict it. ``False``: each UAV counts
+    the objects in its own image (the paper's literal per-image R_t). The information reward is always a team reward."""
+
+    # --- UAVs and camera ---
+    min_altitude: float = 10.0
+    """Bottom of the altitude band [m]: UAVs are clipped to [min_altitude, max_altitude] (a safety floor above
+    the waves; the paper gives only the maximum)."""
+    initial_altitude_range: tuple[float, float] = (40.0, 120.0)
+    """Start altitude drawn per UAV [m]. Chosen around the altitude where a person stops being resolvable
+    (≈ 75 m with the default camera), so climbing/descending is a real decision."""
+    camera_fov_deg: float = 80.0
+    """Horizontal field of view of the nadir camera [deg] (a typical small-UAV wide camera)."""
+    image_size: tuple[int, int] = (256, 144)
+    """Camera image (width, height) [px]; sets the ground sampling distance and the rendered frames' size."""
+    max_detections: int = 8
+    """Detection slots k per UAV and step (top-k by confidence); unused slots have confidence 0, object_id -1."""
+    step_duration_s: float = 1.0
+    """Seconds per step (drift, wave phase). With max_speed 1 m/step this is a slow, careful search."""
+
+    # --- objects ---
+    person_size: tuple[float, float] = (1.7, 0.6)
+    """Person in water, seen from above (length, width) [m]: floating with a life jacket, arms spread."""
+    ship_size: tuple[float, float] = (40.0, 10.0)
+    """Ship (length, width) [m]: a small coastal vessel."""
+    person_spread: float = 120.0
+    """Persons start uniformly within this radius [m] of the ship (people overboard near their vessel), which is
+    what makes the shared initial ship position informative."""
+
+    # --- detector (analytic) ---
+    detection_n50: float = 2.0
+    """Johnson criterion: pixels across the critical dimension for 50 % detection probability."""
+    recognition_n50: float = 8.0
+    """Johnson criterion for recognition: below it ships and persons get confused."""
+    confidence_n50: float = 3.5
+    """Effective pixels on target at which the reported confidence is half its maximum."""
+    confidence_slope: float = 2.0
+    """Slope of confidence vs log effective pixels (log-odds per e-fold of pixels)."""
+    confidence_noise: float = 0.25
+    """Std of the per-detection noise on the confidence log-odds (modest: ambiguity comes from physics)."""
+    max_confidence: tuple[float, float] = (0.92, 0.96)
+    """Saturation of the confidence (person, ship): detectors rarely report 1.0."""
+    confusion_scale: float = 0.3
+    """Probability of a ship/person confusion for an unrecognizable (pixels ≪ recognition_n50) detection."""
+    contrast_threshold: float = 0.1
+    """Apparent contrast at which a target keeps half its effective pixels. A CNN detector on a small image needs
+    more contrast than the human eye's 2 % (Koschmieder's threshold); 10 % makes fog matter for persons too."""
+    false_positive_rate: float = 0.6
+    """Mean clutter false positives per frame at 1 % whitecap cover (≈ 9 m/s wind) in clear air."""
+    max_false_positives: int = 3
+    """Cap on clutter detections per frame (Poisson count, truncated)."""
+    false_positive_beta: tuple[float, float] = (2.0, 6.0)
+    """Beta(a, b) law of clutter confidences (mean a/(a+b) = 0.25, like a YOLO low-score tail)."""
+    confirm_threshold: float = 0.7
+    """An object is confirmed once some UAV's locational probability for it reaches this value; the episode
+    terminates when every object is confirmed."""
+
+    # --- weather and ocean ---
+    weather_change_std: float = 0.0
+    """Std per step of a reflected random walk of each weather/sea quantity, as a fraction of its range width
+    (0: weather fixed per episode, as in the paper's AirSim runs)."""
+    drift_diffusivity: float = 0.01
+    """Horizontal eddy diffusivity K [m²/s] of the objects' random walk (step std √(2KΔt))."""
+    sun_elevation_range: tuple[float, float] = (20.0, 80.0)
+    """Sun elevation drawn per episode [deg]; high sun puts glint into a nadir camera."""
+
+    def __post_init__(self) -> None:
+        # tuples from YAML/JSON arrive as lists: normalize so the frozen dataclass is hashable and comparable
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, list):
+                object.__setattr__(self, f.name, tuple(value))
+        self.validate()
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the key, the value and what is allowed, for any invalid field."""
+        _check_int(self, "n_uavs", 1)
+        _check_int(self, "n_persons", 0)
+        _check_int(self, "n_ships", 1)
+        _check_int(self, "max_steps", 1)
+        _check_int(self, "max_detections", 1)
+        _check_int(self, "max_false_positives", 0)
+        if self.max_false_positives > 32:
+            raise ValueError(f"max_false_positives={self.max_false_positives!r}: allowed an integer in [0, 32]")
+        for name in ("area_size", "max_altitude", "min_altitude", "max_speed", "step_duration_s", "detection_n50",
+                     "recognition_n50", "confidence_n50", "confidence_slope", "contrast_threshold"):
+            _check_positive(self, name)
+        for name in ("confidence_noise", "false_positive_rate", "weather_change_std", "drift_diffusivity",
+                     "person_spread", "confusion_scale"):
+            _check_nonnegative(self, name)
+        if self.confusion_scale > 1.0:
+            raise ValueError(f"confusion_scale={self.confusion_scale!r} is a probability: allowed [0, 1]")
+        if not 0.0 < self.confirm_threshold <= 1.0:
+            raise ValueError(f"confirm_threshold={self.confirm_threshold!r}: allowed (0, 1]")
+        if not 0.0 < self.camera_fov_deg < 180.0:
+            raise ValueError(f"camera_fov_deg={self.camera_fov_deg!r}: allowed (0, 180) degrees")
+        if self.min_altitude >= self.max_altitude:
+            raise ValueError(
+                f"min_altitude={self.min_altitude!r} must be below max_altitude={self.max_altitude!r}"
+            )
+        for name, allowed in (("action_type", ACTION_TYPES), ("detector", DETECTORS), ("reward", REWARDS)):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"{name}={value!r} is unknown: allowed {', '.join(map(repr, allowed))}")
+        if not isinstance(self.team_reward, bool):
+            raise ValueError(f"team_reward={self.team_reward!r}: allowed True or False")
+        # ranges
+        for name, weather in _RANGE_TO_WEATHER.items():
+            low, high = _check_pair(self, name)
+            scale_low, scale_high = WEATHER_SCALES[weather]
+            if not scale_low <= low <= high <= scale_high:
+                raise ValueError(
+                    f"{name}={getattr(self, name)!r}: need {scale_low} <= low <= high <= {scale_high} "
+                    f"(the {weather} scale)"
+                )
+        low, high = _check_pair(self, "initial_altitude_range")
+        if not self.min_altitude <= low <= high <= self.max_altitude:
+            raise ValueError(
+                f"initial_altitude_range={self.initial_altitude_range!r}: need min_altitude ({self.min_altitude}) "
+                f"<= low <= high <= max_altitude ({self.max_altitude})"
+            )
+        low, high = _check_pair(self, "sun_elevation_range")
+        if not 0.0 <= low <= high <= 90.0:
+            raise ValueError(f"sun_elevation_range={self.sun_elevation_range!r}: need 0 <= low <= high <= 90 degrees")
+        for name in ("person_size", "ship_size"):
+            length, width = _check_pair(self, name)
+            if not (length > 0 and width > 0):
+                raise ValueError(f"{name}={getattr(self, name)!r}: length and width must be > 0 metres")
+        a, b = _check_pair(self, "false_positive_beta")
+        if not (a > 0 and b > 0):
+            raise ValueError(f"false_positive_beta={self.false_positive_beta!r}: both Beta parameters must be > 0")
+        c_person, c_ship = _check_pair(self, "max_confidence")
+        if not (0 < c_person <= 1 and 0 < c_ship <= 1):
+            raise ValueError(f"max_confidence={self.max_confidence!r}: both must be in (0, 1]")
+        if (not isinstance(self.image_size, tuple) or len(self.image_size) != 2
+                or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 8 for s in self.image_size)):
+            raise ValueError(f"image_size={self.image_size!r}: need (width, height), integers >= 8 pixels")
+
+    # ------------------------------------------------------------------ derived sizes
+    @property
+    def n_objects(self) -> int:
+        """Persons first (rows 0 … n_persons-1, class 0), then ships (class 1)."""
+        return self.n_persons + self.n_ships
+
+    def replace(self, **overrides: Any) -> MaritimeSearchConfig:
+        """A copy with some fields changed (validated); unknown keys raise ``ValueError``."""
+        _check_keys(overrides)
+        return dataclasses.replace(self, **overrides)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _check_keys(overrides: dict[str, Any]) -> None:
+    known = {f.name for f in dataclasses.fields(MaritimeSearchConfig)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise ValueError(f"unknown config key(s) {unknown}: allowed {sorted(known)}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_int(cfg: MaritimeSearchConfig, name: str, minimum: int) -> None:
+    value = getattr(cfg, name)
+    if not (isinstance(value, int) and not isinstance(value, bool)) or value < minimum:
+        raise ValueError(f"{name}={value!r}: allowed an integer >= {minimum}")
+
+
+def _check_positive(cfg: MaritimeSearchConfig, name: str) -> None:
+    value = getattr(cfg, name)
+    if not _is_number(value) or value <= 0:
+        raise ValueError(f"{name}={value!r}: allowed a finite number > 0")
+
+
+def _check_nonnegative(cfg: MaritimeSearchConfig, name: str) -> None:
+    value = getattr(cfg, name)
+    if not _is_number(value) or value < 0:
+        raise ValueError(f"{name}={value!r}: allowed a finite number >= 0")
+
+
+def _check_pair(cfg: MaritimeSearchConfig, name: str) -> tuple[float, float]:
+    value = getattr(cfg, name)
+    if not isinstance(value, tuple) or len(value) != 2 or not all(_is_number(v) for v in value):
+        raise ValueError(f"{name}={value!r}: allowed a pair of finite numbers (low, high)")
+    low, high = value
+    if name.endswith("_range") and low > high:
+        raise ValueError(f"{name}={value!r}: low must be <= high")
+    return float(low), float(high)
+
+
+#: Named configurations. ``"paper"`` is the paper's table; the others say in their docstring why they exist.
+PRESETS: dict[str, MaritimeSearchConfig] = {
+    # The paper's configuration table, verbatim.
+    "paper": MaritimeSearchConfig(),
+    # "easy": a task that learns in minutes on a laptop, for smoke tests, tutorials and hyperparameter sweeps:
+    # a 150 m area, 3 UAVs starting low enough to resolve persons, 100 steps, 3 m/step, mild weather.
+    # The physics is the same; only the geometry and the weather ranges are kinder.
+    "easy": MaritimeSearchConfig(
+        n_uavs=3, n_persons=1, n_ships=1, area_size=150.0, max_altitude=150.0, max_steps=100, max_speed=3.0,
+        initial_altitude_range=(20.0, 60.0), person_spread=50.0, fog_range=(0.0, 0.1), rain_range=(0.0, 0.3),
+        wave_amplitude_range=(4.0, 30.0),
+    ),
+    # "storm": harder and non-stationary, to stress ambiguity handling: heavier seas (whitecaps, trough hiding,
+    # false positives), denser fog allowed, and weather that changes within the episode so the ambiguity map
+    # has a real time dimension.
+    "storm": MaritimeSearchConfig(
+        fog_range=(0.1, 0.4), rain_range=(0.3, 1.0), wave_amplitude_range=(40.0, 150.0),
+        weather_change_std=0.01,
+    ),
+}
+
+
+def make_config(preset: str | MaritimeSearchConfig = "paper", **overrides: Any) -> MaritimeSearchConfig:
+    """The preset (a name in :data:`PRESETS`, or a config) with ``overrides`` applied and validated."""
+    if isinstance(preset, MaritimeSearchConfig):
+        base = preset
+    elif isinstance(preset, str) and preset in PRESETS:
+        base = PRESETS[preset]
+    else:
+        raise ValueError(f"preset={preset!r} is unknown: allowed {sorted(PRESETS)} or a MaritimeSearchConfig")
+    return base.replace(**overrides) if overrides else base
+

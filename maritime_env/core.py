@@ -1,0 +1,565 @@
+"""The simulation core: one multi-UAV maritime search, vectorized over a batch of B independent environments.
+
+Every state quantity is an array with a leading env axis (B, …); the step has no per-agent Python loop.
+The ParallelEnv is this core with B = 1; the batched VecEnv drives it with B = n_envs. There is no second copy of
+the physics anywhere.
+
+Randomness and reproducibility
+------------------------------
+Each env b owns a ``numpy.random.Generator`` (PCG64 seeded from its own seed). At reset the env draws its episode
+(weather, objects, UAVs) from it; during the episode it draws its per-step noise in chunks of ``RNG_CHUNK`` steps
+(one uniform and one normal block per chunk). Which numbers an env sees depends only on its seed and its own
+history, never on B or on the other envs, so env b of a batch reproduces a ParallelEnv seeded with the same seed
+exactly (the SuperSuit ≡ batched test relies on this). ``reset(seed=None)`` continues the env's generator (a new
+episode, not a replay); an env never seeded draws fresh OS entropy.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from maritime_env import detection, ocean, weather
+from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
+
+__all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "SimulationCore", "validate_reset_options"]
+
+RNG_CHUNK = 32
+WEATHER_KEYS = ("fog", "rain", "wave_length", "wave_amplitude")
+#: Discrete(7) actions → unit displacement: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y, 5 +z (climb), 6 -z (descend).
+DISCRETE_MOVES = np.array(
+    [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
+)
+_RESET_OPTION_KEYS = ("weather", "uav_positions", "object_positions")
+
+
+def validate_reset_options(options: Any, cfg: MaritimeSearchConfig) -> dict[str, Any]:
+    """Check ``reset(options=…)`` and return it normalized (arrays as float64); raise ``ValueError`` otherwise."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options={options!r}: allowed None or a dict with keys {_RESET_OPTION_KEYS}")
+    unknown = sorted(map(str, set(options) - set(_RESET_OPTION_KEYS)))
+    if unknown:
+        # PettingZoo's API tests pass options={"options": 1}: unknown keys are ignored (with a warning) as the
+        # PettingZoo convention expects; known keys with bad values raise.
+        warnings.warn(f"reset options {unknown} are ignored: known keys {list(_RESET_OPTION_KEYS)}", stacklevel=3)
+    out: dict[str, Any] = {}
+    if options.get("weather") is not None:
+        w = options["weather"]
+        if not isinstance(w, dict):
+            raise ValueError(f"options['weather']={w!r}: allowed a dict with keys {list(WEATHER_KEYS)}")
+        bad = sorted(set(w) - set(WEATHER_KEYS))
+        if bad:
+            raise ValueError(f"options['weather'] has unknown key(s) {bad}: allowed {list(WEATHER_KEYS)}")
+        clean = {}
+        for key, value in w.items():
+            low, high = WEATHER_SCALES[key]
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"options['weather']['{key}']={value!r}: allowed a number in [{low}, {high}]") from None
+            if not (np.isfinite(value) and low <= value <= high):
+                raise ValueError(f"options['weather']['{key}']={value!r}: allowed a number in [{low}, {high}]")
+            clean[key] = value
+        out["weather"] = clean
+    a = cfg.area_size
+    for key, shape, bounds in (
+        ("uav_positions", (cfg.n_uavs, 3), [(0.0, a), (0.0, a), (cfg.min_altitude, cfg.max_altitude)]),
+        ("object_positions", (cfg.n_objects, 2), [(0.0, a), (0.0, a)]),
+    ):
+        if options.get(key) is None:
+            continue
+        try:
+            arr = np.asarray(options[key], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"options['{key}'] is not numeric: allowed a {shape} array") from None
+        if arr.shape != shape:
+            raise ValueError(f"options['{key}'] has shape {arr.shape}: allowed {shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"options['{key}'] contains NaN or inf: allowed finite values")
+        for axis, (low, high) in enumerate(bounds):
+            col = arr[:, axis]
+            if np.any(col < low) or np.any(col > high):
+                raise ValueError(
+                    f"options['{key}'][:, {axis}] has values in [{col.min()}, {col.max()}]: allowed [{low}, {high}] "
+                    f"(area [0, {a}] m, altitude band [{cfg.min_altitude}, {cfg.max_altitude}] m)"
+                )
+        out[key] = arr.copy()
+    return out
+
+
+class SimulationCore:
+    """State and physics of B environments that share one config.
+
+    :param config: the validated configuration.
+    :param n_envs: batch size B.
+
+    Public arrays (read them, do not write them): ``uav_positions`` (B, U, 3), ``object_positions`` (B, O, 2),
+    ``object_classes`` (O,), ``weather`` (B, 4) in :data:`WEATHER_KEYS` order, ``steps`` (B,), ``best_probability``
+    (B, O), ``confirmed`` (B, O), and after every sensing pass ``detections`` (B, U, k, 7) float32,
+    ``locational_probabilities`` (B, U, O) float32, ``n_false_positives`` (B, U), ``rewards`` (B, U) float32,
+    ``terminated``/``truncated`` (B,) bool. Result arrays are replaced (not overwritten) each step, so views handed
+    out in infos stay valid.
+    """
+
+    def __init__(self, config: MaritimeSearchConfig, n_envs: int) -> None:
+        if not isinstance(n_envs, (int, np.integer)) or isinstance(n_envs, bool) or n_envs < 1:
+            raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
+        self.config = cfg = config
+        self.n_envs = n_b = int(n_envs)
+        self.n_uavs = n_u = cfg.n_uavs
+        self.n_objects = n_o = cfg.n_objects
+        self.n_fp = n_f = cfg.max_false_positives
+        self.object_classes = np.array([0] * cfg.n_persons + [1] * cfg.n_ships, dtype=np.int64)
+        self._is_person = self.object_classes == 0
+        sizes = np.array([cfg.person_size, cfg.ship_size])[self.object_classes]
+        self.object_sizes = sizes  # (O, 2) length, width [m]
+
+        # --- state
+        self.uav_positions = np.zeros((n_b, n_u, 3))
+        self.object_positions = np.zeros((n_b, n_o, 2))
+        self.object_headings = np.zeros((n_b, n_o))
+        self.wave_phase_offsets = np.zeros((n_b, n_o))
+        self.leeway_offsets = np.zeros((n_b, n_o, 2))
+        self.crosswind_sign = np.ones((n_b, n_o))
+        self.weather = np.zeros((n_b, 4))
+        self.weather_low = np.zeros((n_b, 4))
+        self.weather_high = np.zeros((n_b, 4))
+        self.wind_direction = np.zeros((n_b, 2))
+        self.sun_elevation = np.zeros(n_b)
+        self.sun_azimuth = np.zeros(n_b)
+        self.ship_initial_position = np.zeros((n_b, 2))
+        self.steps = np.zeros(n_b, dtype=np.int64)
+        self.episodes = np.zeros(n_b, dtype=np.int64)
+        self.best_probability = np.zeros((n_b, n_o), dtype=np.float32)
+        self.confirmed = np.zeros((n_b, n_o), dtype=bool)
+        self.visible_fraction = np.ones((n_b, n_o))
+        # --- results of the last sensing pass
+        self.detections = np.zeros((n_b, n_u, cfg.max_detections, 7), dtype=np.float32)
+        self.detections[..., 6] = -1.0
+        self.locational_probabilities = np.zeros((n_b, n_u, n_o), dtype=np.float32)
+        self.n_false_positives = np.zeros((n_b, n_u), dtype=np.int64)
+        self.correct = np.zeros((n_b, n_u, n_o), dtype=bool)
+        self.rewards = np.zeros((n_b, n_u), dtype=np.float32)
+        self.terminated = np.zeros(n_b, dtype=bool)
+        self.truncated = np.zeros(n_b, dtype=bool)
+        self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the image detector
+
+        # --- random streams
+        self._rngs: list[np.random.Generator | None] = [None] * n_b
+        self._render_rngs: list[np.random.Generator | None] = [None] * n_b
+        self._render_keys = np.zeros(n_b, dtype=np.uint64)
+        self._n_uniforms = n_u * n_o + n_u * (1 + detection.N_FP_UNIFORMS * n_f)
+        self._n_normals = 3 * n_u * n_o + 2 * n_o + 4
+        self._uniforms = np.zeros((n_b, RNG_CHUNK, self._n_uniforms), dtype=np.float32)
+        self._normals = np.zeros((n_b, RNG_CHUNK, self._n_normals), dtype=np.float32)
+        self._n_reset_uniforms = 7 + 2 * cfg.n_ships + 2 * cfg.n_persons + 3 * n_o + 3 * n_u
+
+        # --- constants for observations
+        self._other_index = np.array([[j for j in range(n_u) if j != i] for i in range(n_u)], dtype=np.int64)
+        self._range_low = np.array([cfg.fog_range[0], cfg.rain_range[0], cfg.wave_length_range[0],
+                                    cfg.wave_amplitude_range[0]])
+        self._range_high = np.array([cfg.fog_range[1], cfg.rain_range[1], cfg.wave_length_range[1],
+                                     cfg.wave_amplitude_range[1]])
+        self._weather_scale_high = np.array([WEATHER_SCALES[k][1] for k in WEATHER_KEYS])
+        self.obs_dim = 3 + 1 + 2 + 3 * (n_u - 1) + 5 * cfg.max_detections + 1
+        self.state_dim = 3 * n_u + 6 * n_o + 8
+
+    # ================================================================== reset
+    def seed_env(self, env_index: int, seed: int | None) -> None:
+        """(Re)create env ``env_index``'s generators from ``seed`` (None: fresh OS entropy)."""
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
+            raise ValueError(f"seed={seed!r}: allowed None or an integer >= 0")
+        seq = np.random.SeedSequence(None if seed is None else int(seed))
+        render_seq = seq.spawn(1)[0]
+        self._rngs[env_index] = np.random.Generator(np.random.PCG64(seq))
+        self._render_rngs[env_index] = np.random.Generator(np.random.PCG64(render_seq))
+        self._render_keys[env_index] = np.uint64(render_seq.generate_state(1, dtype=np.uint64)[0])
+
+    def reset(self, env_indices: np.ndarray | list[int] | None = None, seeds: list[int | None] | None = None,
+              options: list[dict[str, Any] | None] | None = None) -> None:
+        """Start a new episode in the given envs (all by default) and sense from the initial poses."""
+        cfg = self.config
+        idx = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64).reshape(-1)
+        seeds = [None] * len(idx) if seeds is None else list(seeds)
+        options = [None] * len(idx) if options is None else list(options)
+        if len(seeds) != len(idx) or len(options) != len(idx):
+            raise ValueError(f"got {len(seeds)} seeds and {len(options)} options for {len(idx)} envs")
+        clean_options = [validate_reset_options(o, cfg) for o in options]  # fail before touching any state
+        a = cfg.area_size
+        n_o, n_u, n_s, n_p = self.n_objects, self.n_uavs, cfg.n_ships, cfg.n_persons
+        for b, seed, opts in zip(idx, seeds, clean_options):
+            if seed is not None or self._rngs[b] is None:
+                self.seed_env(int(b), seed)
+            rng = self._rngs[b]
+            u = rng.random(self._n_reset_uniforms)
+            normals = rng.standard_normal(2 * n_o)
+            w = self._range_low + u[0:4] * (self._range_high - self._range_low)
+            wind_angle = 2.0 * np.pi * u[4]
+            self.wind_direction[b] = (np.cos(wind_angle), np.sin(wind_angle))
+            self.sun_elevation[b] = np.deg2rad(cfg.sun_elevation_range[0] + u[5] * (cfg.sun_elevation_range[1]
+                                                                                   - cfg.sun_elevation_range[0]))
+            self.sun_azimuth[b] = 2.0 * np.pi * u[6]
+            o = 7
+            ships = 0.1 * a + 0.8 * a * u[o:o + 2 * n_s].reshape(n_s, 2)
+            o += 2 * n_s
+            radius = cfg.person_spread * np.sqrt(u[o:o + n_p])
+            angle = 2.0 * np.pi * u[o + n_p:o + 2 * n_p]
+            o += 2 * n_p
+            persons = ships[0] + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
+            objects = np.clip(np.concatenate([persons, ships], axis=0), 0.0, a)
+            self.object_headings[b] = 2.0 * np.pi * u[o:o + n_o]
+            self.wave_phase_offsets[b] = 2.0 * np.pi * u[o + n_o:o + 2 * n_o]
+            self.crosswind_sign[b] = np.where(u[o + 2 * n_o:o + 3 * n_o] < 0.5, -1.0, 1.0)
+            o += 3 * n_o
+            uav_xy = a * u[o:o + 2 * n_u].reshape(n_u, 2)
+            low, high = cfg.initial_altitude_range
+            uav_z = low + (high - low) * u[o + 2 * n_u:o + 3 * n_u]
+            self.leeway_offsets[b] = normals.reshape(n_o, 2)
+            uavs = np.concatenate([uav_xy, uav_z[:, None]], axis=1)
+            # reset options override the draws (drawn anyway, so the stream does not depend on the options)
+            if "weather" in opts:
+                for key, value in opts["weather"].items():
+                    w[WEATHER_KEYS.index(key)] = value
+            if "object_positions" in opts:
+                objects = opts["object_positions"]
+            if "uav_positions" in opts:
+                uavs = opts["uav_positions"]
+            self.weather[b] = w
+            self.weather_low[b] = np.minimum(self._range_low, w)
+            self.weather_high[b] = np.maximum(self._range_high, w)
+            self.object_positions[b] = objects
+            self.uav_positions[b] = uavs
+            self.ship_initial_position[b] = objects[n_p]
+            self.episodes[b] += 1
+        self.steps[idx] = 0
+        self.best_probability[idx] = 0.0
+        self.confirmed[idx] = False
+        self._refill(idx)
+        self._copy_results_before_partial_write()
+        self._sense(idx)
+        self.rewards[idx] = 0.0
+        self.terminated[idx] = False
+        self.truncated[idx] = False
+        self._update_confirmation(idx)
+
+    # ================================================================== step
+    def actions_to_velocity(self, actions: np.ndarray) -> np.ndarray:
+        """Validate a (B, U, 3) continuous or (B, U) discrete action batch and turn it into displacements [m]."""
+        cfg = self.config
+        n_b, n_u = self.n_envs, self.n_uavs
+        if cfg.action_type == "continuous":
+            try:
+                act = np.asarray(actions, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"actions are not numeric: allowed a ({n_b}, {n_u}, 3) float array") from None
+            if act.size != n_b * n_u * 3:
+                raise ValueError(f"actions have shape {act.shape}: allowed {(n_b, n_u, 3)} (one 3-vector per UAV)")
+            act = act.reshape(n_b, n_u, 3)
+            if not np.all(np.isfinite(act)):
+                raise ValueError("actions contain NaN or inf: allowed finite values in [-1, 1] (larger are clipped)")
+            return np.clip(act, -1.0, 1.0) * cfg.max_speed
+        act = np.asarray(actions)
+        if act.size != n_b * n_u:
+            raise ValueError(f"actions have shape {act.shape}: allowed {(n_b, n_u)} integers in [0, 6]")
+        act = act.reshape(n_b, n_u)
+        if act.dtype.kind not in "iu":
+            try:
+                as_float = act.astype(np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"discrete actions {act!r} are not integers in [0, 6]") from None
+            if not np.all(np.isfinite(as_float)) or not np.all(as_float == np.round(as_float)):
+                raise ValueError(f"discrete actions {act.reshape(-1)!r} are not integers in [0, 6]")
+            act = as_float.astype(np.int64)
+        if act.min() < 0 or act.max() > 6:
+            raise ValueError(f"discrete actions {act.reshape(-1)!r} out of range: allowed integers in [0, 6]")
+        return DISCRETE_MOVES[act] * cfg.max_speed
+
+    def step(self, actions: np.ndarray) -> None:
+        """Advance every env by one step (moves, drift, weather, sensing, reward, termination)."""
+        cfg = self.config
+        velocity = self.actions_to_velocity(actions)
+        pos = self.uav_positions + velocity
+        np.clip(pos[..., :2], 0.0, cfg.area_size, out=pos[..., :2])
+        np.clip(pos[..., 2], cfg.min_altitude, cfg.max_altitude, out=pos[..., 2])
+        self.uav_positions = pos
+        self.steps += 1
+        self._refill(np.flatnonzero(self.steps % RNG_CHUNK == 0))
+        normals = self._current_row(self._normals)
+        n_o = self.n_objects
+        base = 3 * self.n_uavs * n_o
+        self._drift(normals[:, base:base + 2 * n_o].reshape(self.n_envs, n_o, 2))
+        if cfg.weather_change_std > 0.0:
+            self._change_weather(normals[:, base + 2 * n_o:base + 2 * n_o + 4])
+        previous_best = self.best_probability
+        self._sense(slice(None))
+        self._update_confirmation(slice(None))
+        correct = self.correct
+        if cfg.reward == "detections":
+            if cfg.team_reward:
+                team = np.any(correct, axis=1).sum(axis=1).astype(np.float32)
+                rewards = np.repeat(team[:, None], self.n_uavs, axis=1)
+            else:
+                rewards = correct.sum(axis=2).astype(np.float32)
+        else:
+            gain = (self.best_probability - previous_best).sum(axis=1).astype(np.float32)
+            rewards = np.repeat(gain[:, None], self.n_uavs, axis=1)
+        self.rewards = rewards
+        self.terminated = np.all(self.confirmed, axis=1)
+        self.truncated = (self.steps >= cfg.max_steps) & ~self.terminated
+
+    # ================================================================== physics pieces
+    def _refill(self, idx: np.ndarray) -> None:
+        for b in idx:
+            rng = self._rngs[b]
+            self._uniforms[b] = rng.random((RNG_CHUNK, self._n_uniforms), dtype=np.float32)
+            self._normals[b] = rng.standard_normal((RNG_CHUNK, self._n_normals), dtype=np.float32)
+
+    def _current_row(self, buffer: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        rows = self.steps[idx] % RNG_CHUNK
+        if isinstance(idx, slice) and rows.size and np.all(rows == rows[0]):
+            return buffer[idx, rows[0]]
+        env = np.arange(self.n_envs)[idx]
+        return buffer[env, rows]
+
+    def _drift(self, normals: np.ndarray) -> None:
+        cfg = self.config
+        wl, wa = self.weather[:, 2], self.weather[:, 3]
+        wind = ocean.wind_speed_from_waves(wa)
+        leeway = ocean.leeway_velocity(wind, self.wind_direction, self.leeway_offsets, self.crosswind_sign,
+                                       self.object_classes)
+        stokes = (ocean.stokes_drift_speed(wl, wa)[:, None] * ocean.stokes_depth_factor(wl, self.object_classes))
+        velocity = leeway + stokes[..., None] * self.wind_direction[:, None, :]
+        walk = np.sqrt(2.0 * cfg.drift_diffusivity * cfg.step_duration_s) * normals
+        pos = self.object_positions + velocity * cfg.step_duration_s + walk
+        self.object_positions = np.clip(pos, 0.0, cfg.area_size)
+
+    def _change_weather(self, normals: np.ndarray) -> None:
+        width = self.weather_high - self.weather_low
+        w = self.weather + self.config.weather_change_std * (self._range_high - self._range_low) * normals
+        y = np.mod(w - self.weather_low, np.where(width > 0, 2.0 * width, 1.0))
+        y = np.where(y > width, 2.0 * width - y, y)
+        self.weather = np.where(width > 0, self.weather_low + y, self.weather)
+
+    def derived_weather(self, idx: np.ndarray | slice = slice(None)) -> dict[str, np.ndarray]:
+        """Physical quantities of the current weather: extinction [1/m], wave height [m], wind [m/s], …"""
+        w = self.weather[idx]
+        fog, rain, wl, wa = w[:, 0], w[:, 1], w[:, 2], w[:, 3]
+        wind = ocean.wind_speed_from_waves(wa)
+        return {
+            "extinction": weather.total_extinction(fog, rain),
+            "rain": rain,
+            "wave_length": wl,
+            "wave_height": ocean.wave_height_m(wa),
+            "wind_speed": wind,
+            "whitecap": ocean.whitecap_fraction(wind),
+            "glint": ocean.glint_strength(self.sun_elevation[idx], wind),
+        }
+
+    def _visible_fraction(self, idx: np.ndarray | slice) -> np.ndarray:
+        cfg = self.config
+        phase = ocean.wave_phase(self.object_positions[idx], self.wind_direction[idx], self.weather[idx, 2],
+                                 self.steps[idx] * cfg.step_duration_s, self.wave_phase_offsets[idx])
+        return ocean.trough_visible_fraction(phase, ocean.wave_height_m(self.weather[idx, 3]), self._is_person)
+
+    def _copy_results_before_partial_write(self) -> None:
+        # views of these arrays may be held by the caller (infos of the previous step): never write into them
+        self.detections = self.detections.copy()
+        self.locational_probabilities = self.locational_probabilities.copy()
+        self.n_false_positives = self.n_false_positives.copy()
+        self.rewards = self.rewards.copy()
+        self.terminated = self.terminated.copy()
+        self.truncated = self.truncated.copy()
+        self.correct = self.correct.copy()
+
+    def _sense(self, idx: np.ndarray | slice) -> None:
+        """Detections of every UAV in envs ``idx`` at the current step (analytic or image detector)."""
+        cfg = self.config
+        n_u, n_o = self.n_uavs, self.n_objects
+        visible = self._visible_fraction(idx)
+        self.visible_fraction[idx] = visible
+        if cfg.detector == "image":
+            result = self._sense_image(np.arange(self.n_envs)[idx])
+        else:
+            d = self.derived_weather(idx)
+            uniforms = self._current_row(self._uniforms, idx)
+            normals = self._current_row(self._normals, idx)
+            n_b = uniforms.shape[0]
+            result = detection.analytic_detect(
+                cfg, self.uav_positions[idx], self.object_positions[idx], self.object_classes,
+                self.object_headings[idx], visible, d["extinction"], d["rain"], d["wave_height"], d["whitecap"],
+                d["glint"],
+                uniforms[:, :n_u * n_o].reshape(n_b, n_u, n_o),
+                normals[:, :3 * n_u * n_o].reshape(n_b, n_u, n_o, 3),
+                uniforms[:, n_u * n_o:].reshape(n_b, n_u, -1),
+            )
+        if isinstance(idx, slice):
+            self.detections, self.locational_probabilities, self.correct, self.n_false_positives = result
+        else:
+            self.detections[idx] = result.detections
+            self.locational_probabilities[idx] = result.locational_probabilities
+            self.correct[idx] = result.correct
+            self.n_false_positives[idx] = result.n_false_positives
+
+    def _sense_image(self, envs: np.ndarray) -> detection.DetectionResult:
+        cfg = self.config
+        render_camera_frame, detect_objects = _image_pipeline()
+        n_u, n_o, k = self.n_uavs, self.n_objects, cfg.max_detections
+        dets = np.zeros((len(envs), n_u, k, 7), dtype=np.float32)
+        dets[..., 6] = -1.0
+        for i, b in enumerate(envs):
+            frames = []
+            for u in range(n_u):
+                scene = self.camera_scene(int(b), u)
+                frame = render_camera_frame(scene, self._render_rngs[b])
+                frames.append(frame)
+                out = np.asarray(detect_objects(frame, scene, k), dtype=np.float32).reshape(-1, 7)[:k]
+                dets[i, u, :len(out)] = out
+            self.camera_frames[b] = frames
+        ids = dets[..., 6].astype(np.int64)
+        conf = dets[..., 1]
+        valid = (ids >= 0) & (ids < n_o) & (conf > 0)
+        safe_ids = np.where(valid, ids, 0)
+        right_class = dets[..., 0].astype(np.int64) == self.object_classes[safe_ids]
+        hit = valid & right_class
+        lp = np.zeros((len(envs), n_u, n_o), dtype=np.float32)
+        bb, uu, ss = np.nonzero(hit)
+        np.maximum.at(lp, (bb, uu, safe_ids[bb, uu, ss]), conf[bb, uu, ss])
+        n_fp = np.sum((ids == -1) & (conf > 0), axis=-1).astype(np.int64)
+        return detection.DetectionResult(dets, lp, lp > 0, n_fp)
+
+    def _update_confirmation(self, idx: np.ndarray | slice) -> None:
+        best = np.maximum(self.best_probability[idx], self.locational_probabilities[idx].max(axis=1))
+        if isinstance(idx, slice):
+            self.best_probability = best
+            self.confirmed = self.confirmed | (best >= self.config.confirm_threshold)
+        else:
+            self.best_probability[idx] = best
+            self.confirmed[idx] |= best >= self.config.confirm_threshold
+
+    # ================================================================== observations
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Local observations (B, U, obs_dim) and global states (B, state_dim), float32 in [-1, 1]."""
+        cfg = self.config
+        n_b, n_u, n_o, k = self.n_envs, self.n_uavs, self.n_objects, cfg.max_detections
+        a = cfg.area_size
+        alt_span = cfg.max_altitude - cfg.min_altitude
+        pos = self.uav_positions
+        pose_norm = np.empty_like(pos)
+        pose_norm[..., :2] = 2.0 * pos[..., :2] / a - 1.0
+        pose_norm[..., 2] = 2.0 * (pos[..., 2] - cfg.min_altitude) / alt_span - 1.0
+        time_fraction = self.steps / cfg.max_steps
+        extinction = weather.total_extinction(self.weather[:, 0], self.weather[:, 1])
+        vis = weather.sensed_visibility(extinction)
+
+        obs = np.empty((n_b, n_u, self.obs_dim), dtype=np.float32)
+        obs[..., 0:3] = pose_norm
+        obs[..., 3] = (1.0 - time_fraction)[:, None]
+        obs[..., 4:6] = (self.ship_initial_position[:, None, :] - pos[..., :2]) / a
+        o = 6
+        if n_u > 1:
+            rel = pos[:, self._other_index, :] - pos[:, :, None, :]  # (B, U, U-1, 3)
+            rel[..., :2] /= a
+            rel[..., 2] /= alt_span
+            obs[..., o:o + 3 * (n_u - 1)] = rel.reshape(n_b, n_u, -1)
+            o += 3 * (n_u - 1)
+        det = self.detections
+        gsd = detection.ground_sampling_distance(pos[..., 2], cfg.camera_fov_deg, cfg.image_size[0])[..., None]
+        slots = np.empty((n_b, n_u, k, 5), dtype=np.float32)
+        filled = det[..., 1] > 0
+        slots[..., 0] = filled & (det[..., 0] == 0)
+        slots[..., 1] = filled & (det[..., 0] == 1)
+        slots[..., 2] = det[..., 1]
+        slots[..., 3] = np.where(filled, np.clip((det[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
+        slots[..., 4] = np.where(filled, np.clip((det[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
+        obs[..., o:o + 5 * k] = slots.reshape(n_b, n_u, 5 * k)
+        obs[..., -1] = vis[:, None]
+
+        state = np.empty((n_b, self.state_dim), dtype=np.float32)
+        state[:, :3 * n_u] = pose_norm.reshape(n_b, -1)
+        objects = np.empty((n_b, n_o, 6))
+        objects[..., :2] = 2.0 * self.object_positions / a - 1.0
+        objects[..., 2] = self._is_person
+        objects[..., 3] = ~self._is_person
+        objects[..., 4] = self.confirmed
+        objects[..., 5] = self.best_probability
+        o = 3 * n_u
+        state[:, o:o + 6 * n_o] = objects.reshape(n_b, -1)
+        o += 6 * n_o
+        state[:, o:o + 4] = self.weather / self._weather_scale_high
+        state[:, o + 4:o + 6] = self.wind_direction
+        state[:, o + 6] = vis
+        state[:, o + 7] = time_fraction
+        return obs, state
+
+    # ================================================================== infos
+    def weather_dicts(self) -> list[dict[str, float]]:
+        return [dict(zip(WEATHER_KEYS, row)) for row in self.weather.tolist()]
+
+    def agent_infos(self) -> list[dict[str, Any]]:
+        """One info dict per (env, UAV), flattened env-major (index b·U + u), with the shared interface's keys.
+
+        Built from views of this step's (fresh) result arrays, so it is cheap and stays valid after later steps.
+        """
+        n_u = self.n_uavs
+        weathers = self.weather_dicts()
+        steps = self.steps.tolist()
+        per_env = [(w, s) for w, s in zip(weathers, steps) for _ in range(n_u)]
+        dets = self.detections.reshape(-1, *self.detections.shape[2:])
+        poses = self.uav_positions.reshape(-1, 3).copy()
+        lps = self.locational_probabilities.reshape(-1, self.n_objects)
+        n_fp = self.n_false_positives.reshape(-1).tolist()
+        return [
+            {"detections": d, "pose": p, "weather": ws[0], "step": ws[1], "locational_probabilities": lp,
+             "n_false_positives": n}
+            for d, p, ws, lp, n in zip(dets, poses, per_env, lps, n_fp)
+        ]
+
+    # ================================================================== camera scenes
+    def camera_scene(self, env_index: int, uav_index: int):
+        """The :class:`maritime_env.rendering.CameraScene` seen by UAV ``uav_index`` of env ``env_index`` now."""
+        from maritime_env.rendering import CameraScene
+
+        cfg = self.config
+        b = env_index
+        d = self.derived_weather(slice(b, b + 1))
+        return CameraScene(
+            uav_position=self.uav_positions[b, uav_index].copy(),
+            fov_deg=float(cfg.camera_fov_deg),
+            image_size=tuple(cfg.image_size),
+            object_positions=self.object_positions[b].copy(),
+            object_classes=self.object_classes.copy(),
+            object_sizes=self.object_sizes.copy(),
+            object_headings=self.object_headings[b].copy(),
+            object_visible_fraction=self.visible_fraction[b].copy(),
+            wave_length=float(self.weather[b, 2]),
+            wave_amplitude=float(self.weather[b, 3]),
+            time_s=float(self.steps[b] * cfg.step_duration_s),
+            extinction_per_m=float(d["extinction"][0]),
+            rain=float(self.weather[b, 1]),
+            whitecap_fraction=float(d["whitecap"][0]),
+            glint_strength=float(d["glint"][0]),
+            sun_azimuth=float(self.sun_azimuth[b]),
+            sun_elevation=float(self.sun_elevation[b]),
+            wave_direction=float(np.arctan2(self.wind_direction[b, 1], self.wind_direction[b, 0])),
+        )
+
+    def display_rng(self, env_index: int, uav_index: int) -> np.random.Generator:
+        """A generator for display-only rendering that never perturbs the simulation's streams."""
+        b = env_index
+        return np.random.default_rng([int(self._render_keys[b]), int(self.episodes[b]), int(self.steps[b]), uav_index])
+
+
+def _image_pipeline():
+    try:
+        from maritime_env.image_detector import detect_objects
+        from maritime_env.rendering import render_camera_frame
+    except ImportError as exc:  # the rendering module is optional at import time of the core
+        raise RuntimeError(
+            "detector='image' needs maritime_env.rendering and maritime_env.image_detector (opencv-python-headless); "
+            f"import failed: {exc}"
+        ) from exc
+    return render_camera_frame, detect_objects

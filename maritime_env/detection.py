@@ -1,0 +1,265 @@
+"""The analytic detector: pixels on target, contrast transmittance and sea state → detections with confidences.
+
+Vectorized over envs × UAVs × objects (B, U, O); it draws no random numbers itself (the core passes per-env
+uniform/normal noise), so one call serves a batch of 1 (the ParallelEnv) and of 1024 (the batched VecEnv).
+
+The chain, per (env, UAV, object)
+---------------------------------
+1. Camera geometry (shared interface): GSD = 2 z tan(fov/2) / width [m/px]; the object is in view when its pixel
+   (u, v) = (W/2 + ΔX/GSD, H/2 + ΔY/GSD) lies inside the image.
+2. Pixels on target (Johnson 1958): N = d_c · f_vis / GSD with the critical dimension d_c = √(length·width) and
+   f_vis the fraction not hidden in a wave trough (:func:`maritime_env.ocean.trough_visible_fraction`).
+3. Contrast through the atmosphere (Koschmieder): apparent contrast C = C₀ · exp(-β R) along the slant range R;
+   effective pixels shrink as the contrast approaches the threshold c_t:
+   g = [C/(C + c_t)] / [C₀/(C₀ + c_t)] (1 in clear air, → 0 when the target fades into the haze).
+4. Sea state (National SAR Supplement) and rain's image degradation multiply the effective pixels:
+   N_eff = N · g · f_sea · f_rain.
+5. Detection probability (NVESD TTP form of the Johnson criteria): r = N_eff/N₅₀,
+   P_d = r^E / (1 + r^E), E = 2.7 + 0.7 r. A detection happens when a uniform u < P_d.
+6. Confidence (the paper's locational probability p(o, x, t)): a deterministic function of the physics plus modest
+   noise, c = c_max · σ(s · ln(N_eff/N_c) + ε), ε ~ N(0, σ_c²). Close and clear → ≈ 0.9; a person near the
+   resolution limit, in fog or behind a crest → 0.2-0.7 (high binary entropy): ambiguity comes from physics.
+7. Ship/person confusion at low pixel counts: with probability κ·(1 - P_rec), P_rec the same TTP curve at the
+   recognition criterion N₅₀,rec (≈ 8 px), the class flips and the confidence drops by 40 %. The uniform for this is
+   u/P_d (uniform again given a detection), so no extra random stream is needed.
+
+False positives (clutter), per (env, UAV)
+-----------------------------------------
+A Poisson count (truncated at ``max_false_positives``) with mean
+λ = rate · (W/1 % + 2·glint) · (1 + rain/2) · exp(-β z) · P_resolved · (1 - P_recognized),
+where W is the whitecap cover, glint the Cox-Munk glint strength, and the last two factors are the TTP curves of
+a 2 m clutter patch at the detection and recognition criteria: clutter fools the detector when it is resolved but
+not recognizable (at intermediate altitudes). Confidences follow a Beta(a, b) law (inverse-CDF table), class
+person with probability 0.75 (whitecaps look like a head), uniform position in the image, object_id = -1.
+
+Output rows follow the shared interface: ``class_id, confidence, u, v, w, h, object_id`` sorted by descending
+confidence into ``max_detections`` slots; confidence 0 marks an empty slot (object_id -1).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+
+from maritime_env import ocean, weather
+
+__all__ = [
+    "INHERENT_CONTRAST",
+    "DetectionResult",
+    "analytic_detect",
+    "beta_inverse_cdf",
+    "expected_confidence",
+    "ground_sampling_distance",
+    "ttp_probability",
+]
+
+#: Inherent contrast C₀ of each class against the sea: an orange life jacket (0.6), a white hull (0.8).
+INHERENT_CONTRAST = np.array([0.6, 0.8])
+CONFUSED_CONFIDENCE_FACTOR = 0.6
+CLUTTER_PATCH_M = 2.0
+GLINT_WEIGHT = 2.0
+FP_SHIP_PROBABILITY = 0.25
+N_FP_UNIFORMS = 5  # per clutter candidate: confidence, u, v, class, size
+
+
+class DetectionResult(NamedTuple):
+    """Output of :func:`analytic_detect` (all leading dims (B, U))."""
+
+    detections: np.ndarray  # (B, U, k, 7) float32
+    locational_probabilities: np.ndarray  # (B, U, O) float32, confidence of a correct-class detection, else 0
+    correct: np.ndarray  # (B, U, O) bool, detected with the right class
+    n_false_positives: np.ndarray  # (B, U) int64
+
+
+def ground_sampling_distance(altitude: np.ndarray | float, fov_deg: float, width_px: int) -> np.ndarray:
+    """GSD [m/px] = 2 z tan(fov/2) / width."""
+    return 2.0 * np.asarray(altitude) * np.tan(np.deg2rad(fov_deg) / 2.0) / width_px
+
+
+def ttp_probability(ratio: np.ndarray) -> np.ndarray:
+    """P = r^E/(1+r^E), E = 2.7 + 0.7 r (NVESD TTP), computed as a logistic of E ln r (no overflow)."""
+    r = np.maximum(ratio, 1e-9)
+    exponent = (2.7 + 0.7 * np.minimum(r, 50.0)) * np.log(r)
+    return 1.0 / (1.0 + np.exp(-np.clip(exponent, -60.0, 60.0)))
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(x, -60.0, 60.0)))
+
+
+@lru_cache(maxsize=16)
+def _beta_table(a: float, b: float, n: int = 2049) -> tuple[np.ndarray, np.ndarray]:
+    x = np.linspace(0.0, 1.0, n)
+    mid = 0.5 * (x[1:] + x[:-1])
+    pdf = mid ** (a - 1.0) * (1.0 - mid) ** (b - 1.0)
+    cdf = np.concatenate([[0.0], np.cumsum(pdf)])
+    cdf /= cdf[-1]
+    return cdf, x
+
+
+def beta_inverse_cdf(u: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Beta(a, b) quantiles of uniforms ``u`` by a tabulated inverse CDF (vectorized, exact to ~1e-3)."""
+    cdf, x = _beta_table(float(a), float(b))
+    return np.interp(u, cdf, x)
+
+
+def effective_pixels(
+    critical_size: np.ndarray, visible_fraction: np.ndarray, gsd: np.ndarray, slant_range: np.ndarray,
+    extinction: np.ndarray, inherent_contrast: np.ndarray, sea_factor: np.ndarray, rain_factor: np.ndarray,
+    contrast_threshold: float,
+) -> np.ndarray:
+    """N_eff (steps 2-4 of the module docstring); all arguments broadcast together."""
+    transmitted = inherent_contrast * np.exp(-extinction * slant_range)
+    contrast_factor = (transmitted / (transmitted + contrast_threshold)) * (
+        (inherent_contrast + contrast_threshold) / inherent_contrast
+    )
+    return critical_size * visible_fraction / gsd * contrast_factor * sea_factor * rain_factor
+
+
+def expected_confidence(n_eff: np.ndarray, object_class: np.ndarray, cfg) -> np.ndarray:
+    """Noise-free confidence c_max · σ(s ln(N_eff/N_c)) (step 6), for surveys, tests and docs."""
+    c_max = np.asarray(cfg.max_confidence)[object_class]
+    return c_max * _sigmoid(cfg.confidence_slope * np.log(np.maximum(n_eff, 1e-9) / cfg.confidence_n50))
+
+
+def analytic_detect(
+    cfg,
+    uav_positions: np.ndarray,
+    object_positions: np.ndarray,
+    object_classes: np.ndarray,
+    object_headings: np.ndarray,
+    visible_fraction: np.ndarray,
+    extinction: np.ndarray,
+    rain: np.ndarray,
+    wave_height: np.ndarray,
+    whitecap: np.ndarray,
+    glint: np.ndarray,
+    uniforms_objects: np.ndarray,
+    normals_objects: np.ndarray,
+    uniforms_clutter: np.ndarray,
+) -> DetectionResult:
+    """Run the analytic detector for every (env, UAV).
+
+    :param cfg: the :class:`~maritime_env.config.MaritimeSearchConfig`.
+    :param uav_positions: (B, U, 3) metres.
+    :param object_positions: (B, O, 2) metres.
+    :param object_classes: (O,) int, 0 person, 1 ship.
+    :param object_headings: (B, O) radians.
+    :param visible_fraction: (B, O) in [0, 1] (trough hiding).
+    :param extinction: (B,) total β [1/m]; ``rain`` (B,) slider; ``wave_height`` (B,) metres;
+        ``whitecap`` (B,) fraction; ``glint`` (B,) in [0, 1].
+    :param uniforms_objects: (B, U, O) uniforms (detection draw; reused for the confusion draw).
+    :param normals_objects: (B, U, O, 3) standard normals (confidence noise, box-centre noise u, v).
+    :param uniforms_clutter: (B, U, 1 + 5F) uniforms (count, then confidence/u/v/class/size per candidate).
+    """
+    width, height = cfg.image_size
+    n_slots = cfg.max_detections
+    n_fp_max = cfg.max_false_positives
+    n_b, n_u = uav_positions.shape[:2]
+    n_o = object_positions.shape[1]
+
+    z = uav_positions[..., 2]  # (B, U)
+    gsd = ground_sampling_distance(z, cfg.camera_fov_deg, width)  # (B, U)
+    gsd3 = gsd[..., None]
+    dx = object_positions[:, None, :, 0] - uav_positions[..., 0:1]  # (B, U, O)
+    dy = object_positions[:, None, :, 1] - uav_positions[..., 1:2]
+    u_px = width / 2.0 + dx / gsd3
+    v_px = height / 2.0 + dy / gsd3
+    in_view = (u_px >= 0.0) & (u_px < width) & (v_px >= 0.0) & (v_px < height)
+    slant_range = np.sqrt(dx * dx + dy * dy + (z * z)[..., None])
+
+    sizes = np.array([cfg.person_size, cfg.ship_size])[object_classes]  # (O, 2)
+    critical = np.sqrt(sizes[:, 0] * sizes[:, 1])  # (O,)
+    is_person = object_classes == 0
+    sea = np.where(is_person, ocean.person_sea_factor(wave_height)[:, None], ocean.ship_sea_factor(wave_height)[:, None])
+    n_eff = effective_pixels(
+        critical, visible_fraction[:, None, :], gsd3, slant_range, extinction[:, None, None],
+        INHERENT_CONTRAST[object_classes], sea[:, None, :], weather.rain_image_factor(rain)[:, None, None],
+        cfg.contrast_threshold,
+    )  # (B, U, O)
+
+    p_detect = ttp_probability(n_eff / cfg.detection_n50)
+    detected = in_view & (uniforms_objects < p_detect)
+    u_conditional = uniforms_objects / np.maximum(p_detect, 1e-12)
+    p_confuse = cfg.confusion_scale * (1.0 - ttp_probability(n_eff / cfg.recognition_n50))
+    confused = detected & (u_conditional < p_confuse)
+    c_max = np.asarray(cfg.max_confidence)[object_classes]
+    logit = cfg.confidence_slope * np.log(np.maximum(n_eff, 1e-9) / cfg.confidence_n50)
+    logit = logit + cfg.confidence_noise * normals_objects[..., 0]
+    confidence = c_max * _sigmoid(logit)
+    confidence = np.where(confused, CONFUSED_CONFIDENCE_FACTOR * confidence, confidence)
+    confidence = np.where(detected, confidence, 0.0)
+    reported_class = np.where(confused, 1 - object_classes, object_classes)
+    correct = detected & ~confused
+
+    # axis-aligned box of the rotated footprint, shrunk by trough hiding
+    cos_h, sin_h = np.abs(np.cos(object_headings)), np.abs(np.sin(object_headings))  # (B, O)
+    box_w_m = (sizes[:, 0] * cos_h + sizes[:, 1] * sin_h) * visible_fraction
+    box_h_m = (sizes[:, 0] * sin_h + sizes[:, 1] * cos_h) * visible_fraction
+    box_w = np.maximum(box_w_m[:, None, :] / gsd3, 1.0)
+    box_h = np.maximum(box_h_m[:, None, :] / gsd3, 1.0)
+    centre_sigma = 0.25 + 0.05 * np.maximum(box_w, box_h)
+    box_u = np.clip(u_px + centre_sigma * normals_objects[..., 1], 0.0, width)
+    box_v = np.clip(v_px + centre_sigma * normals_objects[..., 2], 0.0, height)
+
+    # --- clutter false positives (B, U, F)
+    patch_px = CLUTTER_PATCH_M / gsd
+    resolvable = ttp_probability(patch_px / cfg.detection_n50) * (1.0 - ttp_probability(patch_px / cfg.recognition_n50))
+    rate = (
+        cfg.false_positive_rate
+        * (whitecap / 0.01 + GLINT_WEIGHT * glint)[:, None]
+        * (1.0 + 0.5 * rain)[:, None]
+        * np.exp(-extinction[:, None] * z)
+        * resolvable
+    )  # (B, U)
+    if n_fp_max > 0:
+        ks = np.arange(n_fp_max)
+        log_pmf = ks * np.log(np.maximum(rate, 1e-300))[..., None] - rate[..., None] - _LOG_FACTORIAL[:n_fp_max]
+        cdf = np.cumsum(np.exp(log_pmf), axis=-1)  # P(count <= k), k = 0 … F-1
+        n_fp = np.sum(uniforms_clutter[..., 0:1] > cdf, axis=-1)  # truncated at F
+        cand = uniforms_clutter[..., 1:].reshape(n_b, n_u, n_fp_max, N_FP_UNIFORMS)
+        fp_active = ks < n_fp[..., None]
+        fp_conf = np.where(fp_active, beta_inverse_cdf(cand[..., 0], *cfg.false_positive_beta), 0.0)
+        fp_conf = np.maximum(fp_conf, np.where(fp_active, 1e-3, 0.0))  # an active clutter row never reads as empty
+        fp_u = cand[..., 1] * width
+        fp_v = cand[..., 2] * height
+        fp_class = (cand[..., 3] < FP_SHIP_PROBABILITY).astype(np.float64)
+        fp_size = np.clip((1.0 + 2.0 * cand[..., 4]) * CLUTTER_PATCH_M / gsd[..., None], 1.0, 0.25 * width)
+
+    # --- assemble candidates (B, U, O + F, 7) and keep the top-k by confidence
+    n_cand = n_o + n_fp_max
+    rows = np.zeros((n_b, n_u, n_cand, 7), dtype=np.float64)
+    rows[..., :n_o, 0] = reported_class
+    rows[..., :n_o, 1] = confidence
+    rows[..., :n_o, 2] = box_u
+    rows[..., :n_o, 3] = box_v
+    rows[..., :n_o, 4] = box_w
+    rows[..., :n_o, 5] = box_h
+    rows[..., :n_o, 6] = np.arange(n_o)
+    if n_fp_max > 0:
+        rows[..., n_o:, 0] = fp_class
+        rows[..., n_o:, 1] = fp_conf
+        rows[..., n_o:, 2] = fp_u
+        rows[..., n_o:, 3] = fp_v
+        rows[..., n_o:, 4] = fp_size
+        rows[..., n_o:, 5] = fp_size
+        rows[..., n_o:, 6] = -1.0
+    empty = rows[..., 1] <= 0.0
+    rows[empty] = _EMPTY_ROW
+    order = np.argsort(-rows[..., 1], axis=-1, kind="stable")
+    n_keep = min(n_slots, n_cand)
+    top = np.take_along_axis(rows, order[..., :n_keep, None], axis=2)
+    detections = np.empty((n_b, n_u, n_slots, 7), dtype=np.float32)
+    detections[:, :, :n_keep] = top
+    if n_slots > n_keep:
+        detections[:, :, n_keep:] = _EMPTY_ROW
+    locational = np.where(correct, confidence, 0.0).astype(np.float32)
+    # count the clutter rows actually reported (a clutter row cut from the top-k slots is not a false positive)
+    n_reported_fp = np.sum((detections[..., 6] == -1.0) & (detections[..., 1] > 0.0), axis=-1).astype(np.int64)
+    return DetectionResult(detections, locational, correct, n_reported_fp)
+
+
+_EMPTY_ROW = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
+_LOG_FACTORIAL = np.cumsum(np.concatenate([[0.0], np.log(np.arange(1, 64))]))
