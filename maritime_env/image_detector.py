@@ -1,0 +1,238 @@
+"""A classical OpenCV detector for persons in water and ships in nadir sea images.
+
+It works only from the pixels of a frame; the :class:`~maritime_env.rendering.CameraScene` is used
+for two things a real UAV knows anyway, the camera geometry (altitude and field of view, hence the
+ground sampling distance, to judge object sizes in metres), and, for bookkeeping only, the true
+object positions, to label which true object a box belongs to (``object_id``).
+
+Pipeline (about 0.2-0.4 ms at 256x144 on one core):
+
+1. Two feature planes from the RGB frame:
+
+   - ``orange``: the projection on the colour axis orthogonal to both the sea's wave-shading
+     direction and to white; life jackets are strongly positive, while wave shading, whitecaps,
+     glint and fog (which mixes towards grey) barely move it;
+   - ``luminance``: the mean of R, G, B (ships, wakes, whitecaps, glint).
+
+2. Local sea background of each plane: an 8x area downsample, a 5x5 median (robust to objects up
+   to ~20 px), bilinear upsample; residual = plane - background.
+3. Noise scale of each residual from a strided subsample (mean absolute deviation, which includes
+   the wave shading, so rough seas raise the threshold), threshold at ``k`` sigma, 3x3 dilation,
+   ``connectedComponentsWithStats``.
+4. Per component: box, summed orange and luminance evidence (``np.bincount`` over the foreground
+   pixels only), pixels above threshold ``n``. The matched-filter signal-to-noise ratio
+   ``SNR = sum(residual) / (sigma sqrt(area))`` goes into a logistic detection term, and the pixels
+   on target ``N = sqrt(n)`` into a Johnson-criteria recognition term
+   ``R = (N/N50)^E / (1 + (N/N50)^E)``, ``E = 2.7 + 0.7 N/N50`` (NVESD TTP; DESIGN.md section 4).
+5. Class from the size in metres and colour: orange blobs are persons; large (>= ~8 m) bright or
+   dark blobs are ships; small white blobs (whitecaps, glint) are reported as "person" with a
+   confidence capped at 0.35, so they are the low-confidence false positives a real detector makes
+   on sea clutter.
+
+Confidence therefore falls smoothly with altitude (fewer pixels on target, lower contrast per
+pixel), with fog (contrast transmittance ``exp(-beta R)`` cuts the residual, not the noise), with
+rain (contrast loss) and with sea state (a larger noise scale).
+
+Output rows ``class_id, confidence, u, v, w, h, object_id`` (box centre and size in pixels), sorted
+by confidence, padded to ``max_detections`` rows of zeros with ``object_id = -1``:
+confidence 0 marks an empty slot.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, project_to_pixels
+
+__all__ = ["DETECTION_COLUMNS", "detect_objects", "empty_detections"]
+
+#: Column names of a detections array.
+DETECTION_COLUMNS: tuple[str, ...] = ("class_id", "confidence", "u", "v", "w", "h", "object_id")
+
+
+def _orange_axis() -> np.ndarray:
+    # orthogonal to the sea-shading colour direction and to (white - sea): wave shading, whitecaps and
+    # glint project to ~0, life-jacket orange strongly positive
+    axis = np.cross(SEA_SHADE, WHITECAP_COLOUR - SEA_BASE)
+    axis /= np.linalg.norm(axis)
+    if axis @ (np.array([250.0, 92.0, 18.0]) - SEA_BASE) < 0:
+        axis = -axis
+    return axis
+
+
+_ORANGE_AXIS = _orange_axis()
+_LUMA_AXIS = np.full(3, 1.0 / 3.0)
+
+# thresholds and logistic parameters (in units of the residual's noise scale)
+_K_ORANGE = 5.0  # orange residual threshold, sigmas
+_K_LUMA = 4.0  # luminance residual threshold, sigmas
+_MIN_SIGMA_ORANGE = 0.8  # DN: floor (8-bit quantisation and sensor noise)
+_MIN_SIGMA_LUMA = 1.5
+_SNR50 = 12.0  # matched-filter SNR at 50 % detection
+_SNR_SCALE = 4.0
+_N50_PERSON = 1.6  # pixels across at 50 % recognition (Johnson: ~2 px for detection)
+_N50_SHIP = 3.0
+_SHIP_MIN_SIZE_M = 8.0  # blobs longer than this (metres) are ship candidates
+_PERSON_MAX_SIZE_M = 4.0
+_CLUTTER_CAP = 0.35
+_PURITY = 0.6  # orange / luminance evidence ratio below which a blob is not orange
+_DEBUG = False  # white blobs without orange are at most this confident of being a person
+
+
+def empty_detections(max_detections: int = 8) -> np.ndarray:
+    """A (k, 7) float32 detections array of empty slots (zeros, object_id -1)."""
+    out = np.zeros((max_detections, 7), dtype=np.float32)
+    out[:, 6] = -1.0
+    return out
+
+
+def _johnson(n_px: np.ndarray, n50: float) -> np.ndarray:
+    ratio = np.maximum(n_px, 1e-6) / n50
+    e = 2.7 + 0.7 * ratio
+    p = ratio**e
+    return p / (1.0 + p)
+
+
+def _logistic(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def _background(plane: np.ndarray) -> np.ndarray:
+    h, w = plane.shape
+    small = cv2.resize(plane, (max(w // 8, 3), max(h // 8, 3)), interpolation=cv2.INTER_AREA)
+    small = cv2.medianBlur(small, 5)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _noise_scale(residual: np.ndarray, floor: float) -> float:
+    sub = residual[1::3, 1::3]
+    return max(1.2533 * float(np.mean(np.abs(sub))), floor)  # mean |x| * sqrt(pi/2) = sigma for a Gaussian
+
+
+def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8) -> np.ndarray:
+    """Detect persons in water and ships in an RGB frame; returns float32 (max_detections, 7).
+
+    :param frame: RGB uint8 image (h, w, 3) of the size ``scene.image_size`` (e.g. from
+        :func:`~maritime_env.rendering.render_camera_frame`).
+    :param scene: the camera geometry (altitude, field of view) and, for labelling only, the true
+        object positions: a box's ``object_id`` is the true object whose projected position lies in
+        the box (1 px margin) nearest to the box centre, else -1 (false positive).
+    :param max_detections: number of rows k (>= 1); the most confident detections are kept.
+    :return: rows ``class_id, confidence, u, v, w, h, object_id``, sorted by confidence; confidence 0
+        marks an empty slot (object_id -1).
+    """
+    if int(max_detections) < 1:
+        raise ValueError(f"max_detections={max_detections!r} must be >= 1")
+    max_detections = int(max_detections)
+    frame = np.asarray(frame)
+    w, h = scene.image_size
+    if frame.shape != (h, w, 3) or frame.dtype != np.uint8:
+        raise ValueError(f"frame must be uint8 of shape {(h, w, 3)} (scene.image_size={scene.image_size}), got {frame.dtype} {frame.shape}")
+    out = empty_detections(max_detections)
+
+    r, g, b = cv2.split(frame)
+    ax = _ORANGE_AXIS
+    orange = cv2.addWeighted(r, float(ax[0]), g, float(ax[1]), 0.0, dtype=cv2.CV_32F)
+    orange = cv2.scaleAdd(b.astype(np.float32), float(ax[2]), orange)
+    luma = cv2.addWeighted(r, 1.0 / 3.0, g, 1.0 / 3.0, 0.0, dtype=cv2.CV_32F)
+    luma = cv2.scaleAdd(b.astype(np.float32), 1.0 / 3.0, luma)
+    orange -= _background(orange)
+    luma -= _background(luma)
+    luma_abs = np.abs(luma)
+    sigma_o = _noise_scale(orange, _MIN_SIGMA_ORANGE)
+    sigma_l = _noise_scale(luma, _MIN_SIGMA_LUMA)
+
+    # orange pixels: above the noise and pure (warm glint and grey decks move orange by a small
+    # fraction of their luminance change, a life jacket by ~2x)
+    above_o = (orange > _K_ORANGE * sigma_o) & (orange > _PURITY * luma_abs)
+    above_l = luma_abs > _K_LUMA * sigma_l
+    above = above_o | above_l
+    if not above.any():
+        return out
+    mask = cv2.dilate(above.view(np.uint8), np.ones((3, 3), np.uint8))
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    if n_lab <= 1:
+        return out
+
+    fg = np.flatnonzero(mask)
+    lab = labels.ravel()[fg]
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    sum_o = np.bincount(lab, weights=np.maximum(orange.ravel()[fg], 0.0), minlength=n_lab)
+    sum_l = np.bincount(lab, weights=luma_abs.ravel()[fg], minlength=n_lab)
+    n_on = np.bincount(lab, weights=above.ravel()[fg], minlength=n_lab)
+    on_o = above_o.ravel()[fg]
+    n_on_o = np.bincount(lab, weights=on_o, minlength=n_lab)
+    sum_l_on_o = np.bincount(lab, weights=luma_abs.ravel()[fg] * on_o, minlength=n_lab)
+    sum_o_on_o = np.bincount(lab, weights=orange.ravel()[fg] * on_o, minlength=n_lab)
+    comp = slice(1, n_lab)
+    area, sum_o, sum_l, n_on, n_on_o = area[comp], sum_o[comp], sum_l[comp], n_on[comp], n_on_o[comp]
+    sum_l_on_o, sum_o_on_o = sum_l_on_o[comp], sum_o_on_o[comp]
+    x0 = stats[comp, cv2.CC_STAT_LEFT].astype(np.float64)
+    y0 = stats[comp, cv2.CC_STAT_TOP].astype(np.float64)
+    bw = stats[comp, cv2.CC_STAT_WIDTH].astype(np.float64)
+    bh = stats[comp, cv2.CC_STAT_HEIGHT].astype(np.float64)
+
+    gsd = float(scene.gsd)
+    # the dilation adds a 1-px rim: sizes in metres from the box without it
+    size_m = np.maximum(np.maximum(bw, bh) - 2.0, 1.0) * gsd
+    sqrt_area = np.sqrt(area)
+    snr_o = sum_o / (sigma_o * sqrt_area)
+    snr_l = sum_l / (sigma_l * sqrt_area)
+    detect_o = _logistic((snr_o - _SNR50) / _SNR_SCALE)
+    detect_l = _logistic((snr_l - _SNR50) / _SNR_SCALE)
+    # colour purity over the orange pixels: a life jacket moves the orange axis by ~2x its luminance
+    # change, warm glint and grey decks by a small fraction of theirs
+    purity = np.clip((sum_o_on_o / np.maximum(sum_l_on_o, 1e-6) - _PURITY) / 0.5, 0.0, 1.0)
+    # solidity: a solid blob of n pixels dilates to ~(sqrt(n) + 2)^2 pixels; scattered glint or whitecap
+    # speckles each grow their own rim, so their dilated area is much larger
+    solidity = (np.sqrt(n_on) + 2.0) ** 2 / area
+    if _DEBUG:
+        for row in zip(x0, y0, bw, bh, area, n_on, n_on_o, snr_o, snr_l, purity, solidity):
+            print(" ".join(f"{v:7.2f}" for v in row))
+
+    # class by size in metres: ship candidates are long, persons small
+    is_ship = size_m >= _SHIP_MIN_SIZE_M
+    # persons: pure-orange evidence resolved by pixels above the orange threshold; white blobs without
+    # orange (whitecaps, glint) are capped low; blobs much larger than a person are penalised
+    size_ok = _logistic((_PERSON_MAX_SIZE_M - size_m) / 0.8)
+    conf_person = detect_o * _johnson(np.sqrt(n_on_o), _N50_PERSON) * purity
+    conf_clutter = _CLUTTER_CAP * detect_l * _johnson(np.sqrt(n_on), _N50_PERSON)
+    conf_person = np.maximum(conf_person, conf_clutter) * size_ok
+    # ships: bright/dark extended structure, more confident the longer it is in metres
+    ship_size = _logistic((size_m - 1.5 * _SHIP_MIN_SIZE_M) / 3.0)
+    conf_ship = np.maximum(detect_l, detect_o) * _johnson(np.sqrt(n_on), _N50_SHIP) * ship_size
+    conf_ship *= np.clip((solidity - 0.45) / 0.3, 0.0, 1.0)
+    conf = np.where(is_ship, conf_ship, conf_person)
+
+    keep = conf > 1e-3
+    if not keep.any():
+        return out
+    order = np.flatnonzero(keep)[np.argsort(-conf[keep], kind="stable")][:max_detections]
+    k = len(order)
+    # box without the dilation rim (at least 1 px)
+    bwk = np.maximum(bw[order] - 2.0, 1.0)
+    bhk = np.maximum(bh[order] - 2.0, 1.0)
+    uc = x0[order] + bw[order] / 2.0
+    vc = y0[order] + bh[order] / 2.0
+    out[:k, 0] = is_ship[order]
+    out[:k, 1] = conf[order]
+    out[:k, 2] = uc
+    out[:k, 3] = vc
+    out[:k, 4] = bwk
+    out[:k, 5] = bhk
+    if len(scene.object_positions):
+        true_uv = project_to_pixels(scene.object_positions, scene.uav_position, scene.fov_deg, scene.image_size)
+        du = true_uv[None, :, 0] - uc[:, None]
+        dv = true_uv[None, :, 1] - vc[:, None]
+        inside = (np.abs(du) <= bw[order, None] / 2.0 + 1.0) & (np.abs(dv) <= bh[order, None] / 2.0 + 1.0)
+        dist = np.where(inside, du**2 + dv**2, np.inf)
+        nearest = np.argmin(dist, axis=1)
+        out[:k, 6] = np.where(np.isfinite(dist[np.arange(k), nearest]), nearest, -1)
+    return out
+
+
+def box_contains(detection: np.ndarray, uv: np.ndarray, margin: float = 1.0) -> bool:
+    """Whether pixel point ``uv`` lies in a detection row's box (with a margin in pixels)."""
+    _, _, u, v, bw, bh, _ = detection
+    return bool(abs(uv[0] - u) <= bw / 2.0 + margin and abs(uv[1] - v) <= bh / 2.0 + margin)

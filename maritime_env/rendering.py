@@ -1,0 +1,860 @@
+"""OpenCV renderer for the nadir UAV camera, the mission map, and annotated frames.
+
+This module draws what a UAV's downward-looking camera sees over the open sea: a wave field with
+slope shading, sun glint, whitecaps, a ship with its wake, persons in water (orange life jackets),
+then the atmosphere (fog as Koschmieder airlight along the per-pixel slant range) and rain
+(streaks and a contrast loss). It imports only numpy and OpenCV, so it works without the rest of
+``maritime_env``.
+
+Camera model (fixed for the whole project, see ``notes/common.md``): nadir camera at
+``(x, y, z)`` (metres, ``z`` = altitude above sea), horizontal field of view ``fov``, image
+``(w, h)`` pixels, square pixels::
+
+    GSD [m/px] = 2 z tan(fov / 2) / w
+    u = w / 2 + (X - x) / GSD        (u along world +x, column index)
+    v = h / 2 + (Y - y) / GSD        (v along world +y, row index)
+
+Pixel ``(row j, column i)`` covers ``u in [i, i + 1)``, so its centre is at ``u = i + 0.5``.
+
+Speed: everything that depends only on ``(image_size, fov)`` (pixel offsets, slant-range factor,
+view directions, noise textures) is computed once and cached. The wave field is separable in
+the pixel coordinates (the phase of a plane wave is linear in ``u`` and ``v``), so the height and
+both slopes of all wave components come out of one small matrix product; the sea colour is a
+second small matrix product of five per-pixel basis planes (fog transmittance, shading,
+whitecap, glint, additive noise) with a colour matrix. Objects are composited only inside their
+bounding boxes, with exact box-filter coverage so that a sub-pixel person still tints its pixel
+by its area fraction.
+
+Public API
+----------
+- :class:`CameraScene`: everything needed to draw one frame (validated on construction).
+- :func:`render_camera_frame`: the RGB uint8 camera frame.
+- :func:`annotate_frame`: boxes and ``p(o)=0.80`` labels, green above a threshold, red below.
+- :func:`render_mission_map`, :func:`compose_render`: the top-down map and the composite view.
+- :func:`ground_sampling_distance`, :func:`project_to_pixels`: the camera model.
+- :func:`make_demo_images`: regenerates the pictures in ``docs/images/``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "CLASS_NAMES",
+    "CameraScene",
+    "annotate_frame",
+    "compose_render",
+    "ground_sampling_distance",
+    "make_demo_images",
+    "project_to_pixels",
+    "render_camera_frame",
+    "render_mission_map",
+]
+
+#: Class names by class_id (shared interface: 0 person in water, 1 ship).
+CLASS_NAMES: tuple[str, ...] = ("person", "ship")
+
+# --- colours (RGB, 0-255) ------------------------------------------------------------------
+# The sea's wave shading is deliberately along a direction with equal red and blue weights
+# (SEA_SHADE): the image detector's "life-jacket" colour axis is orthogonal to it and to white,
+# so wave shading, whitecaps and fog do not look orange (see image_detector.py).
+SEA_BASE = np.array([16.0, 52.0, 76.0])
+SEA_SHADE = np.array([14.0, 22.0, 14.0])  # colour change per unit of slope shading
+WHITECAP_COLOUR = np.array([228.0, 236.0, 238.0])
+GLINT_COLOUR = np.array([255.0, 250.0, 232.0])
+FOG_COLOUR = np.array([196.0, 202.0, 208.0])  # airlight
+RAIN_GREY = 150.0
+JACKET_COLOUR = np.array([250.0, 92.0, 18.0])  # life-jacket orange
+SPLASH_COLOUR = np.array([215.0, 228.0, 232.0])
+HULL_COLOUR = np.array([58.0, 60.0, 66.0])
+DECK_COLOUR = np.array([168.0, 166.0, 160.0])
+SUPERSTRUCTURE_COLOUR = np.array([236.0, 236.0, 230.0])
+WAKE_COLOUR = np.array([222.0, 232.0, 235.0])
+
+# --- sea model -----------------------------------------------------------------------------
+# A few directional components around the dominant wave: relative wavelength, direction offset
+# (rad), relative amplitude and a fixed phase. Deep-water dispersion w = sqrt(g k).
+_WAVE_REL_LENGTH = np.array([1.0, 0.71, 0.53, 0.37, 0.23])
+_WAVE_DIR_OFFSET = np.array([0.0, 0.45, -0.6, 1.0, -1.3])
+_WAVE_REL_AMPLITUDE = np.array([1.0, 0.6, 0.42, 0.26, 0.15])
+_WAVE_PHASE = np.array([0.0, 1.7, 4.1, 2.6, 5.3])
+_GRAVITY = 9.81
+_MAX_STEEPNESS = 0.44  # k a clamp (breaking limit), as in the drift model
+_SHADE_SLOPE = 0.12  # slope that gives one unit of shading
+_NOISE_SIGMA = 2.0  # sensor noise, DN
+_GLINT_BASE_SLOPE_VAR = 0.004  # Cox-Munk calm-sea mean square slope, unresolved capillaries
+_WHITECAP_PATCH_M = 2.5  # typical whitecap patch size
+
+
+def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> float:
+    value = float(value)
+    bad = not math.isfinite(value) or value > high or (value <= low if low_open else value < low)
+    if bad:
+        bracket = "(" if low_open else "["
+        raise ValueError(f"CameraScene.{name}={value!r} is outside the allowed range {bracket}{low}, {high}]")
+    return value
+
+
+@dataclass
+class CameraScene:
+    """Everything the renderer needs to draw one nadir camera frame.
+
+    :param uav_position: ``(3,)`` UAV pose ``(x, y, z)`` in metres; ``z`` is the altitude above the sea, > 0.
+    :param fov_deg: horizontal field of view in degrees, in (0, 170].
+    :param image_size: ``(width, height)`` in pixels, each in [8, 4096].
+    :param object_positions: ``(O, 2)`` object positions ``(X, Y)`` in metres.
+    :param object_classes: ``(O,)`` class ids, 0 person in water, 1 ship.
+    :param object_sizes: ``(O, 2)`` ``(length, width)`` in metres, > 0 (a person's "length" is the
+        extent along its heading; a ship's length is bow to stern).
+    :param object_headings: ``(O,)`` headings in radians (bow direction ``(cos, sin)`` in world x, y).
+    :param object_visible_fraction: ``(O,)`` in [0, 1]: the part of a person above the water (wave
+        troughs hide persons); it scales the drawn area. Ships use it as well (1 = fully visible).
+    :param wave_length: dominant wave length in cm (the paper's Unreal units; the paper's range is
+        521-6000), in (0, 100000].
+    :param wave_amplitude: dominant wave amplitude in cm (paper: 4-80), in [0, 1000]; the wave height is
+        twice the amplitude. Steepness is clamped to ``k a <= 0.44``.
+    :param time_s: simulation time in seconds (sets the wave phase).
+    :param extinction_per_m: total atmospheric extinction coefficient beta in 1/m (fog + rain; visibility
+        ``V = 3.912 / beta``), in [0, 10]. Contrast transmittance is ``exp(-beta R)`` along the slant range R.
+    :param rain: rain slider in [0, 1]: streaks and a contrast loss (the extinction of rain belongs in
+        ``extinction_per_m``).
+    :param whitecap_fraction: fraction of the sea surface covered by whitecaps, in [0, 1].
+    :param glint_strength: strength of the sun glint in [0, 1] (0 = overcast).
+    :param sun_azimuth: sun azimuth in radians, measured in the world x-y plane from +x towards +y.
+    :param sun_elevation: sun elevation above the horizon in radians, in (0, pi/2]. Glint appears where the
+        wave slope turns the camera's view ray towards the sun (about ``z / tan(elevation)`` from nadir).
+    :param wave_direction: direction the dominant waves travel, radians in the world x-y plane.
+    """
+
+    uav_position: np.ndarray
+    fov_deg: float = 90.0
+    image_size: tuple[int, int] = (256, 144)
+    object_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    object_classes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    object_sizes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    object_headings: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    object_visible_fraction: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    wave_length: float = 2000.0
+    wave_amplitude: float = 20.0
+    time_s: float = 0.0
+    extinction_per_m: float = 0.0
+    rain: float = 0.0
+    whitecap_fraction: float = 0.0
+    glint_strength: float = 0.5
+    sun_azimuth: float = 0.8
+    sun_elevation: float = 1.1
+    wave_direction: float = 0.3
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Check and normalise every field; raise ``ValueError`` naming the field, value and allowed range."""
+        pos = np.asarray(self.uav_position, dtype=np.float64)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise ValueError(f"CameraScene.uav_position={self.uav_position!r} must be a finite (3,) array (x, y, z) in metres")
+        if pos[2] <= 0.0:
+            raise ValueError(f"CameraScene.uav_position altitude z={pos[2]!r} must be > 0 m")
+        self.uav_position = pos
+        self.fov_deg = _check_range("fov_deg", self.fov_deg, 0.0, 170.0, low_open=True)
+        try:
+            w, h = (int(s) for s in self.image_size)
+        except (TypeError, ValueError):
+            raise ValueError(f"CameraScene.image_size={self.image_size!r} must be (width, height) integers") from None
+        if not (8 <= w <= 4096 and 8 <= h <= 4096):
+            raise ValueError(f"CameraScene.image_size={self.image_size!r}: width and height must be in [8, 4096]")
+        self.image_size = (w, h)
+
+        positions = np.asarray(self.object_positions, dtype=np.float64).reshape(-1, 2) if np.size(self.object_positions) else np.zeros((0, 2))
+        n_obj = len(positions)
+        if np.ndim(self.object_positions) not in (1, 2) or (np.size(self.object_positions) and np.shape(self.object_positions)[-1] != 2):
+            raise ValueError(f"CameraScene.object_positions has shape {np.shape(self.object_positions)}, expected (O, 2)")
+        if not np.all(np.isfinite(positions)):
+            raise ValueError("CameraScene.object_positions must be finite")
+        self.object_positions = positions
+
+        def per_object(name: str, value: object, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+            arr = np.asarray(value, dtype=dtype)
+            if arr.size == 0 and n_obj == 0:
+                return arr.reshape(shape)
+            if arr.shape != shape:
+                raise ValueError(f"CameraScene.{name} has shape {arr.shape}, expected {shape} (one entry per object)")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"CameraScene.{name}={arr!r} must be finite")
+            return arr
+
+        classes = per_object("object_classes", self.object_classes, np.float64, (n_obj,))
+        if np.any((classes != 0) & (classes != 1)):
+            raise ValueError(f"CameraScene.object_classes={classes!r}: allowed values are 0 (person in water) and 1 (ship)")
+        self.object_classes = classes.astype(np.int64)
+        sizes = per_object("object_sizes", self.object_sizes, np.float64, (n_obj, 2))
+        if np.any(sizes <= 0.0):
+            raise ValueError(f"CameraScene.object_sizes={sizes!r}: lengths and widths must be > 0 m")
+        self.object_sizes = sizes
+        self.object_headings = per_object("object_headings", self.object_headings, np.float64, (n_obj,))
+        visible = per_object("object_visible_fraction", self.object_visible_fraction, np.float64, (n_obj,))
+        if np.any((visible < 0.0) | (visible > 1.0)):
+            raise ValueError(f"CameraScene.object_visible_fraction={visible!r} must be in [0, 1]")
+        self.object_visible_fraction = visible
+
+        self.wave_length = _check_range("wave_length", self.wave_length, 0.0, 1e5, low_open=True)
+        self.wave_amplitude = _check_range("wave_amplitude", self.wave_amplitude, 0.0, 1000.0)
+        self.time_s = _check_range("time_s", self.time_s, -1e12, 1e12)
+        self.extinction_per_m = _check_range("extinction_per_m", self.extinction_per_m, 0.0, 10.0)
+        self.rain = _check_range("rain", self.rain, 0.0, 1.0)
+        self.whitecap_fraction = _check_range("whitecap_fraction", self.whitecap_fraction, 0.0, 1.0)
+        self.glint_strength = _check_range("glint_strength", self.glint_strength, 0.0, 1.0)
+        self.sun_azimuth = _check_range("sun_azimuth", self.sun_azimuth, -1e6, 1e6)
+        self.sun_elevation = _check_range("sun_elevation", self.sun_elevation, 0.0, math.pi / 2, low_open=True)
+        self.wave_direction = _check_range("wave_direction", self.wave_direction, -1e6, 1e6)
+
+    @property
+    def gsd(self) -> float:
+        """Ground sampling distance in metres per pixel."""
+        return ground_sampling_distance(self.uav_position[2], self.fov_deg, self.image_size[0])
+
+
+# --- camera model --------------------------------------------------------------------------
+
+
+def ground_sampling_distance(altitude: float | np.ndarray, fov_deg: float, width_px: int) -> float | np.ndarray:
+    """GSD [m/px] = 2 z tan(fov/2) / width (the project's fixed nadir camera model)."""
+    return 2.0 * np.asarray(altitude) * math.tan(math.radians(fov_deg) / 2.0) / width_px
+
+
+def project_to_pixels(points_xy: np.ndarray, uav_position: np.ndarray, fov_deg: float, image_size: tuple[int, int]) -> np.ndarray:
+    """World ``(X, Y)`` points (N, 2) to pixel ``(u, v)`` (N, 2): u = w/2 + (X-x)/GSD, v = h/2 + (Y-y)/GSD."""
+    w, h = image_size
+    gsd = ground_sampling_distance(uav_position[2], fov_deg, w)
+    pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+    return np.stack([w / 2.0 + (pts[:, 0] - uav_position[0]) / gsd, h / 2.0 + (pts[:, 1] - uav_position[1]) / gsd], axis=1)
+
+
+class _Geometry:
+    """Per-(image_size, fov) grids and textures, computed once (see :func:`_geometry`)."""
+
+    def __init__(self, width: int, height: int, fov_deg: float) -> None:
+        self.width, self.height = width, height
+        self.tan_half = math.tan(math.radians(fov_deg) / 2.0)
+        self.tau = 2.0 * self.tan_half / width  # GSD / z
+        self.du = (np.arange(width) + 0.5 - width / 2.0).astype(np.float32)  # pixel-centre offsets
+        self.dv = (np.arange(height) + 0.5 - height / 2.0).astype(np.float32)
+        rho2 = (self.du[None, :] ** 2 + self.dv[:, None] ** 2) * self.tau**2
+        # slant range R = z * slant_factor; view direction (ground point -> camera) is (-du tau, -dv tau, 1)/norm
+        self.slant_factor = np.sqrt(1.0 + rho2).astype(np.float32)
+        self.neg_slant_factor = -self.slant_factor
+        self.view_x = (-self.du[None, :] * self.tau / self.slant_factor).astype(np.float32)
+        self.view_y = (-self.dv[:, None] * self.tau / self.slant_factor).astype(np.float32)
+        self.view_z = (1.0 / self.slant_factor).astype(np.float32)
+        n = width * height
+        self.basis = np.empty((6, n), dtype=np.float32)  # scratch: per-pixel colour basis planes
+        self.basis[5] = 1.0
+        tex_rng = np.random.default_rng(12345)  # fixed: textures are part of the model, offsets come from the caller's rng
+        th, tw = 2 * height + 8, 2 * width + 8
+        self.noise_tex = tex_rng.standard_normal((th, tw)).astype(np.float32) * _NOISE_SIGMA
+        blobs = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 1.3)
+        self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1), ~3 px blobs
+        sparkle = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 0.7)
+        sparkle = (sparkle / sparkle.std()) ** 2
+        self.sparkle_tex = (sparkle / sparkle.mean()).astype(np.float32)  # mean 1, heavy-tailed speckle
+        streaks = np.zeros((th, tw), dtype=np.float32)
+        n_streaks = max(8, (th * tw) // 900)
+        x0 = tex_rng.uniform(0, tw, n_streaks)
+        y0 = tex_rng.uniform(0, th, n_streaks)
+        lengths = tex_rng.uniform(0.05, 0.12, n_streaks) * max(th, tw)
+        for xs, ys, ln in zip(x0, y0, lengths):
+            cv2.line(streaks, (int(xs), int(ys)), (int(xs + 0.25 * ln), int(ys + ln)), 1.0, 1, cv2.LINE_AA)
+        self.streak_tex = cv2.GaussianBlur(streaks, (0, 0), 0.6) * 40.0  # DN at rain = 1
+        self._sun_cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def glint_slopes(self, azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pixel surface slope (d eta/dx, d eta/dy) that reflects the sun into the camera."""
+        key = (round(azimuth, 4), round(elevation, 4))
+        cached = self._sun_cache.get(key)
+        if cached is None:
+            ce = math.cos(elevation)
+            sx, sy, sz = ce * math.cos(azimuth), ce * math.sin(azimuth), math.sin(elevation)
+            nz = self.view_z + sz
+            cached = ((-(self.view_x + sx) / nz).astype(np.float32), (-(self.view_y + sy) / nz).astype(np.float32))
+            if len(self._sun_cache) > 64:
+                self._sun_cache.clear()
+            self._sun_cache[key] = cached
+        return cached
+
+
+@functools.lru_cache(maxsize=16)
+def _geometry(width: int, height: int, fov_deg: float) -> _Geometry:
+    return _Geometry(width, height, fov_deg)
+
+
+@functools.lru_cache(maxsize=256)
+def _normal_quantile(p: float) -> float:
+    return statistics.NormalDist().inv_cdf(min(max(p, 1e-9), 1.0 - 1e-9))
+
+
+# --- sea -----------------------------------------------------------------------------------
+
+
+def _wave_fields(scene: CameraScene, geo: _Geometry, gsd: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """Height (m) and both slopes of the resolved wave field at the pixel centres, shape (h, w) each.
+
+    Each component's phase k d.(X, Y) - w t + phi is linear in the pixel offsets, so
+    cos/sin(A(u) + B(v)) splits into outer products and all components of all three fields are one
+    (3h, 2N) @ (2N, w) product. Components shorter than a few pixels are attenuated by the pixel's
+    box filter (characteristic function ~ exp(-(k GSD)^2 / 24)); their slope variance is returned as
+    unresolved roughness (it widens the glint).
+    """
+    x, y, _ = scene.uav_position
+    lam = scene.wave_length / 100.0 * _WAVE_REL_LENGTH
+    k = 2.0 * np.pi / lam
+    amp = scene.wave_amplitude / 100.0 * _WAVE_REL_AMPLITUDE
+    amp = np.minimum(amp, _MAX_STEEPNESS / k)
+    theta = scene.wave_direction + _WAVE_DIR_OFFSET
+    dx, dy = np.cos(theta), np.sin(theta)
+    omega = np.sqrt(_GRAVITY * k)
+    resolved = np.exp(-((k * gsd) ** 2) / 24.0)
+    a_res = amp * resolved
+    unresolved_slope_var = float(np.sum((amp * k) ** 2 * (1.0 - resolved**2)) / 2.0)
+    height_sigma = float(np.sqrt(np.sum(a_res**2) / 2.0))
+
+    phase0 = k * (dx * x + dy * y) - omega * scene.time_s + _WAVE_PHASE
+    col_phase = (k * dx * gsd)[:, None] * geo.du[None, :] + phase0[:, None]  # (N, w)
+    row_phase = (k * dy * gsd)[:, None] * geo.dv[None, :]  # (N, h)
+    cos_a, sin_a = np.cos(col_phase), np.sin(col_phase)
+    cos_b, sin_b = np.cos(row_phase), np.sin(row_phase)
+    n_comp = len(k)
+    h = geo.height
+    left = np.empty((3 * h, 2 * n_comp))
+    # eta = sum a sin(A + B) = sum a (sinA cosB + cosA sinB)
+    left[:h, :n_comp] = (a_res[:, None] * sin_b).T  # multiplies cosA
+    left[:h, n_comp:] = (a_res[:, None] * cos_b).T  # multiplies sinA
+    # d eta / dX_j = sum a k d_j cos(A + B) = sum a k d_j (cosA cosB - sinA sinB)
+    for j, d in enumerate((dx, dy)):
+        g = a_res * k * d
+        left[(j + 1) * h : (j + 2) * h, :n_comp] = (g[:, None] * cos_b).T
+        left[(j + 1) * h : (j + 2) * h, n_comp:] = -(g[:, None] * sin_b).T
+    right = np.concatenate([cos_a, sin_a], axis=0)  # (2N, w)
+    fields = (left.astype(np.float32) @ right.astype(np.float32)).reshape(3, h, geo.width)
+    return fields[0], fields[1], fields[2], height_sigma, unresolved_slope_var
+
+
+def _texture_window(tex: np.ndarray, offset: tuple[int, int], h: int, w: int) -> np.ndarray:
+    return tex[offset[0] : offset[0] + h, offset[1] : offset[1] + w]
+
+
+# --- objects -------------------------------------------------------------------------------
+
+
+def _box_overlap(a: np.ndarray, half_len: np.ndarray | float, gsd: float) -> np.ndarray:
+    """Fraction of a pixel (side gsd, centred at a) that lies inside [-half_len, half_len] (1-D box filter).
+
+    The product of two such overlaps in the object's frame is the pixel's area coverage by a
+    rectangle (exact when the rectangle is aligned with the pixel grid, close otherwise): its sum
+    over pixels is the object's area in pixels, so a sub-pixel object tints its pixel by its area.
+    """
+    half_px = 0.5 * gsd
+    out = np.minimum(a + half_px, half_len)
+    out -= np.maximum(a - half_px, -half_len)
+    np.clip(out, 0.0, gsd, out=out)
+    out *= 1.0 / gsd
+    return out
+
+
+def _blend(region: np.ndarray, coverage: np.ndarray, colour: np.ndarray, transmittance: np.ndarray | None) -> None:
+    """Composite ``colour`` seen through the fog over a planar (3, ph, pw) region, weighted by coverage."""
+    if transmittance is None:
+        seen = colour.astype(np.float32)[:, None, None]
+    else:
+        seen = (colour - FOG_COLOUR).astype(np.float32)[:, None, None] * transmittance[None]
+        seen += FOG_COLOUR.astype(np.float32)[:, None, None]
+    seen = seen - region
+    seen *= coverage[None]
+    region += seen
+
+
+class _Patch:
+    """Pixel window around an object and its pixel centres in the object's frame (a along the heading, c across)."""
+
+    __slots__ = ("a", "c", "cols", "rows")
+
+    def __init__(self, corners_m: np.ndarray, centre_px: tuple[float, float], heading: float, gsd: float, size: tuple[int, int]) -> None:
+        w, h = size
+        ch, sh = math.cos(heading), math.sin(heading)
+        # corners (a, c) in metres -> pixel offsets
+        cu = (corners_m[:, 0] * ch - corners_m[:, 1] * sh) / gsd
+        cv = (corners_m[:, 0] * sh + corners_m[:, 1] * ch) / gsd
+        uc, vc = centre_px
+        i0 = max(int(math.floor(uc + cu.min() - 1.5)), 0)
+        i1 = min(int(math.ceil(uc + cu.max() + 1.5)), w)
+        j0 = max(int(math.floor(vc + cv.min() - 1.5)), 0)
+        j1 = min(int(math.ceil(vc + cv.max() + 1.5)), h)
+        self.cols, self.rows = slice(i0, i1), slice(j0, j1)
+        if i0 >= i1 or j0 >= j1:
+            self.a = self.c = None
+            return
+        ox = ((np.arange(i0, i1, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd))[None, :]
+        oy = ((np.arange(j0, j1, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd))[:, None]
+        self.a = ox * np.float32(ch) + oy * np.float32(sh)
+        self.c = oy * np.float32(ch) - ox * np.float32(sh)
+
+    def region(self, planes: np.ndarray) -> np.ndarray:
+        return planes[:, self.rows, self.cols]
+
+
+def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, transmittance: np.ndarray | None, geo: _Geometry, offsets: np.ndarray) -> None:
+    w, h = scene.image_size
+    x, y, _ = scene.uav_position
+    for pos, cls, size, heading, visible in zip(
+        scene.object_positions, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction
+    ):
+        if visible <= 0.0:
+            continue
+        length, width = float(size[0]), float(size[1])
+        centre = (w / 2.0 + (pos[0] - x) / gsd, h / 2.0 + (pos[1] - y) / gsd)
+        if cls == 1:
+            _draw_ship(planes, centre, float(heading), length, width, gsd, transmittance, geo, offsets, float(visible), (w, h))
+        else:
+            # person: area-equivalent box of the visible ellipse (head and life jacket), with a faint splash ring
+            half = 1.1 * max(length, width)
+            patch = _Patch(np.array([[-half, -half], [half, half], [-half, half], [half, -half]]), centre, float(heading), gsd, (w, h))
+            if patch.a is None:
+                continue
+            region = patch.region(planes)
+            t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
+            splash = _box_overlap(patch.a, 1.1 * length, gsd) * _box_overlap(patch.c, 1.1 * width, gsd)
+            splash *= 0.22
+            _blend(region, splash, SPLASH_COLOUR, t_patch)
+            scale = math.sqrt(visible) * math.sqrt(math.pi / 4.0)
+            body = _box_overlap(patch.a, 0.5 * length * scale, gsd) * _box_overlap(patch.c, 0.5 * width * scale, gsd)
+            _blend(region, body, JACKET_COLOUR, t_patch)
+
+
+_WAKE_LENGTH = 2.0  # wake length in ship lengths
+_WAKE_SPREAD = 0.14  # tan of the wake's half-angle (~8 degrees)
+
+
+def _draw_ship(
+    planes: np.ndarray,
+    centre: tuple[float, float],
+    heading: float,
+    length: float,
+    width: float,
+    gsd: float,
+    transmittance: np.ndarray | None,
+    geo: _Geometry,
+    offsets: np.ndarray,
+    visible: float,
+    size: tuple[int, int],
+) -> None:
+    half_l, half_w = 0.5 * length, 0.5 * width
+    wake_len = _WAKE_LENGTH * length
+    # wake: turbulent foam behind the stern, widening and fading downstream
+    w0, w1 = 0.8 * half_w, 0.8 * half_w + _WAKE_SPREAD * wake_len
+    corners = np.array([[-half_l, -w0], [-half_l, w0], [-half_l - wake_len, -w1], [-half_l - wake_len, w1]])
+    patch = _Patch(corners, centre, heading, gsd, size)
+    if patch.a is not None:
+        behind = np.maximum(-patch.a - half_l, 0.0)
+        foam = _texture_window(geo.blob_tex, (int(offsets[4]), int(offsets[5])), geo.height, geo.width)[patch.rows, patch.cols]
+        wake = _box_overlap(patch.c, behind * _WAKE_SPREAD + w0, gsd)
+        wake *= _box_overlap(patch.a + (half_l + 0.5 * wake_len), 0.5 * wake_len, gsd)
+        wake *= np.exp(behind * (-1.0 / (0.45 * wake_len)))
+        wake *= np.clip(foam * 0.25 + 0.75, 0.0, 1.0)
+        wake *= 0.75 * visible
+        t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
+        _blend(patch.region(planes), wake, WAKE_COLOUR, t_patch)
+    # hull with a pointed bow (half-width tapers over the forward 30 %), deck, and a white bridge aft
+    patch = _Patch(np.array([[-half_l, -half_w], [-half_l, half_w], [half_l, -half_w], [half_l, half_w]]), centre, heading, gsd, size)
+    if patch.a is None:
+        return
+    region = patch.region(planes)
+    t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
+    taper = np.sqrt(np.clip((half_l - patch.a) * (1.0 / (0.3 * length)), 0.0, 1.0))
+    hull = _box_overlap(patch.a, half_l, gsd) * _box_overlap(patch.c, half_w * taper, gsd)
+    hull *= visible
+    _blend(region, hull, HULL_COLOUR, t_patch)
+    deck = _box_overlap(patch.a + 0.02 * length, 0.44 * length, gsd) * _box_overlap(patch.c, 0.78 * half_w * taper, gsd)
+    deck *= visible
+    _blend(region, deck, DECK_COLOUR, t_patch)
+    bridge = _box_overlap(patch.a + 0.27 * length, 0.12 * length, gsd) * _box_overlap(patch.c, 0.6 * half_w, gsd)
+    bridge *= visible
+    _blend(region, bridge, SUPERSTRUCTURE_COLOUR, t_patch)
+
+
+# --- the frame -----------------------------------------------------------------------------
+
+
+def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
+    """Render the nadir camera frame of ``scene``; returns RGB uint8 of shape (h, w, 3).
+
+    Deterministic for a given scene and generator state: the only randomness is where the cached
+    noise, speckle, whitecap and rain textures are sampled (eight integers drawn from ``rng``).
+
+    Layers, in physical order: sea (wave slope shading), whitecaps on crests, sun glint where the
+    resolved slope reflects the sun into the camera (Cox-Munk-like slope tolerance widened by the
+    unresolved waves), ship (wake, hull, deck, bridge) and persons with box-filter coverage,
+    fog (pixel = t * scene + (1 - t) * airlight, t = exp(-beta R), R the per-pixel slant range),
+    rain (streaks, then a contrast loss towards grey), sensor noise, 8-bit quantisation.
+    """
+    if not isinstance(scene, CameraScene):
+        raise ValueError(f"scene must be a CameraScene, got {type(scene).__name__}")
+    w, h = scene.image_size
+    geo = _geometry(w, h, scene.fov_deg)
+    z = float(scene.uav_position[2])
+    gsd = z * geo.tau
+    offsets = rng.integers(0, [h + 8, w + 8, h + 8, w + 8, h + 8, w + 8, h + 8, w + 8])
+
+    eta, slope_x, slope_y, eta_sigma, unresolved_var = _wave_fields(scene, geo, gsd)
+    ca, sa = math.cos(scene.sun_azimuth), math.sin(scene.sun_azimuth)
+    shade = np.clip((slope_x * ca + slope_y * sa) * (1.0 / _SHADE_SLOPE), -1.6, 1.6)
+
+    # whitecaps: on crests (height) and in blobs (texture); threshold from the N(0,1) quantile so the
+    # covered fraction ~ whitecap_fraction. Patches smaller than a pixel become a uniform whitening.
+    whitecap = None
+    wc_frac = scene.whitecap_fraction
+    if wc_frac > 0.0:
+        peak = min(1.0, _WHITECAP_PATCH_M / (3.0 * gsd))
+        blob = _texture_window(geo.blob_tex, (int(offsets[2]), int(offsets[3])), h, w)
+        crest = eta * (1.0 / max(eta_sigma, 1e-6)) if eta_sigma > 1e-6 else 0.0
+        score = (blob + crest) * (1.0 / math.sqrt(2.0)) if eta_sigma > 1e-6 else blob
+        thresh = _normal_quantile(1.0 - wc_frac)
+        whitecap = np.clip((score - thresh) * (1.0 / 0.35), 0.0, 1.0) * peak + wc_frac * (1.0 - peak)
+        np.minimum(whitecap, 1.0, out=whitecap)
+
+    # glint: Gaussian in the slope mismatch, speckled
+    glint = None
+    if scene.glint_strength > 0.0:
+        req_x, req_y = geo.glint_slopes(scene.sun_azimuth, scene.sun_elevation)
+        var = _GLINT_BASE_SLOPE_VAR + unresolved_var
+        mismatch = (slope_x - req_x) ** 2 + (slope_y - req_y) ** 2
+        sparkle = _texture_window(geo.sparkle_tex, (int(offsets[6]), int(offsets[7])), h, w)
+        # dimmer when spread over a wide slope distribution (energy conservation ~ 1/var)
+        peak = scene.glint_strength * min(1.0, 0.02 / var)
+        glint = np.exp(mismatch * (-0.5 / var)) * sparkle * peak
+        np.minimum(glint, 1.0, out=glint)
+        if whitecap is not None:
+            glint *= 1.0 - whitecap
+
+    # per-pixel colour basis (see module doc): pixel = air + (c0-air) t + c1 t s (1-a) + (cw-c0) t aw + (cg-c0) t ag + n
+    basis = geo.basis
+    t_flat = basis[0].reshape(h, w)
+    transmittance = None
+    if scene.extinction_per_m > 0.0:
+        np.multiply(geo.neg_slant_factor, np.float32(scene.extinction_per_m * z), out=t_flat)
+        np.exp(t_flat, out=t_flat)
+        transmittance = t_flat
+    else:
+        t_flat[:] = 1.0
+    whiten = None
+    if whitecap is not None and glint is not None:
+        whiten = whitecap + glint
+    elif whitecap is not None:
+        whiten = whitecap
+    elif glint is not None:
+        whiten = glint
+    b1 = basis[1].reshape(h, w)
+    if whiten is not None:
+        np.multiply(shade, 1.0 - whiten, out=b1)
+        b1 *= t_flat
+    else:
+        np.multiply(shade, t_flat, out=b1)
+    if whitecap is not None:
+        np.multiply(whitecap, t_flat, out=basis[2].reshape(h, w))
+    else:
+        basis[2] = 0.0
+    if glint is not None:
+        np.multiply(glint, t_flat, out=basis[3].reshape(h, w))
+    else:
+        basis[3] = 0.0
+    noise = basis[4].reshape(h, w)
+    noise[:] = _texture_window(geo.noise_tex, (int(offsets[0]), int(offsets[1])), h, w)
+    colour_matrix = np.stack([SEA_BASE - FOG_COLOUR, SEA_SHADE, WHITECAP_COLOUR - SEA_BASE, GLINT_COLOUR - SEA_BASE, np.ones(3), FOG_COLOUR], axis=1)
+    planes = (colour_matrix.astype(np.float32) @ basis).reshape(3, h, w)
+
+    if len(scene.object_positions):
+        # objects are composited through the fog (their own colour replaces the sea's noise where they cover it)
+        _draw_objects(planes, scene, gsd, transmittance, geo, offsets)
+
+    if scene.rain > 0.0:
+        streak = _texture_window(geo.streak_tex, (int(offsets[6]), int(offsets[1])), h, w) * scene.rain
+        planes += streak[None]
+        contrast = 1.0 - 0.4 * scene.rain
+        return cv2.merge([cv2.convertScaleAbs(planes[c], alpha=contrast, beta=RAIN_GREY * (1.0 - contrast)) for c in range(3)])
+    return cv2.merge([cv2.convertScaleAbs(planes[c]) for c in range(3)])
+
+
+# --- annotation, map, composite ------------------------------------------------------------
+
+_GREEN = (40, 220, 60)
+_RED = (235, 40, 40)
+
+
+def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: float = 0.5) -> np.ndarray:
+    """Draw detection boxes with ``ship p(o)=0.80`` labels: green if confidence >= threshold, else red.
+
+    Green marks "high object locational probability", red "low" (the paper's qualitative figure).
+    Rows with confidence 0 are empty slots and are skipped. Returns a new RGB uint8 image.
+
+    :param frame: RGB uint8 (h, w, 3).
+    :param detections: (k, 7) rows ``class_id, confidence, u, v, w, h, object_id`` or None.
+    :param threshold: the confidence that separates high from low locational probability.
+    """
+    frame = np.asarray(frame)
+    if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
+        raise ValueError(f"frame must be an RGB uint8 (h, w, 3) array, got {frame.dtype} {frame.shape}")
+    out = np.ascontiguousarray(frame.copy())
+    if detections is None or len(detections) == 0:
+        return out
+    dets = np.asarray(detections, dtype=np.float64)
+    if dets.ndim != 2 or dets.shape[1] != 7:
+        raise ValueError(f"detections must have shape (k, 7), got {dets.shape}")
+    h, w = out.shape[:2]
+    font_scale = max(0.28, min(0.6, h / 400.0))
+    for cls, conf, u, v, bw, bh, _ in dets:
+        if conf <= 0.0:
+            continue
+        colour = _GREEN if conf >= threshold else _RED
+        x0, y0 = int(round(u - bw / 2.0)) - 1, int(round(v - bh / 2.0)) - 1
+        x1, y1 = int(round(u + bw / 2.0)), int(round(v + bh / 2.0))
+        cv2.rectangle(out, (x0, y0), (x1, y1), colour, 1)
+        name = CLASS_NAMES[int(cls)] if 0 <= int(cls) < len(CLASS_NAMES) else str(int(cls))
+        label = f"{name} p(o)={conf:.2f}"
+        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 1)
+        ty = y0 - 3 if y0 - th - 4 >= 0 else min(y1 + th + 3, h - 2)
+        tx = min(max(x0, 0), max(w - tw - 1, 0))
+        cv2.rectangle(out, (tx - 1, ty - th - 2), (tx + tw + 1, ty + base - 1), (0, 0, 0), -1)
+        cv2.putText(out, label, (tx, ty), cv2.FONT_HERSHEY_SIMPLEX, font_scale, colour, 1, cv2.LINE_AA)
+    return out
+
+
+def render_mission_map(
+    area_size: float,
+    uav_positions: np.ndarray,
+    footprints: np.ndarray,
+    object_positions: np.ndarray,
+    object_classes: np.ndarray,
+    confirmed: np.ndarray,
+    detections_per_uav: Sequence[np.ndarray | None] | None = None,
+    size_px: int = 400,
+    fov_deg: float | None = None,
+    image_size: tuple[int, int] | None = None,
+    threshold: float = 0.5,
+) -> np.ndarray:
+    """Top-down map of the square search area ``[0, area_size]^2``; returns RGB uint8 (size_px, size_px, 3).
+
+    UAVs are numbered markers with their camera footprint rectangles; persons are circles and the
+    ship a diamond, filled once confirmed; detections are crosses at their ground positions (green
+    above ``threshold``, red below). A detection's ground position needs the camera model: it is
+    back-projected with ``fov_deg`` and ``image_size`` when given, else from the footprint (the box
+    centre's offset from the image centre scaled by footprint / image size, assuming the default 256x144).
+
+    :param area_size: side of the square search area in metres, > 0.
+    :param uav_positions: (U, 3) UAV poses (x, y, z) in metres.
+    :param footprints: (U, 2) footprint (width, height) of each UAV's camera on the sea, metres.
+    :param object_positions: (O, 2) true object positions in metres.
+    :param object_classes: (O,) class ids (0 person, 1 ship).
+    :param confirmed: (O,) bool, whether the team has confirmed each object.
+    :param detections_per_uav: per UAV a (k, 7) detections array, or None.
+    :param size_px: side of the output image in pixels (>= 64).
+    """
+    if not (area_size > 0 and math.isfinite(area_size)):
+        raise ValueError(f"area_size={area_size!r} must be a positive finite number of metres")
+    if int(size_px) < 64:
+        raise ValueError(f"size_px={size_px!r} must be >= 64")
+    size_px = int(size_px)
+    uavs = np.asarray(uav_positions, dtype=np.float64).reshape(-1, 3)
+    feet = np.asarray(footprints, dtype=np.float64).reshape(-1, 2)
+    if len(feet) != len(uavs):
+        raise ValueError(f"footprints has {len(feet)} rows but uav_positions has {len(uavs)}")
+    objs = np.asarray(object_positions, dtype=np.float64).reshape(-1, 2)
+    classes = np.asarray(object_classes).reshape(-1)
+    conf_mask = np.asarray(confirmed, dtype=bool).reshape(-1)
+    if len(classes) != len(objs) or len(conf_mask) != len(objs):
+        raise ValueError(f"object_classes ({len(classes)}) and confirmed ({len(conf_mask)}) need one entry per object ({len(objs)})")
+
+    margin = 14
+    scale = (size_px - 2 * margin) / area_size
+
+    def to_px(xy: np.ndarray) -> tuple[int, int]:
+        return int(round(margin + xy[0] * scale)), int(round(margin + xy[1] * scale))
+
+    img = np.empty((size_px, size_px, 3), dtype=np.uint8)
+    img[:] = (12, 30, 52)
+    cv2.rectangle(img, to_px(np.zeros(2)), to_px(np.full(2, area_size)), (28, 70, 104), -1)
+    n_grid = 5
+    for g in range(1, n_grid):
+        p = int(round(margin + g * area_size / n_grid * scale))
+        cv2.line(img, (p, margin), (p, size_px - margin), (40, 86, 120), 1)
+        cv2.line(img, (margin, p), (size_px - margin, p), (40, 86, 120), 1)
+    cv2.rectangle(img, to_px(np.zeros(2)), to_px(np.full(2, area_size)), (120, 170, 200), 1)
+
+    uav_colours = [(255, 220, 60), (120, 255, 255), (255, 140, 255), (160, 255, 120), (255, 180, 120), (200, 200, 255)]
+    footprint_layer = img.copy()
+    for i, (pose, fp) in enumerate(zip(uavs, feet)):
+        colour = uav_colours[i % len(uav_colours)]
+        p0 = to_px(pose[:2] - fp / 2.0)
+        p1 = to_px(pose[:2] + fp / 2.0)
+        cv2.rectangle(footprint_layer, p0, p1, colour, -1)
+    cv2.addWeighted(footprint_layer, 0.18, img, 0.82, 0.0, dst=img)
+    for i, (pose, fp) in enumerate(zip(uavs, feet)):
+        colour = uav_colours[i % len(uav_colours)]
+        cv2.rectangle(img, to_px(pose[:2] - fp / 2.0), to_px(pose[:2] + fp / 2.0), colour, 1)
+
+    for pos, cls, done in zip(objs, classes, conf_mask):
+        centre = to_px(pos)
+        thickness = -1 if done else 2
+        if int(cls) == 1:
+            r = 7
+            pts = np.array([[centre[0], centre[1] - r], [centre[0] + r, centre[1]], [centre[0], centre[1] + r], [centre[0] - r, centre[1]]], np.int32)
+            if done:
+                cv2.fillPoly(img, [pts], (245, 245, 245))
+            cv2.polylines(img, [pts], True, (245, 245, 245), 2)
+        else:
+            cv2.circle(img, centre, 5, (255, 120, 20), thickness, cv2.LINE_AA)
+
+    if detections_per_uav is not None:
+        for i, dets in enumerate(detections_per_uav):
+            if dets is None or i >= len(uavs):
+                continue
+            dets = np.asarray(dets, dtype=np.float64).reshape(-1, 7)
+            pose = uavs[i]
+            if fov_deg is not None and image_size is not None:
+                iw, ih = image_size
+                gsd = float(ground_sampling_distance(pose[2], fov_deg, iw))
+                gx, gy = gsd, gsd
+            else:
+                iw, ih = (256, 144)
+                gx, gy = feet[i, 0] / iw, feet[i, 1] / ih
+            for cls, conf, u, v, *_ in dets:
+                if conf <= 0.0:
+                    continue
+                ground = np.array([pose[0] + (u - iw / 2.0) * gx, pose[1] + (v - ih / 2.0) * gy])
+                colour = _GREEN if conf >= threshold else _RED
+                cv2.drawMarker(img, to_px(ground), colour, cv2.MARKER_TILTED_CROSS, 9, 2)
+
+    for i, pose in enumerate(uavs):
+        colour = uav_colours[i % len(uav_colours)]
+        centre = to_px(pose[:2])
+        cv2.circle(img, centre, 4, colour, -1, cv2.LINE_AA)
+        cv2.putText(img, f"{i} {pose[2]:.0f}m", (centre[0] + 6, centre[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.36, colour, 1, cv2.LINE_AA)
+    return img
+
+
+def compose_render(mission_map: np.ndarray, camera_frames: Sequence[np.ndarray]) -> np.ndarray:
+    """Mission map on the left, a grid of (already annotated) camera frames on the right, one RGB image.
+
+    The grid has ceil(sqrt(n)) columns; every frame is scaled to a common cell size so that the grid's
+    height equals the map's height. Each cell is labelled with the UAV index.
+    """
+    mission_map = np.asarray(mission_map)
+    if mission_map.ndim != 3 or mission_map.shape[2] != 3:
+        raise ValueError(f"mission_map must be an RGB (H, W, 3) image, got shape {mission_map.shape}")
+    map_h = mission_map.shape[0]
+    frames = [np.asarray(f) for f in camera_frames]
+    if not frames:
+        return mission_map.astype(np.uint8, copy=True)
+    for f in frames:
+        if f.ndim != 3 or f.shape[2] != 3:
+            raise ValueError(f"camera frames must be RGB (h, w, 3) images, got shape {f.shape}")
+    n = len(frames)
+    n_cols = math.ceil(math.sqrt(n))
+    n_rows = math.ceil(n / n_cols)
+    fh, fw = frames[0].shape[:2]
+    cell_h = max(8, (map_h - (n_rows + 1) * 4) // n_rows)
+    cell_w = max(8, int(round(cell_h * fw / fh)))
+    grid_w = n_cols * cell_w + (n_cols + 1) * 4
+    grid = np.full((map_h, grid_w, 3), 18, dtype=np.uint8)
+    for idx, f in enumerate(frames):
+        r, c = divmod(idx, n_cols)
+        y0 = 4 + r * (cell_h + 4)
+        x0 = 4 + c * (cell_w + 4)
+        cell = cv2.resize(f.astype(np.uint8), (cell_w, cell_h), interpolation=cv2.INTER_NEAREST if cell_h >= fh else cv2.INTER_AREA)
+        grid[y0 : y0 + cell_h, x0 : x0 + cell_w] = cell
+        cv2.putText(grid, f"uav_{idx}", (x0 + 3, y0 + cell_h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    return np.concatenate([mission_map.astype(np.uint8), grid], axis=1)
+
+
+def make_demo_images(out_dir: str = "docs/images", seed: int = 7) -> list[str]:
+    """Regenerate the README pictures: an annotated camera frame and a mission-map composite.
+
+    Returns the paths written. Uses only this module and :mod:`maritime_env.image_detector`.
+    """
+    import os
+
+    from maritime_env.image_detector import detect_objects
+
+    os.makedirs(out_dir, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    size = (512, 288)
+    # a clear, close ship and a person; a second person partly hidden by a trough (low confidence)
+    scene = CameraScene(
+        uav_position=np.array([250.0, 250.0, 60.0]),
+        fov_deg=90.0,
+        image_size=size,
+        object_positions=np.array([[232.0, 244.0], [262.0, 256.0], [280.0, 238.0]]),
+        object_classes=np.array([1, 0, 0]),
+        object_sizes=np.array([[22.0, 6.0], [0.7, 0.5], [0.7, 0.5]]),
+        object_headings=np.array([0.35, 0.0, 1.0]),
+        object_visible_fraction=np.array([1.0, 1.0, 0.18]),
+        wave_length=1400.0,
+        wave_amplitude=30.0,
+        time_s=3.0,
+        extinction_per_m=0.0025,
+        whitecap_fraction=0.01,
+        glint_strength=0.6,
+        sun_azimuth=2.4,
+        sun_elevation=1.15,
+    )
+    frame = render_camera_frame(scene, rng)
+    dets = detect_objects(frame, scene, max_detections=8)
+    annotated = annotate_frame(frame, dets)
+    paths = []
+    path = os.path.join(out_dir, "camera_frame_annotated.png")
+    cv2.imwrite(path, cv2.cvtColor(annotated, cv2.COLOR_RGB2BGR))
+    paths.append(path)
+
+    # mission: five UAVs at different altitudes over a 500 m area
+    area = 500.0
+    objects = np.array([[180.0, 300.0], [330.0, 140.0], [190.0, 318.0]])
+    classes = np.array([0, 0, 1])
+    sizes = np.array([[0.7, 0.5], [0.7, 0.5], [30.0, 8.0]])
+    uavs = np.array([[170.0, 305.0, 40.0], [340.0, 150.0, 120.0], [80.0, 80.0, 300.0], [420.0, 420.0, 200.0], [250.0, 250.0, 80.0]])
+    fogs = [0.0015, 0.004, 0.006, 0.002, 0.003]
+    frames, all_dets, feet = [], [], []
+    for i, pose in enumerate(uavs):
+        sc = CameraScene(
+            uav_position=pose,
+            fov_deg=90.0,
+            image_size=(256, 144),
+            object_positions=objects,
+            object_classes=classes,
+            object_sizes=sizes,
+            object_headings=np.array([0.0, 0.0, 2.2]),
+            object_visible_fraction=np.array([0.9, 0.6, 1.0]),
+            wave_length=2200.0,
+            wave_amplitude=35.0,
+            time_s=5.0 + i,
+            extinction_per_m=fogs[i],
+            whitecap_fraction=0.01,
+            glint_strength=0.5,
+            sun_azimuth=2.4,
+        )
+        f = render_camera_frame(sc, rng)
+        d = detect_objects(f, sc)
+        frames.append(annotate_frame(f, d))
+        all_dets.append(d)
+        g = sc.gsd
+        feet.append([256 * g, 144 * g])
+    confirmed = np.array([True, False, True])
+    mission = render_mission_map(area, uavs, np.array(feet), objects, classes, confirmed, all_dets, size_px=400, fov_deg=90.0, image_size=(256, 144))
+    composite = compose_render(mission, frames)
+    path = os.path.join(out_dir, "mission_map_composite.png")
+    cv2.imwrite(path, cv2.cvtColor(composite, cv2.COLOR_RGB2BGR))
+    paths.append(path)
+    return paths
