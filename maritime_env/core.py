@@ -496,26 +496,37 @@ class SimulationCore:
         return obs, state
 
     # ================================================================== infos
-    def weather_dicts(self) -> list[dict[str, float]]:
-        return [dict(zip(WEATHER_KEYS, row)) for row in self.weather.tolist()]
+    def weather_dicts(self, idx: np.ndarray | slice = slice(None)) -> list[dict[str, float]]:
+        return [dict(zip(WEATHER_KEYS, row)) for row in self.weather[idx].tolist()]
 
-    def agent_infos(self) -> list[dict[str, Any]]:
+    def agent_infos(self, env_indices: np.ndarray | None = None,
+                    time_limit_truncated: np.ndarray | None = None) -> list[dict[str, Any]]:
         """One info dict per (env, UAV), flattened env-major (index b·U + u), with the shared interface's keys.
 
         Built from views of this step's (fresh) result arrays, so it is cheap and stays valid after later steps.
+        ``time_limit_truncated`` (B,) adds SB3's ``"TimeLimit.truncated"`` key (VecEnv use).
         """
         n_u = self.n_uavs
-        weathers = self.weather_dicts()
-        steps = self.steps.tolist()
+        idx = slice(None) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
+        weathers = self.weather_dicts(idx)
+        steps = self.steps[idx].tolist()
         per_env = [(w, s) for w, s in zip(weathers, steps) for _ in range(n_u)]
-        dets = self.detections.reshape(-1, *self.detections.shape[2:])
-        poses = self.uav_positions.reshape(-1, 3).copy()
-        lps = self.locational_probabilities.reshape(-1, self.n_objects)
-        n_fp = self.n_false_positives.reshape(-1).tolist()
+        det = self.detections[idx]
+        dets = det.reshape(-1, *det.shape[2:])
+        poses = self.uav_positions[idx].reshape(-1, 3).copy()
+        lps = self.locational_probabilities[idx].reshape(-1, self.n_objects)
+        n_fp = self.n_false_positives[idx].reshape(-1).tolist()
+        if time_limit_truncated is None:
+            return [
+                {"detections": d, "pose": p, "weather": ws[0], "step": ws[1], "locational_probabilities": lp,
+                 "n_false_positives": n}
+                for d, p, ws, lp, n in zip(dets, poses, per_env, lps, n_fp)
+            ]
+        truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], n_u).tolist()
         return [
             {"detections": d, "pose": p, "weather": ws[0], "step": ws[1], "locational_probabilities": lp,
-             "n_false_positives": n}
-            for d, p, ws, lp, n in zip(dets, poses, per_env, lps, n_fp)
+             "n_false_positives": n, "TimeLimit.truncated": t}
+            for d, p, ws, lp, n, t in zip(dets, poses, per_env, lps, n_fp, truncated)
         ]
 
     # ================================================================== camera scenes

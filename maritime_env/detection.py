@@ -30,7 +30,8 @@ A Poisson count (truncated at ``max_false_positives``) with mean
 where W is the whitecap cover, glint the Cox-Munk glint strength, and the last two factors are the TTP curves of
 a 2 m clutter patch at the detection and recognition criteria: clutter fools the detector when it is resolved but
 not recognizable (at intermediate altitudes). Confidences follow a Beta(a, b) law (inverse-CDF table), class
-person with probability 0.75 (whitecaps look like a head), uniform position in the image, object_id = -1.
+person with probability 0.75 (whitecaps look like a head), uniform position in the image, box 1-3 × the 2 m
+patch (brighter = bigger), object_id = -1. Only the active candidates are computed.
 
 Output rows follow the shared interface: ``class_id, confidence, u, v, w, h, object_id`` sorted by descending
 confidence into ``max_detections`` slots; confidence 0 marks an empty slot (object_id -1).
@@ -61,7 +62,7 @@ CONFUSED_CONFIDENCE_FACTOR = 0.6
 CLUTTER_PATCH_M = 2.0
 GLINT_WEIGHT = 2.0
 FP_SHIP_PROBABILITY = 0.25
-N_FP_UNIFORMS = 5  # per clutter candidate: confidence, u, v, class, size
+N_FP_UNIFORMS = 3  # per clutter candidate: class (then confidence and size), u, v
 
 
 class DetectionResult(NamedTuple):
@@ -152,7 +153,7 @@ def analytic_detect(
         ``whitecap`` (B,) fraction; ``glint`` (B,) in [0, 1].
     :param uniforms_objects: (B, U, O) uniforms (detection draw; reused for the confusion draw).
     :param normals_objects: (B, U, O, 3) standard normals (confidence noise, box-centre noise u, v).
-    :param uniforms_clutter: (B, U, 1 + 5F) uniforms (count, then confidence/u/v/class/size per candidate).
+    :param uniforms_clutter: (B, U, 1 + 3F) uniforms (count, then class/u/v per candidate).
     """
     width, height = cfg.image_size
     n_slots = cfg.max_detections
@@ -214,23 +215,8 @@ def analytic_detect(
         * np.exp(-extinction[:, None] * z)
         * resolvable
     )  # (B, U)
-    if n_fp_max > 0:
-        ks = np.arange(n_fp_max)
-        log_pmf = ks * np.log(np.maximum(rate, 1e-300))[..., None] - rate[..., None] - _LOG_FACTORIAL[:n_fp_max]
-        cdf = np.cumsum(np.exp(log_pmf), axis=-1)  # P(count <= k), k = 0 … F-1
-        n_fp = np.sum(uniforms_clutter[..., 0:1] > cdf, axis=-1)  # truncated at F
-        cand = uniforms_clutter[..., 1:].reshape(n_b, n_u, n_fp_max, N_FP_UNIFORMS)
-        fp_active = ks < n_fp[..., None]
-        fp_conf = np.where(fp_active, beta_inverse_cdf(cand[..., 0], *cfg.false_positive_beta), 0.0)
-        fp_conf = np.maximum(fp_conf, np.where(fp_active, 1e-3, 0.0))  # an active clutter row never reads as empty
-        fp_u = cand[..., 1] * width
-        fp_v = cand[..., 2] * height
-        fp_class = (cand[..., 3] < FP_SHIP_PROBABILITY).astype(np.float64)
-        fp_size = np.clip((1.0 + 2.0 * cand[..., 4]) * CLUTTER_PATCH_M / gsd[..., None], 1.0, 0.25 * width)
-
-    # --- assemble candidates (B, U, O + F, 7) and keep the top-k by confidence
     n_cand = n_o + n_fp_max
-    rows = np.zeros((n_b, n_u, n_cand, 7), dtype=np.float64)
+    rows = np.empty((n_b, n_u, n_cand, 7), dtype=np.float32)
     rows[..., :n_o, 0] = reported_class
     rows[..., :n_o, 1] = confidence
     rows[..., :n_o, 2] = box_u
@@ -238,21 +224,34 @@ def analytic_detect(
     rows[..., :n_o, 4] = box_w
     rows[..., :n_o, 5] = box_h
     rows[..., :n_o, 6] = np.arange(n_o)
+    rows[..., :n_o, :][~detected] = _EMPTY_ROW
     if n_fp_max > 0:
-        rows[..., n_o:, 0] = fp_class
-        rows[..., n_o:, 1] = fp_conf
-        rows[..., n_o:, 2] = fp_u
-        rows[..., n_o:, 3] = fp_v
-        rows[..., n_o:, 4] = fp_size
-        rows[..., n_o:, 5] = fp_size
-        rows[..., n_o:, 6] = -1.0
-    empty = rows[..., 1] <= 0.0
-    rows[empty] = _EMPTY_ROW
-    order = np.argsort(-rows[..., 1], axis=-1, kind="stable")
+        ks = np.arange(n_fp_max)
+        log_pmf = ks * np.log(np.maximum(rate, 1e-300))[..., None] - rate[..., None] - _LOG_FACTORIAL[:n_fp_max]
+        cdf = np.cumsum(np.exp(log_pmf), axis=-1)  # P(count <= k), k = 0 … F-1
+        n_fp = np.sum(uniforms_clutter[..., 0:1] > cdf, axis=-1)  # truncated at F
+        rows[..., n_o:, :] = _EMPTY_ROW
+        active_b, active_u, active_f = np.nonzero(ks < n_fp[..., None])
+        if active_b.size:  # only the (few) active clutter candidates are computed
+            cand = uniforms_clutter[..., 1:].reshape(n_b, n_u, n_fp_max, N_FP_UNIFORMS)[active_b, active_u, active_f]
+            u_class = cand[:, 0].astype(np.float64)
+            is_ship = u_class < FP_SHIP_PROBABILITY
+            # the class draw's uniform, rescaled, is again uniform: it drives the confidence (Beta quantile)
+            u_conf = np.where(is_ship, u_class / FP_SHIP_PROBABILITY,
+                              (u_class - FP_SHIP_PROBABILITY) / (1.0 - FP_SHIP_PROBABILITY))
+            fp_conf = np.maximum(beta_inverse_cdf(u_conf, *cfg.false_positive_beta), 1e-3)  # never reads as empty
+            # a brighter clutter patch is a bigger one: 1-3 × the 2 m patch
+            fp_size = np.clip((1.0 + 2.0 * u_conf) * CLUTTER_PATCH_M / gsd[active_b, active_u], 1.0, 0.25 * width)
+            rows[active_b, active_u, n_o + active_f] = np.stack(
+                [is_ship.astype(np.float64), fp_conf, cand[:, 1] * width, cand[:, 2] * height, fp_size, fp_size,
+                 np.full(fp_size.shape, -1.0)], axis=-1)
+
+    # --- keep the top-k candidates by confidence (stable: ties keep object order)
+    order = np.argsort(-rows[..., 1], axis=-1, kind="stable").reshape(n_b * n_u, n_cand)
     n_keep = min(n_slots, n_cand)
-    top = np.take_along_axis(rows, order[..., :n_keep, None], axis=2)
+    flat_index = order[:, :n_keep] + (np.arange(n_b * n_u) * n_cand)[:, None]
     detections = np.empty((n_b, n_u, n_slots, 7), dtype=np.float32)
-    detections[:, :, :n_keep] = top
+    detections[:, :, :n_keep] = rows.reshape(-1, 7)[flat_index].reshape(n_b, n_u, n_keep, 7)
     if n_slots > n_keep:
         detections[:, :, n_keep:] = _EMPTY_ROW
     locational = np.where(correct, confidence, 0.0).astype(np.float32)

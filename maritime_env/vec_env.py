@@ -1,0 +1,383 @@
+"""SB3 vector environments with parameter sharing: one sub-env per UAV, ``num_envs = n_envs · n_uavs``.
+
+Sub-env ``i`` is UAV ``i % n_uavs`` of environment copy ``i // n_uavs`` in both backends, and copy ``b`` is seeded
+with ``seed + b`` at the first reset, so the two backends produce the same observations, rewards and dones for
+the same seed and actions (tested).
+
+``backend="supersuit"``
+    PettingZoo → SuperSuit (``pettingzoo_env_to_vec_env_v1`` + the concat constructor behind
+    ``concat_vec_envs_v1``) → :class:`SuperSuitVecEnv`, which fixes what SuperSuit 3.11 gets wrong for SB3
+    (read in its source):
+
+    * ``SB3VecEnvWrapper.step_wait`` folds truncation into ``dones`` and never sets ``TimeLimit.truncated``, so SB3
+      would never bootstrap at the time limit. We take terminations and truncations from the concat env and set
+      ``infos[i]["TimeLimit.truncated"] = truncated and not terminated`` (SB3's own convention, every step);
+      ``terminal_observation`` is kept from ``MarkovVectorEnv``.
+    * ``seed()`` fails (``ConcatVecEnv`` has no ``seed``) and ``reset(seed=s)`` before wrapping gives every
+      cloudpickled copy the same RNG. Here ``seed(s)`` works (SB3 semantics: used at the next ``reset()``), and
+      with ``seed=None`` a fresh base seed is drawn, so copies always get distinct seeds ``s + b``.
+    * With ``num_cpus >= 2``, ``ProcConcatVec`` sends ``s + process`` to each process, whose ``ConcatVecEnv`` adds
+      the local copy index: seeds overlap across processes. Each copy knows its global index and corrects this.
+    * ``MarkovVectorEnv`` merges the auto-reset's infos *over* the final step's infos (same keys here), which would
+      replace the terminal step's detections by the next episode's. Each copy nests its reset infos under a
+      private key; we move them to ``reset_infos`` (SB3 convention) and the step infos stay those of the step.
+
+``backend="batched"``
+    :class:`BatchedMaritimeVecEnv`: a real SB3 ``VecEnv`` that drives one
+    :class:`~maritime_env.core.SimulationCore` with B = n_envs (auto-reset, ``terminal_observation``,
+    ``TimeLimit.truncated``, ``reset_infos``, ``seed()``). No per-env Python objects in the step; much faster.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import cloudpickle
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from maritime_env.config import MaritimeSearchConfig, make_config
+from maritime_env.core import SimulationCore
+from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, render_rgb
+
+__all__ = ["BACKENDS", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "make_vec_env"]
+
+BACKENDS = ("supersuit", "batched")
+_RESET_INFO_KEY = "_maritime_reset_info"
+
+
+def _fresh_seed() -> int:
+    return int(np.random.SeedSequence().generate_state(1)[0])
+
+
+def _check_seed(seed: Any) -> int | None:
+    if seed is None:
+        return None
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed={seed!r}: allowed None or an integer >= 0")
+    return int(seed)
+
+
+def _indices(indices: VecEnvIndices, n: int) -> list[int]:
+    if indices is None:
+        return list(range(n))
+    if isinstance(indices, (int, np.integer)):
+        return [int(indices)]
+    return [int(i) for i in indices]
+
+
+# ====================================================================== batched backend
+class _SubEnvView:
+    """What ``env_method``/``get_attr`` see for one sub-env (UAV ``uav`` of copy ``env``) of the batched VecEnv."""
+
+    def __init__(self, core: SimulationCore, env: int, uav: int) -> None:
+        self.core, self.env_index, self.uav_index = core, env, uav
+        self.config = core.config
+        self.agent = f"uav_{uav}"
+
+    def state(self) -> np.ndarray:
+        return self.core.observe()[1][self.env_index]
+
+    def camera_scene(self):
+        return self.core.camera_scene(self.env_index, self.uav_index)
+
+    def render(self) -> np.ndarray:
+        return render_rgb(self.core, self.env_index)
+
+
+class BatchedMaritimeVecEnv(VecEnv):
+    """SB3 VecEnv running ``n_envs`` copies of the search in one vectorized core (parameter sharing over UAVs).
+
+    :param config: the environment configuration.
+    :param n_envs: number of environment copies B; ``num_envs = n_envs · n_uavs``.
+    :param seed: base seed (copy b gets ``seed + b`` at the first reset); None draws one from OS entropy.
+    :param render_mode: None or ``"rgb_array"`` (renders copy 0).
+    """
+
+    def __init__(self, config: MaritimeSearchConfig, n_envs: int, seed: int | None = None,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode != "rgb_array":
+            raise ValueError(f"render_mode={render_mode!r}: allowed None or 'rgb_array'")
+        self.config = config
+        self.core = SimulationCore(config, n_envs)
+        self.n_copies = n_envs
+        self.n_uavs = config.n_uavs
+        self._render_mode = render_mode
+        observation_space, action_space = build_spaces(config, self.core)
+        super().__init__(n_envs * config.n_uavs, observation_space, action_space)
+        self._env_seeds: list[int | None] = [None] * n_envs
+        self.seed(_fresh_seed() if seed is None else _check_seed(seed))
+        self._actions: np.ndarray | None = None
+        self._views = [_SubEnvView(self.core, i // self.n_uavs, i % self.n_uavs) for i in range(self.num_envs)]
+
+    # ------------------------------------------------------------------ seeding / reset
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed copy b with ``seed + b`` at the next ``reset()``; returns the seed of every sub-env."""
+        seed = _fresh_seed() if seed is None else _check_seed(seed)
+        self._env_seeds = [seed + b for b in range(self.n_copies)]
+        self._seeds = [seed + i // self.n_uavs for i in range(self.num_envs)]
+        return list(self._seeds)
+
+    def reset(self) -> VecEnvObs:
+        options = [self._options[b * self.n_uavs] or None for b in range(self.n_copies)]
+        self.core.reset(None, self._env_seeds, options)
+        self._env_seeds = [None] * self.n_copies
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = self.core.agent_infos()
+        obs, state = self.core.observe()
+        return self._flatten(obs, state)
+
+    def _flatten(self, obs: np.ndarray, state: np.ndarray) -> dict[str, np.ndarray]:
+        return {"obs": obs.reshape(self.num_envs, -1), "state": np.repeat(state, self.n_uavs, axis=0)}
+
+    # ------------------------------------------------------------------ step
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        core, n_u = self.core, self.n_uavs
+        if self.config.action_type == "continuous":
+            actions = np.asarray(self._actions, dtype=np.float64).reshape(self.n_copies, n_u, 3)
+        else:
+            actions = np.asarray(self._actions).reshape(self.n_copies, n_u)
+        self._actions = None
+        core.step(actions)
+        terminated, truncated = core.terminated, core.truncated
+        done_envs = np.flatnonzero(terminated | truncated)
+        infos = core.agent_infos(time_limit_truncated=truncated)
+        rewards = core.rewards.reshape(-1).copy()
+        dones = np.repeat(terminated | truncated, n_u)
+        obs, state = core.observe()
+        if done_envs.size:
+            for b in done_envs.tolist():
+                for u in range(n_u):
+                    infos[b * n_u + u]["terminal_observation"] = {"obs": obs[b, u].copy(), "state": state[b].copy()}
+            core.reset(done_envs)
+            reset_infos = core.agent_infos(env_indices=done_envs)
+            for j, b in enumerate(done_envs.tolist()):
+                self.reset_infos[b * n_u:(b + 1) * n_u] = reset_infos[j * n_u:(j + 1) * n_u]
+            obs, state = core.observe()
+        return self._flatten(obs, state), rewards, dones, infos
+
+    # ------------------------------------------------------------------ VecEnv plumbing
+    def close(self) -> None:
+        pass
+
+    @property
+    def render_mode(self) -> str | None:  # type: ignore[override]
+        return self._render_mode
+
+    @render_mode.setter
+    def render_mode(self, value: str | None) -> None:
+        self._render_mode = value
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        idx = _indices(indices, self.num_envs)
+        if attr_name == "render_mode":
+            return [self._render_mode for _ in idx]
+        views = self._views if hasattr(self, "_views") else None
+        if views is not None and hasattr(views[0], attr_name):
+            return [getattr(views[i], attr_name) for i in idx]
+        if hasattr(self.config, attr_name):
+            return [getattr(self.config, attr_name) for _ in idx]
+        raise AttributeError(f"sub-envs have no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(
+            f"cannot set {attr_name!r}: the batched sub-envs share one core; build a new env with the config you want"
+        )
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        idx = _indices(indices, self.num_envs)
+        if not hasattr(self._views[0], method_name):
+            raise AttributeError(f"sub-envs have no method {method_name!r}: allowed state, camera_scene, render")
+        return [getattr(self._views[i], method_name)(*method_args, **method_kwargs) for i in idx]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in _indices(indices, self.num_envs)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [render_rgb(self.core, 0)]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        if self._render_mode is None and mode is None:
+            return None
+        return render_rgb(self.core, 0)
+
+
+# ====================================================================== SuperSuit backend
+class _NestedResetInfos(BaseParallelWrapper):
+    """Per-copy ParallelEnv wrapper: nests reset infos (see module docstring) and corrects the copy's seed."""
+
+    def __init__(self, env: MaritimeSearchParallelEnv, seed_correction: int = 0) -> None:
+        super().__init__(env)
+        self.seed_correction = seed_correction
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            seed = seed + self.seed_correction
+        obs, infos = self.env.reset(seed=seed, options=options)
+        return obs, {agent: {_RESET_INFO_KEY: info} for agent, info in infos.items()}
+
+    def step(self, actions):
+        return self.env.step(actions)
+
+    def state(self) -> np.ndarray:
+        return self.env.state()
+
+
+def _make_copy(blob: bytes, seed_correction: int):
+    import supersuit
+
+    return supersuit.pettingzoo_env_to_vec_env_v1(_NestedResetInfos(cloudpickle.loads(blob), seed_correction))
+
+
+class SuperSuitVecEnv(VecEnvWrapper):
+    """The SuperSuit parameter-sharing VecEnv with SB3's time-limit, seeding and reset-info conventions fixed.
+
+    Build it with :func:`make_vec_env` (``backend="supersuit"``).
+    """
+
+    def __init__(self, venv, n_copies: int, config: MaritimeSearchConfig, seed: int | None, in_process: bool) -> None:
+        self._render_mode_value = venv.render_mode
+        self.config = config
+        self.n_copies = n_copies
+        self.n_uavs = config.n_uavs
+        self._in_process = in_process
+        super().__init__(venv)
+        self._base_seed: int | None = None
+        self.seed(seed)
+
+    @property
+    def _inner(self):  # the gymnasium-style concat env below SuperSuit's SB3 wrapper (5-tuple step)
+        return self.venv.venv
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed copy b with ``seed + b`` at the next ``reset()``; returns the seed of every sub-env."""
+        seed = _fresh_seed() if seed is None else _check_seed(seed)
+        self._base_seed = seed
+        self._seeds = [seed + i // self.n_uavs for i in range(self.num_envs)]
+        return list(self._seeds)
+
+    def reset(self) -> VecEnvObs:
+        options = self._options[0] or None
+        obs, infos = self._inner.reset(seed=self._base_seed, options=options)
+        self._base_seed = None
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [info.get(_RESET_INFO_KEY, info) for info in infos]
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._inner.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, terminations, truncations, infos = self._inner.step_wait()
+        terminations = np.asarray(terminations, dtype=bool)
+        truncations = np.asarray(truncations, dtype=bool)
+        dones = terminations | truncations
+        for i, info in enumerate(infos):
+            reset_info = info.pop(_RESET_INFO_KEY, None)
+            if reset_info is not None:
+                self.reset_infos[i] = reset_info
+            info["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
+        return obs, np.asarray(rewards, dtype=np.float32), dones, list(infos)
+
+    # ------------------------------------------------------------------ plumbing
+    def _copies(self) -> list[MaritimeSearchParallelEnv]:
+        if not self._in_process:
+            raise AttributeError("sub-env attributes are only reachable with num_cpus <= 1 (in-process copies)")
+        return [markov.par_env.env for markov in self._inner.vec_envs]
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        idx = _indices(indices, self.num_envs)
+        if attr_name == "render_mode":
+            return [self._render_mode_value for _ in idx]
+        if hasattr(self.config, attr_name):
+            return [getattr(self.config, attr_name) for _ in idx]
+        copies = self._copies()
+        return [getattr(copies[i // self.n_uavs], attr_name) for i in idx]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        copies = self._copies()
+        for b in sorted({i // self.n_uavs for i in _indices(indices, self.num_envs)}):
+            setattr(copies[b], attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        copies = self._copies()
+        out = []
+        for i in _indices(indices, self.num_envs):
+            env = copies[i // self.n_uavs]
+            if method_name == "camera_scene":
+                out.append(env.camera_scene(env.possible_agents[i % self.n_uavs]))
+            else:
+                out.append(getattr(env, method_name)(*method_args, **method_kwargs))
+        return out
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in _indices(indices, self.num_envs)]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        return self._inner.render()
+
+    def close(self) -> None:
+        self._inner.close()
+
+
+def _supersuit_vec_env(config: MaritimeSearchConfig, n_envs: int, seed: int | None, num_cpus: int,
+                       render_mode: str | None) -> SuperSuitVecEnv:
+    from supersuit.vector import MakeCPUAsyncConstructor
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    par_env = MaritimeSearchParallelEnv(config, render_mode=render_mode)
+    blob = cloudpickle.dumps(par_env)
+    n_cpus = min(num_cpus, n_envs)
+    if n_cpus <= 1:
+        corrections = [0] * n_envs
+    else:  # ProcConcatVec gives process p seed s+p, and its ConcatVecEnv adds the local index j
+        per_cpu = (n_envs + n_cpus - 1) // n_cpus
+        corrections = [g - (g // per_cpu) - (g % per_cpu) for g in range(n_envs)]
+    env_fns = [functools.partial(_make_copy, blob, c) for c in corrections]
+    observation_space = par_env.observation_space(par_env.possible_agents[0])
+    action_space = par_env.action_space(par_env.possible_agents[0])
+    concat = MakeCPUAsyncConstructor(n_cpus)(env_fns, observation_space, action_space)
+    return SuperSuitVecEnv(SB3VecEnvWrapper(concat), n_envs, config, seed, in_process=n_cpus <= 1)
+
+
+def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit", num_cpus: int = 0,
+                 **config: Any) -> VecEnv:
+    """An SB3 VecEnv with one sub-env per UAV of ``n_envs`` environment copies (parameter sharing).
+
+    :param n_envs: environment copies; ``num_envs = n_envs · n_uavs``.
+    :param seed: base seed, copy b gets ``seed + b`` at the first reset (None: drawn from OS entropy, still
+        distinct per copy).
+    :param backend: ``"supersuit"`` (PettingZoo + SuperSuit, fixed for SB3) or ``"batched"`` (one vectorized core).
+    :param num_cpus: SuperSuit worker processes (0/1 = in process); the batched backend is single-process.
+    :param config: ``preset=`` (name or config, default "paper"), ``render_mode=``, and any
+        :class:`~maritime_env.config.MaritimeSearchConfig` field.
+    """
+    if not isinstance(n_envs, (int, np.integer)) or isinstance(n_envs, bool) or n_envs < 1:
+        raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown: allowed {', '.join(map(repr, BACKENDS))}")
+    if not isinstance(num_cpus, (int, np.integer)) or isinstance(num_cpus, bool) or num_cpus < 0:
+        raise ValueError(f"num_cpus={num_cpus!r}: allowed an integer >= 0")
+    seed = _check_seed(seed)
+    preset = config.pop("preset", "paper")
+    render_mode = config.pop("render_mode", None)
+    cfg = make_config(preset, **config)
+    if backend == "batched":
+        if num_cpus > 1:
+            warnings.warn(f"num_cpus={num_cpus} is ignored by backend='batched' (single process, vectorized)",
+                          stacklevel=2)
+        return BatchedMaritimeVecEnv(cfg, int(n_envs), seed=seed, render_mode=render_mode)
+    return _supersuit_vec_env(cfg, int(n_envs), seed, int(num_cpus), render_mode)
+
