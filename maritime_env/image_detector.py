@@ -77,7 +77,8 @@ _SHIP_MIN_SIZE_M = 8.0  # blobs longer than this (metres) are ship candidates
 _PERSON_MAX_SIZE_M = 4.0
 _CLUTTER_CAP = 0.35
 _PURITY = 0.6  # orange / luminance evidence ratio below which a blob is not orange
-_DEBUG = False  # white blobs without orange are at most this confident of being a person
+_DEBUG = False
+_KERNEL_3X3 = np.ones((3, 3), np.uint8)  # white blobs without orange are at most this confident of being a person
 
 
 def empty_detections(max_detections: int = 8) -> np.ndarray:
@@ -137,41 +138,47 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     orange = cv2.scaleAdd(b.astype(np.float32), float(ax[2]), orange)
     luma = cv2.addWeighted(r, 1.0 / 3.0, g, 1.0 / 3.0, 0.0, dtype=cv2.CV_32F)
     luma = cv2.scaleAdd(b.astype(np.float32), 1.0 / 3.0, luma)
-    orange -= _background(orange)
-    luma -= _background(luma)
-    luma_abs = np.abs(luma)
+    orange = cv2.subtract(orange, _background(orange))
+    luma_abs = cv2.absdiff(luma, _background(luma))
     sigma_o = _noise_scale(orange, _MIN_SIGMA_ORANGE)
-    sigma_l = _noise_scale(luma, _MIN_SIGMA_LUMA)
+    sigma_l = max(1.2533 * float(luma_abs[1::3, 1::3].mean()), _MIN_SIGMA_LUMA)
 
     # orange pixels: above the noise and pure (warm glint and grey decks move orange by a small
     # fraction of their luminance change, a life jacket by ~2x)
-    above_o = (orange > _K_ORANGE * sigma_o) & (orange > _PURITY * luma_abs)
-    above_l = luma_abs > _K_LUMA * sigma_l
-    above = above_o | above_l
-    if not above.any():
+    above_o = cv2.compare(orange, _K_ORANGE * sigma_o, cv2.CMP_GT)
+    cv2.bitwise_and(above_o, cv2.compare(cv2.scaleAdd(luma_abs, -_PURITY, orange), 0.0, cv2.CMP_GT), dst=above_o)
+    above_l = cv2.compare(luma_abs, _K_LUMA * sigma_l, cv2.CMP_GT)
+    above = cv2.bitwise_or(above_o, above_l)
+    if cv2.countNonZero(above) == 0:
         return out
-    mask = cv2.dilate(above.view(np.uint8), np.ones((3, 3), np.uint8))
-    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
+    mask = cv2.dilate(above, _KERNEL_3X3)
+    # labels only (OpenCV's stats pass costs ~5x the labelling here); stats from the foreground pixels
+    n_lab, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     if n_lab <= 1:
         return out
-
     fg = np.flatnonzero(mask)
     lab = labels.ravel()[fg]
-    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
-    sum_o = np.bincount(lab, weights=np.maximum(orange.ravel()[fg], 0.0), minlength=n_lab)
-    sum_l = np.bincount(lab, weights=luma_abs.ravel()[fg], minlength=n_lab)
-    n_on = np.bincount(lab, weights=above.ravel()[fg], minlength=n_lab)
-    on_o = above_o.ravel()[fg]
-    n_on_o = np.bincount(lab, weights=on_o, minlength=n_lab)
-    sum_l_on_o = np.bincount(lab, weights=luma_abs.ravel()[fg] * on_o, minlength=n_lab)
-    sum_o_on_o = np.bincount(lab, weights=orange.ravel()[fg] * on_o, minlength=n_lab)
-    comp = slice(1, n_lab)
-    area, sum_o, sum_l, n_on, n_on_o = area[comp], sum_o[comp], sum_l[comp], n_on[comp], n_on_o[comp]
-    sum_l_on_o, sum_o_on_o = sum_l_on_o[comp], sum_o_on_o[comp]
-    x0 = stats[comp, cv2.CC_STAT_LEFT].astype(np.float64)
-    y0 = stats[comp, cv2.CC_STAT_TOP].astype(np.float64)
-    bw = stats[comp, cv2.CC_STAT_WIDTH].astype(np.float64)
-    bh = stats[comp, cv2.CC_STAT_HEIGHT].astype(np.float64)
+    order = np.argsort(lab, kind="stable")
+    lab_sorted = lab[order]
+    starts = np.flatnonzero(np.concatenate(([True], lab_sorted[1:] != lab_sorted[:-1])))
+    fg_sorted = fg[order]
+    rows, cols = np.divmod(fg_sorted, w)
+    x0 = np.minimum.reduceat(cols, starts).astype(np.float64)
+    y0 = np.minimum.reduceat(rows, starts).astype(np.float64)
+    bw = np.maximum.reduceat(cols, starts) - x0 + 1.0
+    bh = np.maximum.reduceat(rows, starts) - y0 + 1.0
+    area = np.diff(np.append(starts, len(fg_sorted))).astype(np.float64)
+
+    on = above.ravel()[fg_sorted] > 0
+    on_o = above_o.ravel()[fg_sorted] > 0
+    orange_fg = orange.ravel()[fg_sorted].astype(np.float64)
+    luma_fg = luma_abs.ravel()[fg_sorted].astype(np.float64)
+    sum_o = np.add.reduceat(np.maximum(orange_fg, 0.0), starts)
+    sum_l = np.add.reduceat(luma_fg, starts)
+    n_on = np.add.reduceat(on.astype(np.float64), starts)
+    n_on_o = np.add.reduceat(on_o.astype(np.float64), starts)
+    sum_l_on_o = np.add.reduceat(luma_fg * on_o, starts)
+    sum_o_on_o = np.add.reduceat(orange_fg * on_o, starts)
 
     gsd = float(scene.gsd)
     # the dilation adds a 1-px rim: sizes in metres from the box without it

@@ -78,6 +78,11 @@ DECK_COLOUR = np.array([168.0, 166.0, 160.0])
 SUPERSTRUCTURE_COLOUR = np.array([236.0, 236.0, 230.0])
 WAKE_COLOUR = np.array([222.0, 232.0, 235.0])
 
+# colour matrix of the sea basis planes (t, t s (1-a), t a_w, t a_g, 1), see render_camera_frame
+_COLOUR_MATRIX = np.stack(
+    [SEA_BASE - FOG_COLOUR, SEA_SHADE, WHITECAP_COLOUR - SEA_BASE, GLINT_COLOUR - SEA_BASE, FOG_COLOUR], axis=1
+).astype(np.float32)
+
 # --- sea model -----------------------------------------------------------------------------
 # A few directional components around the dominant wave: relative wavelength, direction offset
 # (rad), relative amplitude and a fixed phase. Deep-water dispersion w = sqrt(g k).
@@ -91,6 +96,7 @@ _SHADE_SLOPE = 0.12  # slope that gives one unit of shading
 _NOISE_SIGMA = 2.0  # sensor noise, DN
 _GLINT_BASE_SLOPE_VAR = 0.004  # Cox-Munk calm-sea mean square slope, unresolved capillaries
 _WHITECAP_PATCH_M = 2.5  # typical whitecap patch size
+SEA_SUBSAMPLE = 2  # the sea is computed on a grid this many times coarser, then upsampled
 
 
 def _check_range(name: str, value: float, low: float, high: float, low_open: bool = False) -> float:
@@ -238,32 +244,48 @@ def project_to_pixels(points_xy: np.ndarray, uav_position: np.ndarray, fov_deg: 
 
 
 class _Geometry:
-    """Per-(image_size, fov) grids and textures, computed once (see :func:`_geometry`)."""
+    """Per-(image_size, fov) grids and textures, computed once (see :func:`_geometry`).
+
+    The sea (waves, glint, whitecaps, fog) is smooth on the pixel scale, so it is computed on a grid
+    of half the resolution (``SEA_SUBSAMPLE``) and upsampled bilinearly; sensor noise, rain streaks
+    and the objects are drawn at full resolution.
+    """
 
     def __init__(self, width: int, height: int, fov_deg: float) -> None:
         self.width, self.height = width, height
         self.tan_half = math.tan(math.radians(fov_deg) / 2.0)
         self.tau = 2.0 * self.tan_half / width  # GSD / z
-        self.du = (np.arange(width) + 0.5 - width / 2.0).astype(np.float32)  # pixel-centre offsets
-        self.dv = (np.arange(height) + 0.5 - height / 2.0).astype(np.float32)
+        # full-resolution slant-range factor (for objects): R = z * slant_factor
+        du = np.arange(width) + 0.5 - width / 2.0
+        dv = np.arange(height) + 0.5 - height / 2.0
+        self.slant_factor = np.sqrt(1.0 + (du[None, :] ** 2 + dv[:, None] ** 2) * self.tau**2).astype(np.float32)
+        # low-resolution sea grid: cell i covers full-res pixels s*i .. s*i+s-1, centre at u = s*i + s/2
+        sub = SEA_SUBSAMPLE if min(width, height) >= 32 else 1
+        self.sub = sub
+        self.lo_width, self.lo_height = -(-width // sub), -(-height // sub)
+        self.du = (sub * (np.arange(self.lo_width) + 0.5) - width / 2.0).astype(np.float32)
+        self.dv = (sub * (np.arange(self.lo_height) + 0.5) - height / 2.0).astype(np.float32)
         rho2 = (self.du[None, :] ** 2 + self.dv[:, None] ** 2) * self.tau**2
-        # slant range R = z * slant_factor; view direction (ground point -> camera) is (-du tau, -dv tau, 1)/norm
-        self.slant_factor = np.sqrt(1.0 + rho2).astype(np.float32)
-        self.neg_slant_factor = -self.slant_factor
-        self.view_x = (-self.du[None, :] * self.tau / self.slant_factor).astype(np.float32)
-        self.view_y = (-self.dv[:, None] * self.tau / self.slant_factor).astype(np.float32)
-        self.view_z = (1.0 / self.slant_factor).astype(np.float32)
-        n = width * height
-        self.basis = np.empty((6, n), dtype=np.float32)  # scratch: per-pixel colour basis planes
+        lo_slant = np.sqrt(1.0 + rho2)
+        self.neg_slant_factor = (-lo_slant).astype(np.float32)
+        # view direction (sea point -> camera) is (-du tau, -dv tau, 1) / norm
+        self.view_x = (-self.du[None, :] * self.tau / lo_slant).astype(np.float32)
+        self.view_y = (-self.dv[:, None] * self.tau / lo_slant).astype(np.float32)
+        self.view_z = (1.0 / lo_slant).astype(np.float32)
+        n_lo = self.lo_width * self.lo_height
+        self.basis = np.empty((6, n_lo), dtype=np.float32)  # scratch: per-cell colour basis planes
         self.basis[5] = 1.0
+        self.planes = np.empty((3, height, width), dtype=np.float32)  # scratch: full-res planar image
         tex_rng = np.random.default_rng(12345)  # fixed: textures are part of the model, offsets come from the caller's rng
         th, tw = 2 * height + 8, 2 * width + 8
         self.noise_tex = tex_rng.standard_normal((th, tw)).astype(np.float32) * _NOISE_SIGMA
-        blobs = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 1.3)
-        self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1), ~3 px blobs
-        sparkle = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 0.7)
-        sparkle = (sparkle / sparkle.std()) ** 2
+        lh, lw = 2 * self.lo_height + 8, 2 * self.lo_width + 8
+        blobs = cv2.GaussianBlur(tex_rng.standard_normal((lh, lw)).astype(np.float32), (0, 0), 0.9)
+        self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1) whitecap blobs
+        sparkle = tex_rng.standard_normal((lh, lw)).astype(np.float32) ** 2
         self.sparkle_tex = (sparkle / sparkle.mean()).astype(np.float32)  # mean 1, heavy-tailed speckle
+        foam = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 1.5)
+        self.foam_tex = ((foam - foam.mean()) / foam.std()).astype(np.float32)  # wake turbulence, full res
         streaks = np.zeros((th, tw), dtype=np.float32)
         n_streaks = max(8, (th * tw) // 900)
         x0 = tex_rng.uniform(0, tw, n_streaks)
@@ -319,7 +341,7 @@ def _wave_fields(scene: CameraScene, geo: _Geometry, gsd: float) -> tuple[np.nda
     theta = scene.wave_direction + _WAVE_DIR_OFFSET
     dx, dy = np.cos(theta), np.sin(theta)
     omega = np.sqrt(_GRAVITY * k)
-    resolved = np.exp(-((k * gsd) ** 2) / 24.0)
+    resolved = np.exp(-((k * gsd * geo.sub) ** 2) / 24.0)  # box filter of one sea cell
     a_res = amp * resolved
     unresolved_slope_var = float(np.sum((amp * k) ** 2 * (1.0 - resolved**2)) / 2.0)
     height_sigma = float(np.sqrt(np.sum(a_res**2) / 2.0))
@@ -330,7 +352,7 @@ def _wave_fields(scene: CameraScene, geo: _Geometry, gsd: float) -> tuple[np.nda
     cos_a, sin_a = np.cos(col_phase), np.sin(col_phase)
     cos_b, sin_b = np.cos(row_phase), np.sin(row_phase)
     n_comp = len(k)
-    h = geo.height
+    h = geo.lo_height
     left = np.empty((3 * h, 2 * n_comp))
     # eta = sum a sin(A + B) = sum a (sinA cosB + cosA sinB)
     left[:h, :n_comp] = (a_res[:, None] * sin_b).T  # multiplies cosA
@@ -341,7 +363,7 @@ def _wave_fields(scene: CameraScene, geo: _Geometry, gsd: float) -> tuple[np.nda
         left[(j + 1) * h : (j + 2) * h, :n_comp] = (g[:, None] * cos_b).T
         left[(j + 1) * h : (j + 2) * h, n_comp:] = -(g[:, None] * sin_b).T
     right = np.concatenate([cos_a, sin_a], axis=0)  # (2N, w)
-    fields = (left.astype(np.float32) @ right.astype(np.float32)).reshape(3, h, geo.width)
+    fields = (left.astype(np.float32) @ right.astype(np.float32)).reshape(3, h, geo.lo_width)
     return fields[0], fields[1], fields[2], height_sigma, unresolved_slope_var
 
 
@@ -370,120 +392,135 @@ def _box_overlap(a: np.ndarray, half_len: np.ndarray | float, gsd: float) -> np.
 def _blend(region: np.ndarray, coverage: np.ndarray, colour: np.ndarray, transmittance: np.ndarray | None) -> None:
     """Composite ``colour`` seen through the fog over a planar (3, ph, pw) region, weighted by coverage."""
     if transmittance is None:
-        seen = colour.astype(np.float32)[:, None, None]
+        seen = colour.astype(np.float32)[:, None, None] - region
     else:
         seen = (colour - FOG_COLOUR).astype(np.float32)[:, None, None] * transmittance[None]
         seen += FOG_COLOUR.astype(np.float32)[:, None, None]
-    seen = seen - region
+        seen -= region
     seen *= coverage[None]
     region += seen
 
 
-class _Patch:
-    """Pixel window around an object and its pixel centres in the object's frame (a along the heading, c across)."""
-
-    __slots__ = ("a", "c", "cols", "rows")
-
-    def __init__(self, corners_m: np.ndarray, centre_px: tuple[float, float], heading: float, gsd: float, size: tuple[int, int]) -> None:
-        w, h = size
-        ch, sh = math.cos(heading), math.sin(heading)
-        # corners (a, c) in metres -> pixel offsets
-        cu = (corners_m[:, 0] * ch - corners_m[:, 1] * sh) / gsd
-        cv = (corners_m[:, 0] * sh + corners_m[:, 1] * ch) / gsd
-        uc, vc = centre_px
-        i0 = max(int(math.floor(uc + cu.min() - 1.5)), 0)
-        i1 = min(int(math.ceil(uc + cu.max() + 1.5)), w)
-        j0 = max(int(math.floor(vc + cv.min() - 1.5)), 0)
-        j1 = min(int(math.ceil(vc + cv.max() + 1.5)), h)
-        self.cols, self.rows = slice(i0, i1), slice(j0, j1)
-        if i0 >= i1 or j0 >= j1:
-            self.a = self.c = None
-            return
-        ox = ((np.arange(i0, i1, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd))[None, :]
-        oy = ((np.arange(j0, j1, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd))[:, None]
-        self.a = ox * np.float32(ch) + oy * np.float32(sh)
-        self.c = oy * np.float32(ch) - ox * np.float32(sh)
-
-    def region(self, planes: np.ndarray) -> np.ndarray:
-        return planes[:, self.rows, self.cols]
+def _window(u_lo: float, u_hi: float, v_lo: float, v_hi: float, size: tuple[int, int]) -> tuple[slice, slice] | None:
+    w, h = size
+    i0, i1 = max(int(math.floor(u_lo - 1.5)), 0), min(int(math.ceil(u_hi + 1.5)), w)
+    j0, j1 = max(int(math.floor(v_lo - 1.5)), 0), min(int(math.ceil(v_hi + 1.5)), h)
+    if i0 >= i1 or j0 >= j1:
+        return None
+    return slice(j0, j1), slice(i0, i1)
 
 
-def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, transmittance: np.ndarray | None, geo: _Geometry, offsets: np.ndarray) -> None:
+def _patch_transmittance(geo: _Geometry, rows: slice, cols: slice, beta_z: float) -> np.ndarray | None:
+    if beta_z <= 0.0:
+        return None
+    return np.exp(geo.slant_factor[rows, cols] * np.float32(-beta_z))
+
+
+def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, offsets: np.ndarray) -> None:
     w, h = scene.image_size
-    x, y, _ = scene.uav_position
+    x, y, z = scene.uav_position
+    beta_z = scene.extinction_per_m * z
+    inv_gsd = 1.0 / gsd
     for pos, cls, size, heading, visible in zip(
         scene.object_positions, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction
     ):
         if visible <= 0.0:
             continue
         length, width = float(size[0]), float(size[1])
-        centre = (w / 2.0 + (pos[0] - x) / gsd, h / 2.0 + (pos[1] - y) / gsd)
+        uc = w / 2.0 + (pos[0] - x) * inv_gsd
+        vc = h / 2.0 + (pos[1] - y) * inv_gsd
         if cls == 1:
-            _draw_ship(planes, centre, float(heading), length, width, gsd, transmittance, geo, offsets, float(visible), (w, h))
-        else:
-            # person: area-equivalent box of the visible ellipse (head and life jacket), with a faint splash ring
-            half = 1.1 * max(length, width)
-            patch = _Patch(np.array([[-half, -half], [half, half], [-half, half], [half, -half]]), centre, float(heading), gsd, (w, h))
-            if patch.a is None:
-                continue
-            region = patch.region(planes)
-            t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
-            splash = _box_overlap(patch.a, 1.1 * length, gsd) * _box_overlap(patch.c, 1.1 * width, gsd)
-            splash *= 0.22
-            _blend(region, splash, SPLASH_COLOUR, t_patch)
-            scale = math.sqrt(visible) * math.sqrt(math.pi / 4.0)
-            body = _box_overlap(patch.a, 0.5 * length * scale, gsd) * _box_overlap(patch.c, 0.5 * width * scale, gsd)
-            _blend(region, body, JACKET_COLOUR, t_patch)
+            _draw_ship(planes, uc, vc, float(heading), length, width, gsd, beta_z, geo, offsets, float(visible), (w, h))
+            continue
+        # person in water: roughly round from above, drawn axis-aligned: the area-equivalent box of the
+        # visible ellipse (head and life jacket) over a faint splash ring; separable box-filter coverage
+        reach = 1.1 * max(length, width) * inv_gsd
+        win = _window(uc - reach, uc + reach, vc - reach, vc + reach, (w, h))
+        if win is None:
+            continue
+        rows, cols = win
+        ox = (np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd)
+        oy = (np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd)
+        region = planes[:, rows, cols]
+        t_patch = _patch_transmittance(geo, rows, cols, beta_z)
+        splash = np.outer(_box_overlap(oy, 1.1 * width, gsd) * np.float32(0.22), _box_overlap(ox, 1.1 * length, gsd))
+        _blend(region, splash, SPLASH_COLOUR, t_patch)
+        scale = math.sqrt(visible * math.pi / 4.0)
+        body = np.outer(_box_overlap(oy, 0.5 * width * scale, gsd), _box_overlap(ox, 0.5 * length * scale, gsd))
+        _blend(region, body, JACKET_COLOUR, t_patch)
 
 
 _WAKE_LENGTH = 2.0  # wake length in ship lengths
 _WAKE_SPREAD = 0.14  # tan of the wake's half-angle (~8 degrees)
 
 
+def _ship_frame(rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: float, gsd: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel centres of a window in the ship's frame: a along the bow (m), c to starboard (m)."""
+    ox = ((np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd))[None, :]
+    oy = ((np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd))[:, None]
+    return ox * np.float32(ch) + oy * np.float32(sh), oy * np.float32(ch) - ox * np.float32(sh)
+
+
+def _ship_window(a_lo: float, a_hi: float, c_half_lo: float, c_half_hi: float, uc: float, vc: float, ch: float, sh: float, inv_gsd: float, size: tuple[int, int]) -> tuple[slice, slice] | None:
+    # corners (a, c) of the trapezoid a in [a_lo, a_hi], |c| <= c_half at each end; u = a ch - c sh, v = a sh + c ch
+    us, vs = [], []
+    for a, c in ((a_lo, c_half_lo), (a_lo, -c_half_lo), (a_hi, c_half_hi), (a_hi, -c_half_hi)):
+        us.append((a * ch - c * sh) * inv_gsd)
+        vs.append((a * sh + c * ch) * inv_gsd)
+    return _window(uc + min(us), uc + max(us), vc + min(vs), vc + max(vs), size)
+
+
 def _draw_ship(
     planes: np.ndarray,
-    centre: tuple[float, float],
+    uc: float,
+    vc: float,
     heading: float,
     length: float,
     width: float,
     gsd: float,
-    transmittance: np.ndarray | None,
+    beta_z: float,
     geo: _Geometry,
     offsets: np.ndarray,
     visible: float,
     size: tuple[int, int],
 ) -> None:
     half_l, half_w = 0.5 * length, 0.5 * width
+    ch, sh = math.cos(heading), math.sin(heading)
+    inv_gsd = 1.0 / gsd
     wake_len = _WAKE_LENGTH * length
     # wake: turbulent foam behind the stern, widening and fading downstream
-    w0, w1 = 0.8 * half_w, 0.8 * half_w + _WAKE_SPREAD * wake_len
-    corners = np.array([[-half_l, -w0], [-half_l, w0], [-half_l - wake_len, -w1], [-half_l - wake_len, w1]])
-    patch = _Patch(corners, centre, heading, gsd, size)
-    if patch.a is not None:
-        behind = np.maximum(-patch.a - half_l, 0.0)
-        foam = _texture_window(geo.blob_tex, (int(offsets[4]), int(offsets[5])), geo.height, geo.width)[patch.rows, patch.cols]
-        wake = _box_overlap(patch.c, behind * _WAKE_SPREAD + w0, gsd)
-        wake *= _box_overlap(patch.a + (half_l + 0.5 * wake_len), 0.5 * wake_len, gsd)
-        wake *= np.exp(behind * (-1.0 / (0.45 * wake_len)))
-        wake *= np.clip(foam * 0.25 + 0.75, 0.0, 1.0)
-        wake *= 0.75 * visible
-        t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
-        _blend(patch.region(planes), wake, WAKE_COLOUR, t_patch)
+    w0 = 0.8 * half_w
+    win = _ship_window(-half_l - wake_len, -half_l, w0 + _WAKE_SPREAD * wake_len, w0, uc, vc, ch, sh, inv_gsd, size)
+    if win is not None:
+        rows, cols = win
+        a, c = _ship_frame(rows, cols, uc, vc, ch, sh, gsd)
+        behind = np.maximum(-a - np.float32(half_l), 0.0)
+        wake = _box_overlap(c, behind * np.float32(_WAKE_SPREAD) + np.float32(w0), gsd)
+        wake *= _box_overlap(a + np.float32(half_l + 0.5 * wake_len), 0.5 * wake_len, gsd)
+        behind *= np.float32(-1.0 / (0.45 * wake_len))
+        wake *= np.exp(behind, out=behind)
+        foam = _texture_window(geo.foam_tex, (int(offsets[4]), int(offsets[5])), geo.height, geo.width)[rows, cols]
+        wake *= np.clip(foam * np.float32(0.25) + np.float32(0.75), 0.0, 1.0)
+        wake *= np.float32(0.75 * visible)
+        _blend(planes[:, rows, cols], wake, WAKE_COLOUR, _patch_transmittance(geo, rows, cols, beta_z))
     # hull with a pointed bow (half-width tapers over the forward 30 %), deck, and a white bridge aft
-    patch = _Patch(np.array([[-half_l, -half_w], [-half_l, half_w], [half_l, -half_w], [half_l, half_w]]), centre, heading, gsd, size)
-    if patch.a is None:
+    win = _ship_window(-half_l, half_l, half_w, half_w, uc, vc, ch, sh, inv_gsd, size)
+    if win is None:
         return
-    region = patch.region(planes)
-    t_patch = None if transmittance is None else transmittance[patch.rows, patch.cols]
-    taper = np.sqrt(np.clip((half_l - patch.a) * (1.0 / (0.3 * length)), 0.0, 1.0))
-    hull = _box_overlap(patch.a, half_l, gsd) * _box_overlap(patch.c, half_w * taper, gsd)
-    hull *= visible
+    rows, cols = win
+    a, c = _ship_frame(rows, cols, uc, vc, ch, sh, gsd)
+    region = planes[:, rows, cols]
+    t_patch = _patch_transmittance(geo, rows, cols, beta_z)
+    taper = np.sqrt(np.clip((np.float32(half_l) - a) * np.float32(1.0 / (0.3 * length)), 0.0, 1.0))
+    vis = np.float32(visible)
+    hull = _box_overlap(a, half_l, gsd) * _box_overlap(c, taper * np.float32(half_w), gsd)
+    hull *= vis
     _blend(region, hull, HULL_COLOUR, t_patch)
-    deck = _box_overlap(patch.a + 0.02 * length, 0.44 * length, gsd) * _box_overlap(patch.c, 0.78 * half_w * taper, gsd)
-    deck *= visible
+    deck = _box_overlap(a + np.float32(0.02 * length), 0.44 * length, gsd) * _box_overlap(c, taper * np.float32(0.78 * half_w), gsd)
+    deck *= vis
     _blend(region, deck, DECK_COLOUR, t_patch)
-    bridge = _box_overlap(patch.a + 0.27 * length, 0.12 * length, gsd) * _box_overlap(patch.c, 0.6 * half_w, gsd)
-    bridge *= visible
+    bridge = _box_overlap(a + np.float32(0.27 * length), 0.12 * length, gsd) * _box_overlap(c, 0.6 * half_w, gsd)
+    bridge *= vis
     _blend(region, bridge, SUPERSTRUCTURE_COLOUR, t_patch)
 
 
@@ -494,99 +531,105 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
     """Render the nadir camera frame of ``scene``; returns RGB uint8 of shape (h, w, 3).
 
     Deterministic for a given scene and generator state: the only randomness is where the cached
-    noise, speckle, whitecap and rain textures are sampled (eight integers drawn from ``rng``).
+    noise, speckle, whitecap, foam and rain textures are sampled (eight integers drawn from ``rng``).
 
     Layers, in physical order: sea (wave slope shading), whitecaps on crests, sun glint where the
     resolved slope reflects the sun into the camera (Cox-Munk-like slope tolerance widened by the
     unresolved waves), ship (wake, hull, deck, bridge) and persons with box-filter coverage,
     fog (pixel = t * scene + (1 - t) * airlight, t = exp(-beta R), R the per-pixel slant range),
     rain (streaks, then a contrast loss towards grey), sensor noise, 8-bit quantisation.
+    Not thread-safe (it reuses per-geometry scratch buffers).
     """
     if not isinstance(scene, CameraScene):
         raise ValueError(f"scene must be a CameraScene, got {type(scene).__name__}")
     w, h = scene.image_size
     geo = _geometry(w, h, scene.fov_deg)
+    lw, lh = geo.lo_width, geo.lo_height
     z = float(scene.uav_position[2])
     gsd = z * geo.tau
-    offsets = rng.integers(0, [h + 8, w + 8, h + 8, w + 8, h + 8, w + 8, h + 8, w + 8])
+    offsets = rng.integers(0, [h + 8, w + 8, lh + 8, lw + 8, h + 8, w + 8, lh + 8, lw + 8])
 
     eta, slope_x, slope_y, eta_sigma, unresolved_var = _wave_fields(scene, geo, gsd)
     ca, sa = math.cos(scene.sun_azimuth), math.sin(scene.sun_azimuth)
-    shade = np.clip((slope_x * ca + slope_y * sa) * (1.0 / _SHADE_SLOPE), -1.6, 1.6)
+    shade = slope_x * np.float32(ca / _SHADE_SLOPE)
+    shade += slope_y * np.float32(sa / _SHADE_SLOPE)
+    np.clip(shade, -1.6, 1.6, out=shade)
 
     # whitecaps: on crests (height) and in blobs (texture); threshold from the N(0,1) quantile so the
-    # covered fraction ~ whitecap_fraction. Patches smaller than a pixel become a uniform whitening.
+    # covered fraction ~ whitecap_fraction. Patches smaller than a cell become a uniform whitening.
     whitecap = None
     wc_frac = scene.whitecap_fraction
     if wc_frac > 0.0:
-        peak = min(1.0, _WHITECAP_PATCH_M / (3.0 * gsd))
-        blob = _texture_window(geo.blob_tex, (int(offsets[2]), int(offsets[3])), h, w)
-        crest = eta * (1.0 / max(eta_sigma, 1e-6)) if eta_sigma > 1e-6 else 0.0
-        score = (blob + crest) * (1.0 / math.sqrt(2.0)) if eta_sigma > 1e-6 else blob
+        cell = gsd * geo.sub
+        peak = min(1.0, _WHITECAP_PATCH_M / (1.5 * cell))
+        score = _texture_window(geo.blob_tex, (int(offsets[2]), int(offsets[3])), lh, lw).copy()
+        if eta_sigma > 1e-6:
+            score += eta * np.float32(1.0 / eta_sigma)
+            score *= np.float32(1.0 / math.sqrt(2.0))
         thresh = _normal_quantile(1.0 - wc_frac)
-        whitecap = np.clip((score - thresh) * (1.0 / 0.35), 0.0, 1.0) * peak + wc_frac * (1.0 - peak)
-        np.minimum(whitecap, 1.0, out=whitecap)
+        score -= np.float32(thresh)
+        score *= np.float32(peak / 0.35)
+        np.clip(score, 0.0, peak, out=score)
+        if peak < 1.0:
+            score += np.float32(wc_frac * (1.0 - peak))
+        whitecap = score
 
-    # glint: Gaussian in the slope mismatch, speckled
+    # glint: Gaussian in the slope mismatch, speckled; dimmer when spread over a wide slope distribution
     glint = None
     if scene.glint_strength > 0.0:
         req_x, req_y = geo.glint_slopes(scene.sun_azimuth, scene.sun_elevation)
         var = _GLINT_BASE_SLOPE_VAR + unresolved_var
-        mismatch = (slope_x - req_x) ** 2 + (slope_y - req_y) ** 2
-        sparkle = _texture_window(geo.sparkle_tex, (int(offsets[6]), int(offsets[7])), h, w)
-        # dimmer when spread over a wide slope distribution (energy conservation ~ 1/var)
-        peak = scene.glint_strength * min(1.0, 0.02 / var)
-        glint = np.exp(mismatch * (-0.5 / var)) * sparkle * peak
+        mx = slope_x - req_x
+        my = slope_y - req_y
+        mx *= mx
+        my *= my
+        mx += my
+        mx *= np.float32(-0.5 / var)
+        glint = np.exp(mx, out=mx)
+        glint *= _texture_window(geo.sparkle_tex, (int(offsets[6]), int(offsets[7])), lh, lw)
+        glint *= np.float32(scene.glint_strength * min(1.0, 0.02 / var))
         np.minimum(glint, 1.0, out=glint)
         if whitecap is not None:
             glint *= 1.0 - whitecap
 
-    # per-pixel colour basis (see module doc): pixel = air + (c0-air) t + c1 t s (1-a) + (cw-c0) t aw + (cg-c0) t ag + n
+    # per-cell colour basis (module doc): pixel = air + (c0-air) t + c1 t s (1-a) + (cw-c0) t aw + (cg-c0) t ag
     basis = geo.basis
-    t_flat = basis[0].reshape(h, w)
-    transmittance = None
+    t_lo = basis[0].reshape(lh, lw)
     if scene.extinction_per_m > 0.0:
-        np.multiply(geo.neg_slant_factor, np.float32(scene.extinction_per_m * z), out=t_flat)
-        np.exp(t_flat, out=t_flat)
-        transmittance = t_flat
+        np.multiply(geo.neg_slant_factor, np.float32(scene.extinction_per_m * z), out=t_lo)
+        np.exp(t_lo, out=t_lo)
     else:
-        t_flat[:] = 1.0
-    whiten = None
-    if whitecap is not None and glint is not None:
-        whiten = whitecap + glint
-    elif whitecap is not None:
-        whiten = whitecap
-    elif glint is not None:
-        whiten = glint
-    b1 = basis[1].reshape(h, w)
-    if whiten is not None:
-        np.multiply(shade, 1.0 - whiten, out=b1)
-        b1 *= t_flat
-    else:
-        np.multiply(shade, t_flat, out=b1)
+        t_lo[:] = 1.0
+    b1 = basis[1].reshape(lh, lw)
+    np.multiply(shade, t_lo, out=b1)
+    if whitecap is not None or glint is not None:
+        whiten = whitecap if glint is None else (glint if whitecap is None else whitecap + glint)
+        b1 *= 1.0 - whiten
     if whitecap is not None:
-        np.multiply(whitecap, t_flat, out=basis[2].reshape(h, w))
+        np.multiply(whitecap, t_lo, out=basis[2].reshape(lh, lw))
     else:
         basis[2] = 0.0
     if glint is not None:
-        np.multiply(glint, t_flat, out=basis[3].reshape(h, w))
+        np.multiply(glint, t_lo, out=basis[3].reshape(lh, lw))
     else:
         basis[3] = 0.0
-    noise = basis[4].reshape(h, w)
-    noise[:] = _texture_window(geo.noise_tex, (int(offsets[0]), int(offsets[1])), h, w)
-    colour_matrix = np.stack([SEA_BASE - FOG_COLOUR, SEA_SHADE, WHITECAP_COLOUR - SEA_BASE, GLINT_COLOUR - SEA_BASE, np.ones(3), FOG_COLOUR], axis=1)
-    planes = (colour_matrix.astype(np.float32) @ basis).reshape(3, h, w)
+    planes_lo = (_COLOUR_MATRIX @ basis[[0, 1, 2, 3, 5]]).reshape(3, lh, lw)
+
+    planes = geo.planes
+    for c in range(3):
+        cv2.resize(planes_lo[c], (w, h), dst=planes[c], interpolation=cv2.INTER_LINEAR)
 
     if len(scene.object_positions):
-        # objects are composited through the fog (their own colour replaces the sea's noise where they cover it)
-        _draw_objects(planes, scene, gsd, transmittance, geo, offsets)
+        _draw_objects(planes, scene, gsd, geo, offsets)
 
+    # full resolution: sensor noise and rain streaks (equal in all channels), then contrast loss and 8 bits
+    noise = _texture_window(geo.noise_tex, (int(offsets[0]), int(offsets[1])), h, w)
     if scene.rain > 0.0:
-        streak = _texture_window(geo.streak_tex, (int(offsets[6]), int(offsets[1])), h, w) * scene.rain
-        planes += streak[None]
-        contrast = 1.0 - 0.4 * scene.rain
-        return cv2.merge([cv2.convertScaleAbs(planes[c], alpha=contrast, beta=RAIN_GREY * (1.0 - contrast)) for c in range(3)])
-    return cv2.merge([cv2.convertScaleAbs(planes[c]) for c in range(3)])
+        noise = noise + _texture_window(geo.streak_tex, (int(offsets[4]), int(offsets[1])), h, w) * np.float32(scene.rain)
+    planes += noise
+    contrast = 1.0 - 0.4 * scene.rain
+    out = cv2.convertScaleAbs(planes.reshape(3 * h, w), alpha=contrast, beta=RAIN_GREY * (1.0 - contrast))
+    return cv2.merge([out[:h], out[h : 2 * h], out[2 * h :]])
 
 
 # --- annotation, map, composite ------------------------------------------------------------
