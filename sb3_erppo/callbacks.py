@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_erppo.dsa import FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos
+from sb3_erppo.dsa import DEFAULT_SIGMA, FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos
 
 __all__ = ["DSACallback", "RecordBuffer"]
 
@@ -102,7 +102,8 @@ class DSACallback(BaseCallback):
     :param weight_decay: λ of the paper's (λ/2)‖Θ‖²
     :param lr: learning rate of the refit
     :param val_fraction: held-out fraction for ``dsa/val_loss`` and ``dsa/val_auc``
-    :param sigma: ambiguity threshold σ for the labels; default the learner's training σ, else 0.5
+    :param sigma: ambiguity threshold σ for the labels; default the learner's training σ, else
+        :data:`~sb3_erppo.dsa.DEFAULT_SIGMA` (0.8)
     :param entropy_kind: ``"binary"`` (default) or ``"paper"``, see :mod:`sb3_erppo.ambiguity`
     :param metadata: extra dataset metadata (e.g. ``area_size``, ``max_altitude`` for an unfitted learner's map)
     :param save_path: folder for ``dsa_learner.pt`` and ``dsa_buffer.npz`` (None: no saving)
@@ -141,8 +142,11 @@ class DSACallback(BaseCallback):
                 raise ValueError(f"{name} must be >= {low}, got {value!r}")
         if save_freq is not None and int(save_freq) < 1:
             raise ValueError(f"save_freq must be >= 1 or None, got {save_freq!r}")
+        if learner.metadata.get("missed_in_view") and verbose:
+            print("DSACallback: the learner was surveyed with missed_in_view=True; step infos cannot show misses, "
+                  "so retraining moves it towards the paper's literal labels")
         if sigma is None:
-            sigma = float(learner.metadata.get("sigma", 0.5))
+            sigma = float(learner.metadata.get("sigma", DEFAULT_SIGMA))
         if not (np.isfinite(sigma) and 0.0 <= sigma <= 1.0):
             raise ValueError(f"sigma must be in [0, 1], got {sigma!r}")
         self.learner = learner

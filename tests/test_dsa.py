@@ -333,13 +333,97 @@ def test_records_from_infos():
         fake_info([3, 4, 40], 6, [0, 0, 0], fp),
         fake_info([5, 6, 50], 7, [0, 0.45, 0.97], seen),
         fake_info([7, 8, 60], 8, [0, 0, 0.97], seen),
+        fake_info([9, 9, 70], 9, [0, 0, 0], seen * np.array([1, 0.4, 1, 1, 1, 1, 1], np.float32)),  # confused
     ]
     features, confidences, labels = records_from_infos(infos, sigma=0.5)
-    assert features.shape == (4, 8) and confidences.shape == (4, 5)
+    assert features.shape == (5, 8) and confidences.shape == (5, 5)
     np.testing.assert_allclose(features[1], [3, 4, 40, 6, 0.5, 0.1, 1000, 20], rtol=1e-6)
     np.testing.assert_allclose(confidences[1], [0, 0, 0, 0.3, 0])
     np.testing.assert_allclose(confidences[3], [0, 0, 0.97, 0, 0])
-    np.testing.assert_array_equal(labels, [0, 1, 1, 0])
+    np.testing.assert_allclose(confidences[4], [0, 0, 0, 0.388, 0], rtol=1e-5)  # 0.97 * 0.4, a confusion
+    np.testing.assert_array_equal(labels, [0, 1, 1, 0, 1])
     with pytest.raises(ValueError, match="lacks"):
         records_from_infos([{"pose": np.zeros(3)}])
-    assert records_from_infos([{"pose": np.zeros(3)}, *infos], skip_incomplete=True)[0].shape == (4, 8)
+    assert records_from_infos([{"pose": np.zeros(3)}, *infos], skip_incomplete=True)[0].shape == (5, 8)
+
+
+# ---------------------------------------------------------------------------------------------------- survey
+maritime_env = pytest.importorskip("maritime_env")
+from sb3_erppo.ambiguity import ambiguity_mask  # noqa: E402
+from sb3_erppo.dsa import survey  # noqa: E402
+
+
+def test_survey_deterministic_and_well_formed():
+    a = survey(3000, seed=7, n_envs=8)
+    b = survey(3000, seed=7, n_envs=8)
+    c = survey(3000, seed=8, n_envs=8)
+    assert len(a) == 3000 and a.features.shape == (3000, 8) and a.confidences.shape == (3000, 3 + 8)
+    np.testing.assert_array_equal(a.features, b.features)
+    np.testing.assert_array_equal(a.confidences, b.confidences)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    assert not np.array_equal(a.features, c.features)
+    meta = a.metadata
+    assert meta["detector"] == "analytic" and meta["sigma"] == 0.8 and meta["time_unit"] == "step"
+    assert np.asarray(meta["object_positions"]).shape == (3, 2)
+    # labels are the ambiguity mask of the stored confidences
+    np.testing.assert_array_equal(a.labels, ambiguity_mask(a.confidences, 0.8))
+    # t covers the episode, altitudes the band, the scene is seen often enough to be informative
+    t = a.features[:, 3]
+    assert t.min() == 0 and t.max() >= 100
+    z = a.features[:, 2]
+    assert z.min() >= 10.0 and z.max() <= 500.0
+    assert 0.02 < a.labels.mean() < 0.6
+    assert (a.confidences[:, :3].max(axis=1) > 0).mean() > 0.1
+
+
+def test_survey_poses_and_weather_options():
+    poses = np.array([[100.0, 120.0, 30.0], [400.0, 50.0, 300.0]])
+    ds = survey(6, seed=0, poses=poses, weather={"fog": 0.25, "rain": 0.0}, max_steps=5, n_uavs=2)
+    np.testing.assert_allclose(ds.features[:, :3], np.resize(poses, (6, 3)), atol=1e-3)
+    np.testing.assert_allclose(ds.features[:, 5], 0.25, atol=1e-6)  # fog column
+    np.testing.assert_allclose(ds.features[:, 4], 0.0)
+    assert ds.features[:, 3].tolist() == [0, 0, 1, 1, 2, 2]  # one env with 2 UAVs: two frames per step
+
+
+def test_survey_grid_mode_covers_cells():
+    ds = survey(None, mode="grid", resolution=125.0, seed=0)
+    # 4 x 4 cells horizontally; altitude centres 62.5 … 437.5 all inside the band [10, 500]
+    assert len(ds) == 4 * 4 * 4
+    cells = {tuple(r) for r in ds.features[:, :3].round(3).tolist()}
+    assert len(cells) == 64 and (62.5, 62.5, 62.5) in cells
+    assert ds.metadata["mode"] == "grid" and ds.metadata["resolution"] == 125.0
+
+
+def test_survey_bad_input():
+    with pytest.raises(ValueError, match="detector"):
+        survey(10, detector="yolo")
+    with pytest.raises(ValueError, match="mode"):
+        survey(10, mode="spiral")
+    with pytest.raises(ValueError, match="does not divide"):
+        survey(None, mode="grid", resolution=3.0)
+    with pytest.raises(ValueError, match="max_speed"):
+        survey(10, max_speed=5.0)
+    with pytest.raises(ValueError, match="n_samples"):
+        survey(0)
+    with pytest.raises(ValueError, match="object_positions"):
+        survey(10, object_positions=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="n_uav"):
+        survey(10, n_uavs=0)
+
+
+def test_survey_missed_in_view_adds_failures():
+    plain = survey(2000, seed=3)
+    missed = survey(2000, seed=3, missed_in_view=True)
+    np.testing.assert_array_equal(plain.features, missed.features)
+    assert np.all(missed.labels >= plain.labels) and missed.labels.sum() > plain.labels.sum()
+
+
+def test_learner_on_small_survey_beats_constant():
+    ds = survey(8000, seed=0, n_envs=16)
+    train, test = ds.split(0.25, seed=1)
+    learner = DSALearner(hidden_sizes=(64, 64))
+    learner.fit(train, epochs=10, batch_size=256, lr=3e-3, val_fraction=0.0)
+    pred = learner.predict(test.features)
+    constant = float(train.labels.mean())
+    assert roc_auc(test.labels, pred) > 0.8
+    assert np.mean((pred - test.labels) ** 2) < np.mean((constant - test.labels) ** 2)
