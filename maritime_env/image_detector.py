@@ -43,7 +43,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, project_to_pixels
+from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, project_to_pixels, single_threaded_cv2
 
 __all__ = ["DETECTION_COLUMNS", "detect_objects", "empty_detections"]
 
@@ -77,6 +77,7 @@ _SHIP_MIN_SIZE_M = 8.0  # blobs longer than this (metres) are ship candidates
 _PERSON_MAX_SIZE_M = 4.0
 _CLUTTER_CAP = 0.35
 _PURITY = 0.6  # orange / luminance evidence ratio below which a blob is not orange
+_CROWD_RADIUS_PX = 24.0
 _DEBUG = False
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)  # white blobs without orange are at most this confident of being a person
 
@@ -111,7 +112,7 @@ def _noise_scale(residual: np.ndarray, floor: float) -> float:
     return max(1.2533 * float(np.mean(np.abs(sub))), floor)  # mean |x| * sqrt(pi/2) = sigma for a Gaussian
 
 
-def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8) -> np.ndarray:
+def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8, min_confidence: float = 0.1) -> np.ndarray:
     """Detect persons in water and ships in an RGB frame; returns float32 (max_detections, 7).
 
     :param frame: RGB uint8 image (h, w, 3) of the size ``scene.image_size`` (e.g. from
@@ -120,9 +121,13 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
         object positions: a box's ``object_id`` is the true object whose projected position lies in
         the box (1 px margin) nearest to the box centre, else -1 (false positive).
     :param max_detections: number of rows k (>= 1); the most confident detections are kept.
+    :param min_confidence: detections below this confidence are dropped, like a YOLO confidence
+        threshold (0.1 keeps the low-confidence ones the paper's figure shows, e.g. p(o) <= 0.26).
     :return: rows ``class_id, confidence, u, v, w, h, object_id``, sorted by confidence; confidence 0
         marks an empty slot (object_id -1).
     """
+    if not 0.0 <= min_confidence <= 1.0:
+        raise ValueError(f"min_confidence={min_confidence!r} must be in [0, 1]")
     if int(max_detections) < 1:
         raise ValueError(f"max_detections={max_detections!r} must be >= 1")
     max_detections = int(max_detections)
@@ -130,8 +135,13 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     w, h = scene.image_size
     if frame.shape != (h, w, 3) or frame.dtype != np.uint8:
         raise ValueError(f"frame must be uint8 of shape {(h, w, 3)} (scene.image_size={scene.image_size}), got {frame.dtype} {frame.shape}")
-    out = empty_detections(max_detections)
+    with single_threaded_cv2():
+        return _detect(frame, scene, max_detections, min_confidence)
 
+
+def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_confidence: float) -> np.ndarray:
+    w, h = scene.image_size
+    out = empty_detections(max_detections)
     r, g, b = cv2.split(frame)
     ax = _ORANGE_AXIS
     orange = cv2.addWeighted(r, float(ax[0]), g, float(ax[1]), 0.0, dtype=cv2.CV_32F)
@@ -179,6 +189,16 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     n_on_o = np.add.reduceat(on_o.astype(np.float64), starts)
     sum_l_on_o = np.add.reduceat(luma_fg * on_o, starts)
     sum_o_on_o = np.add.reduceat(orange_fg * on_o, starts)
+    # elongation of the on-pixels (second moments): hulls and wakes are long, glint and whitecap clusters round
+    weight = on.astype(np.float64)
+    n_w = np.maximum(n_on, 1.0)
+    cx = np.add.reduceat(cols * weight, starts) / n_w
+    cy = np.add.reduceat(rows * weight, starts) / n_w
+    sxx = np.add.reduceat(cols * cols * weight, starts) / n_w - cx**2 + 1.0 / 12.0
+    syy = np.add.reduceat(rows * rows * weight, starts) / n_w - cy**2 + 1.0 / 12.0
+    sxy = np.add.reduceat(cols * rows * weight, starts) / n_w - cx * cy
+    spread = np.sqrt(np.maximum((sxx - syy) ** 2 / 4.0 + sxy**2, 0.0))
+    elongation = np.sqrt((0.5 * (sxx + syy) + spread) / np.maximum(0.5 * (sxx + syy) - spread, 1.0 / 12.0))
 
     gsd = float(scene.gsd)
     # the dilation adds a 1-px rim: sizes in metres from the box without it
@@ -195,7 +215,7 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     # speckles each grow their own rim, so their dilated area is much larger
     solidity = (np.sqrt(n_on) + 2.0) ** 2 / area
     if _DEBUG:
-        for row in zip(x0, y0, bw, bh, area, n_on, n_on_o, snr_o, snr_l, purity, solidity):
+        for row in zip(x0, y0, bw, bh, area, n_on, n_on_o, snr_o, snr_l, purity, solidity, elongation):
             print(" ".join(f"{v:7.2f}" for v in row))
 
     # class by size in metres: ship candidates are long, persons small
@@ -209,10 +229,18 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     # ships: bright/dark extended structure, more confident the longer it is in metres
     ship_size = _logistic((size_m - 1.5 * _SHIP_MIN_SIZE_M) / 3.0)
     conf_ship = np.maximum(detect_l, detect_o) * _johnson(np.sqrt(n_on), _N50_SHIP) * ship_size
-    conf_ship *= np.clip((solidity - 0.45) / 0.3, 0.0, 1.0)
+    conf_ship *= np.clip((solidity - 0.45) / 0.3, 0.0, 1.0) * np.clip((elongation - 1.4) / 1.0, 0.0, 1.0)
+    # clutter crowding: glint and whitecaps come in fields of bright blobs, a ship mostly alone; count the
+    # other multi-pixel blobs within _CROWD_RADIUS_PX of each blob's centre
+    big = np.flatnonzero(n_on >= 2.0)
+    cand = np.flatnonzero(is_ship & (conf_ship >= min_confidence))
+    if len(big) > 1 and len(cand):
+        d2 = (cx[cand, None] - cx[None, big]) ** 2 + (cy[cand, None] - cy[None, big]) ** 2
+        neighbours = np.count_nonzero(d2 < _CROWD_RADIUS_PX**2, axis=1) - (n_on[cand] >= 2.0)
+        conf_ship[cand] /= 1.0 + np.maximum(neighbours, 0) / 3.0
     conf = np.where(is_ship, conf_ship, conf_person)
 
-    keep = conf > 1e-3
+    keep = conf >= max(min_confidence, 1e-6)
     if not keep.any():
         return out
     order = np.flatnonzero(keep)[np.argsort(-conf[keep], kind="stable")][:max_detections]

@@ -311,6 +311,26 @@ class _Geometry:
         return cached
 
 
+class single_threaded_cv2:
+    """Context manager: run OpenCV single-threaded inside (restores the previous setting on exit).
+
+    At 256x144 OpenCV's thread pool costs more than it saves (its parallel connected-components
+    labelling is several times slower than the sequential one on a loaded 2-core machine).
+    Changing the thread count is process-wide, so do not use it while other threads call OpenCV.
+    """
+
+    __slots__ = ("_previous",)
+
+    def __enter__(self) -> None:
+        self._previous = cv2.getNumThreads()
+        if self._previous != 1:
+            cv2.setNumThreads(1)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous != 1:
+            cv2.setNumThreads(self._previous)
+
+
 @functools.lru_cache(maxsize=16)
 def _geometry(width: int, height: int, fov_deg: float) -> _Geometry:
     return _Geometry(width, height, fov_deg)
