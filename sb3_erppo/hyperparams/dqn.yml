@@ -1,0 +1,19 @@
+# SB3's DQN with parameter sharing on the local observation (discrete actions only).
+MaritimeSearchDiscrete-v0:
+  n_envs: 4
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  vec_env_wrapper:
+    - stable_baselines3.common.vec_env.VecExtractDictObs:
+        key: obs
+  learning_rate: !!float 5e-4
+  buffer_size: 500000
+  learning_starts: 10000
+  batch_size: 256
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 2
+  target_update_interval: 2000
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.05
+  policy_kwargs: "dict(net_arch=[128, 128])"

@@ -1,0 +1,34 @@
+# ERPPO on the maritime simulator (paper: gamma 0.99, GAE lambda 0.95, learning rate 5e-4, clip 0.2).
+# n_envs counts oceans: the VecEnv has n_envs x n_uavs sub-envs (8 x 5 = 40 with the paper preset), so one
+# rollout of n_steps=200 (one paper episode) is 8000 agent-steps.
+MaritimeSearch-v0: &maritime
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: CentralizedCriticPolicy
+  n_steps: 200
+  batch_size: 1000
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 5e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  er_coef: 1.0
+  ambiguity_threshold: 0.5
+  er_gating: batch
+  er_entropy: policy
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  # DSA learner: survey + fit before training, retrained from the UAVs' detections during training.
+  dsa:
+    survey_samples: 20000
+    detector: analytic
+    fit_epochs: 30
+    neighbourhood: 10.0
+    retrain_freq: 200000
+    retrain_epochs: 2
+    buffer_size: 200000
+
+MaritimeSearchDiscrete-v0:
+  <<: *maritime

@@ -1,0 +1,17 @@
+# IPPO: SB3's PPO with parameter sharing on the local observation only (actor and critic read "obs").
+MaritimeSearch-v0: &maritime
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: sb3_erppo.policies.CentralizedCriticPolicy
+  n_steps: 200
+  batch_size: 1000
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 5e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), actor_keys=('obs',), critic_keys=('obs',))"
+
+MaritimeSearchDiscrete-v0:
+  <<: *maritime

@@ -1,0 +1,17 @@
+# SAC with parameter sharing on the local observation (continuous actions only).
+MaritimeSearch-v0:
+  n_envs: 4
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  vec_env_wrapper:
+    - stable_baselines3.common.vec_env.VecExtractDictObs:
+        key: obs
+  learning_rate: !!float 5e-4
+  buffer_size: 1000000
+  learning_starts: 10000
+  batch_size: 256
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 4
+  policy_kwargs: "dict(net_arch=[128, 128])"
