@@ -45,7 +45,7 @@ import numpy as np
 
 from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, project_to_pixels, single_threaded_cv2
 
-__all__ = ["DETECTION_COLUMNS", "detect_objects", "empty_detections"]
+__all__ = ["DETECTION_COLUMNS", "assign_object_ids", "detect_objects", "empty_detections"]
 
 #: Column names of a detections array.
 DETECTION_COLUMNS: tuple[str, ...] = ("class_id", "confidence", "u", "v", "w", "h", "object_id")
@@ -69,15 +69,17 @@ _K_ORANGE = 5.0  # orange residual threshold, sigmas
 _K_LUMA = 4.0  # luminance residual threshold, sigmas
 _MIN_SIGMA_ORANGE = 0.8  # DN: floor (8-bit quantisation and sensor noise)
 _MIN_SIGMA_LUMA = 1.5
-_SNR50 = 12.0  # matched-filter SNR at 50 % detection
-_SNR_SCALE = 4.0
+_SNR50 = 10.0  # matched-filter SNR at 50 % detection
+_SNR_POWER = 2.0  # slope of the logistic in log SNR
 _N50_PERSON = 1.6  # pixels across at 50 % recognition (Johnson: ~2 px for detection)
 _N50_SHIP = 3.0
+_CNR50_SHIP = 3.0  # mean contrast / noise per pixel at which a ship blob is half credible
 _SHIP_MIN_SIZE_M = 8.0  # blobs longer than this (metres) are ship candidates
 _PERSON_MAX_SIZE_M = 4.0
 _CLUTTER_CAP = 0.35
 _PURITY = 0.6  # orange / luminance evidence ratio below which a blob is not orange
 _CROWD_RADIUS_PX = 24.0
+_SHIP_SCALE_M = 30.0  # largest object the background estimate must not swallow
 _DEBUG = False
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)  # white blobs without orange are at most this confident of being a person
 
@@ -96,20 +98,40 @@ def _johnson(n_px: np.ndarray, n50: float) -> np.ndarray:
     return p / (1.0 + p)
 
 
+def _detection(snr: np.ndarray) -> np.ndarray:
+    """Detection term: a logistic in log SNR, (SNR/SNR50)^2 / (1 + (SNR/SNR50)^2)."""
+    r2 = (np.maximum(snr, 0.0) / _SNR50) ** _SNR_POWER
+    return r2 / (1.0 + r2)
+
+
 def _logistic(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def _background(plane: np.ndarray) -> np.ndarray:
+def _background(plane: np.ndarray, ksize: int, offset: float) -> np.ndarray:
+    """Local sea background: 8x area downsample, ``ksize`` median on the coarse grid, bilinear upsample."""
     h, w = plane.shape
     small = cv2.resize(plane, (max(w // 8, 3), max(h // 8, 3)), interpolation=cv2.INTER_AREA)
-    small = cv2.medianBlur(small, 5)
+    if ksize <= 5:
+        small = cv2.medianBlur(small, ksize)
+    else:  # large kernels need 8-bit input: offset, median, back (the background is smooth, 1 DN steps are fine)
+        small_u8 = np.clip(small + offset, 0.0, 255.0).astype(np.uint8)
+        small = cv2.medianBlur(small_u8, ksize).astype(np.float32) - np.float32(offset)
     return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def _noise_scale(residual: np.ndarray, floor: float) -> float:
-    sub = residual[1::3, 1::3]
-    return max(1.2533 * float(np.mean(np.abs(sub))), floor)  # mean |x| * sqrt(pi/2) = sigma for a Gaussian
+def _median_kernel(gsd: float, w: int, h: int) -> int:
+    # the median must span well over the largest object (a ~30 m ship): 1.5 x its length in coarse cells
+    cells = int(round(1.5 * _SHIP_SCALE_M / max(gsd, 1e-6) / 8.0))
+    limit = min(max(w // 8, 3), max(h // 8, 3))
+    limit -= 1 - limit % 2  # largest odd kernel that fits
+    return max(5, min(cells | 1, limit)) if limit >= 5 else 3
+
+
+def _noise_scale(residual_abs: np.ndarray, floor: float) -> float:
+    """Robust noise scale of a residual from a strided subsample of its absolute values: 1.4826 x median
+    (a large ship or a glint field do not inflate it the way a mean or standard deviation would)."""
+    return max(1.4826 * float(np.median(residual_abs[1::4, 1::4])), floor)
 
 
 def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8, min_confidence: float = 0.1) -> np.ndarray:
@@ -148,10 +170,13 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     orange = cv2.scaleAdd(b.astype(np.float32), float(ax[2]), orange)
     luma = cv2.addWeighted(r, 1.0 / 3.0, g, 1.0 / 3.0, 0.0, dtype=cv2.CV_32F)
     luma = cv2.scaleAdd(b.astype(np.float32), 1.0 / 3.0, luma)
-    orange = cv2.subtract(orange, _background(orange))
-    luma_abs = cv2.absdiff(luma, _background(luma))
-    sigma_o = _noise_scale(orange, _MIN_SIGMA_ORANGE)
-    sigma_l = max(1.2533 * float(luma_abs[1::3, 1::3].mean()), _MIN_SIGMA_LUMA)
+    ksize = _median_kernel(float(scene.gsd), w, h)
+    orange = cv2.subtract(orange, _background(orange, ksize, 128.0))  # orange of the sea is ~ -45 DN
+    # a 3x3 box filter on the luminance residual: a matched filter for extended objects (hulls, wakes), so a
+    # faint ship in fog stays one solid blob instead of fragmenting at the threshold
+    luma_abs = cv2.absdiff(cv2.blur(luma, (3, 3)), _background(luma, ksize, 0.0))
+    sigma_o = _noise_scale(np.abs(orange), _MIN_SIGMA_ORANGE)
+    sigma_l = _noise_scale(luma_abs, _MIN_SIGMA_LUMA)
 
     # orange pixels: above the noise and pure (warm glint and grey decks move orange by a small
     # fraction of their luminance change, a life jacket by ~2x)
@@ -206,8 +231,8 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     sqrt_area = np.sqrt(area)
     snr_o = sum_o / (sigma_o * sqrt_area)
     snr_l = sum_l / (sigma_l * sqrt_area)
-    detect_o = _logistic((snr_o - _SNR50) / _SNR_SCALE)
-    detect_l = _logistic((snr_l - _SNR50) / _SNR_SCALE)
+    detect_o = _detection(snr_o)
+    detect_l = _detection(snr_l)
     # colour purity over the orange pixels: a life jacket moves the orange axis by ~2x its luminance
     # change, warm glint and grey decks by a small fraction of theirs
     purity = np.clip((sum_o_on_o / np.maximum(sum_l_on_o, 1e-6) - _PURITY) / 0.5, 0.0, 1.0)
@@ -228,7 +253,10 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     conf_person = np.maximum(conf_person, conf_clutter) * size_ok
     # ships: bright/dark extended structure, more confident the longer it is in metres
     ship_size = _logistic((size_m - 1.5 * _SHIP_MIN_SIZE_M) / 3.0)
-    conf_ship = np.maximum(detect_l, detect_o) * _johnson(np.sqrt(n_on), _N50_SHIP) * ship_size
+    # contrast-to-noise per pixel: falls with fog as exp(-beta R) and with sea state (noisier background)
+    cnr = sum_l / np.maximum(area, 1.0) / sigma_l
+    cnr2 = (cnr / _CNR50_SHIP) ** 2
+    conf_ship = np.maximum(detect_l, detect_o) * _johnson(np.sqrt(n_on), _N50_SHIP) * ship_size * cnr2 / (1.0 + cnr2)
     conf_ship *= np.clip((solidity - 0.45) / 0.3, 0.0, 1.0) * np.clip((elongation - 1.4) / 1.0, 0.0, 1.0)
     # clutter crowding: glint and whitecaps come in fields of bright blobs, a ship mostly alone; count the
     # other multi-pixel blobs within _CROWD_RADIUS_PX of each blob's centre
@@ -256,18 +284,26 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     out[:k, 3] = vc
     out[:k, 4] = bwk
     out[:k, 5] = bhk
-    if len(scene.object_positions):
-        true_uv = project_to_pixels(scene.object_positions, scene.uav_position, scene.fov_deg, scene.image_size)
-        du = true_uv[None, :, 0] - uc[:, None]
-        dv = true_uv[None, :, 1] - vc[:, None]
-        inside = (np.abs(du) <= bw[order, None] / 2.0 + 1.0) & (np.abs(dv) <= bh[order, None] / 2.0 + 1.0)
-        dist = np.where(inside, du**2 + dv**2, np.inf)
-        nearest = np.argmin(dist, axis=1)
-        out[:k, 6] = np.where(np.isfinite(dist[np.arange(k), nearest]), nearest, -1)
+    out[:k, 6] = assign_object_ids(uc, vc, bw[order], bh[order], scene, margin=0.0)
     return out
 
 
-def box_contains(detection: np.ndarray, uv: np.ndarray, margin: float = 1.0) -> bool:
-    """Whether pixel point ``uv`` lies in a detection row's box (with a margin in pixels)."""
-    _, _, u, v, bw, bh, _ = detection
-    return bool(abs(uv[0] - u) <= bw / 2.0 + margin and abs(uv[1] - v) <= bh / 2.0 + margin)
+def assign_object_ids(u: np.ndarray, v: np.ndarray, box_w: np.ndarray, box_h: np.ndarray, scene: CameraScene, margin: float = 1.0) -> np.ndarray:
+    """Label boxes with the true object they contain: the object whose projected position lies inside the
+    box (plus ``margin`` pixels) nearest to the box centre, else -1 (a false positive).
+
+    Bookkeeping only (the detector itself never looks at the truth). Returns float (k,) object ids.
+    """
+    u = np.asarray(u, dtype=np.float64).reshape(-1)
+    k = len(u)
+    if k == 0 or len(scene.object_positions) == 0:
+        return np.full(k, -1.0)
+    v = np.asarray(v, dtype=np.float64).reshape(-1)
+    true_uv = project_to_pixels(scene.object_positions, scene.uav_position, scene.fov_deg, scene.image_size)
+    du = true_uv[None, :, 0] - u[:, None]
+    dv = true_uv[None, :, 1] - v[:, None]
+    half_w = np.asarray(box_w, dtype=np.float64).reshape(-1, 1) / 2.0 + margin
+    half_h = np.asarray(box_h, dtype=np.float64).reshape(-1, 1) / 2.0 + margin
+    dist = np.where((np.abs(du) <= half_w) & (np.abs(dv) <= half_h), du**2 + dv**2, np.inf)
+    nearest = np.argmin(dist, axis=1)
+    return np.where(np.isfinite(dist[np.arange(k), nearest]), nearest, -1).astype(np.float64)

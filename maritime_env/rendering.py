@@ -178,10 +178,12 @@ class CameraScene:
             raise ValueError(f"CameraScene.image_size={self.image_size!r}: width and height must be in [8, 4096]")
         self.image_size = (w, h)
 
-        positions = np.asarray(self.object_positions, dtype=np.float64).reshape(-1, 2) if np.size(self.object_positions) else np.zeros((0, 2))
+        positions = np.asarray(self.object_positions, dtype=np.float64)
+        if positions.size == 0:
+            positions = np.zeros((0, 2))
+        elif positions.ndim != 2 or positions.shape[1] != 2:
+            raise ValueError(f"CameraScene.object_positions has shape {positions.shape}, expected (O, 2)")
         n_obj = len(positions)
-        if np.ndim(self.object_positions) not in (1, 2) or (np.size(self.object_positions) and np.shape(self.object_positions)[-1] != 2):
-            raise ValueError(f"CameraScene.object_positions has shape {np.shape(self.object_positions)}, expected (O, 2)")
         if not np.all(np.isfinite(positions)):
             raise ValueError("CameraScene.object_positions must be finite")
         self.object_positions = positions
@@ -643,10 +645,14 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
         _draw_objects(planes, scene, gsd, geo, offsets)
 
     # full resolution: sensor noise and rain streaks (equal in all channels), then contrast loss and 8 bits
-    noise = _texture_window(geo.noise_tex, (int(offsets[0]), int(offsets[1])), h, w)
+    # independent noise per channel: three windows of the noise texture at offsets (a, b), (b', a'), (a, a')
+    o_a, o_b = int(offsets[0]), int(offsets[1])
+    o_a2, o_b2 = o_b % (h + 8), o_a % (w + 8)
+    planes[0] += _texture_window(geo.noise_tex, (o_a, o_b), h, w)
+    planes[1] += _texture_window(geo.noise_tex, (o_a2, o_b2), h, w)
+    planes[2] += _texture_window(geo.noise_tex, (o_a, o_b2), h, w)
     if scene.rain > 0.0:
-        noise = noise + _texture_window(geo.streak_tex, (int(offsets[4]), int(offsets[1])), h, w) * np.float32(scene.rain)
-    planes += noise
+        planes += _texture_window(geo.streak_tex, (int(offsets[4]), o_b), h, w) * np.float32(scene.rain)
     contrast = 1.0 - 0.4 * scene.rain
     out = cv2.convertScaleAbs(planes.reshape(3 * h, w), alpha=contrast, beta=RAIN_GREY * (1.0 - contrast))
     return cv2.merge([out[:h], out[h : 2 * h], out[2 * h :]])
