@@ -250,7 +250,7 @@ class MaritimeExperimentManager(ExperimentManager):
                     buffer_size=int(self.dsa_settings["buffer_size"]),
                     epochs=int(self.dsa_settings["retrain_epochs"]),
                     min_records=int(self.dsa_settings["min_records"]),
-                    save_path=os.path.join(self.save_path, "dsa_learner.pt"),
+                    save_path=self.save_path,  # dsa_learner.pt and dsa_buffer.npz next to the model
                     seed=int(self.seed),
                     verbose=self.verbose,
                 )
@@ -264,8 +264,8 @@ class MaritimeExperimentManager(ExperimentManager):
             learner = DSALearner.load(settings["learner"])
             print(f"DSA: loaded learner {settings['learner']}")
         else:
-            config = {k: v for k, v in (self.env_kwargs or {}).items() if k != "backend"}
-            config.update(MARITIME_ENV_IDS[self.env_name.gym_id])
+            # The survey places the cameras itself: the action type does not matter to it.
+            config = {k: v for k, v in (self.env_kwargs or {}).items() if k not in ("backend", "action_type")}
             preset = config.pop("preset", "paper")
             print(f"DSA: surveying {settings['survey_samples']} poses ({settings['detector']} detector)")
             dataset = survey(
