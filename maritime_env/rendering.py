@@ -275,8 +275,8 @@ class _Geometry:
         self.view_y = (-self.dv[:, None] * self.tau / lo_slant).astype(np.float32)
         self.view_z = (1.0 / lo_slant).astype(np.float32)
         n_lo = self.lo_width * self.lo_height
-        self.basis = np.empty((6, n_lo), dtype=np.float32)  # scratch: per-cell colour basis planes
-        self.basis[5] = 1.0
+        self.basis = np.empty((5, n_lo), dtype=np.float32)  # scratch: per-cell colour basis planes (last = 1)
+        self.basis[4] = 1.0
         self.planes = np.empty((3, height, width), dtype=np.float32)  # scratch: full-res planar image
         tex_rng = np.random.default_rng(12345)  # fixed: textures are part of the model, offsets come from the caller's rng
         th, tw = 2 * height + 8, 2 * width + 8
@@ -385,8 +385,33 @@ def _wave_fields(scene: CameraScene, geo: _Geometry, gsd: float) -> tuple[np.nda
         left[(j + 1) * h : (j + 2) * h, :n_comp] = (g[:, None] * cos_b).T
         left[(j + 1) * h : (j + 2) * h, n_comp:] = -(g[:, None] * sin_b).T
     right = np.concatenate([cos_a, sin_a], axis=0)  # (2N, w)
-    fields = (left.astype(np.float32) @ right.astype(np.float32)).reshape(3, h, geo.lo_width)
+    fields = _matmul(left.astype(np.float32), right.astype(np.float32)).reshape(3, h, geo.lo_width)
     return fields[0], fields[1], fields[2], height_sigma, unresolved_slope_var
+
+
+_MAX_GEMM_MACS = 1 << 18  # below OpenBLAS's multithreading threshold
+
+
+def _matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b in chunks small enough that BLAS stays single-threaded.
+
+    Multithreaded BLAS on these small products costs more than it saves, and on a loaded machine a
+    descheduled BLAS thread stalls the whole product for milliseconds.
+    """
+    m, k = a.shape
+    n = b.shape[1]
+    if m * k * n <= _MAX_GEMM_MACS:
+        return a @ b
+    out = np.empty((m, n), dtype=np.result_type(a, b))
+    if m >= n:
+        step = max(1, _MAX_GEMM_MACS // (k * n))
+        for i in range(0, m, step):
+            np.matmul(a[i : i + step], b, out=out[i : i + step])
+    else:
+        step = max(1, _MAX_GEMM_MACS // (k * m))
+        for j in range(0, n, step):
+            np.matmul(a, b[:, j : j + step], out=out[:, j : j + step])
+    return out
 
 
 def _texture_window(tex: np.ndarray, offset: tuple[int, int], h: int, w: int) -> np.ndarray:
@@ -635,7 +660,7 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
         np.multiply(glint, t_lo, out=basis[3].reshape(lh, lw))
     else:
         basis[3] = 0.0
-    planes_lo = (_COLOUR_MATRIX @ basis[[0, 1, 2, 3, 5]]).reshape(3, lh, lw)
+    planes_lo = _matmul(_COLOUR_MATRIX, basis).reshape(3, lh, lw)
 
     planes = geo.planes
     for c in range(3):
