@@ -73,7 +73,7 @@ _SNR50 = 10.0  # matched-filter SNR at 50 % detection
 _SNR_POWER = 2.0  # slope of the logistic in log SNR
 _N50_PERSON = 1.6  # pixels across at 50 % recognition (Johnson: ~2 px for detection)
 _N50_SHIP = 3.0
-_CNR50_SHIP = 3.0  # mean contrast / noise per pixel at which a ship blob is half credible
+_CNR50_SHIP = 1.5  # mean contrast / noise per pixel at which a ship blob is half credible
 _SHIP_MIN_SIZE_M = 8.0  # blobs longer than this (metres) are ship candidates
 _PERSON_MAX_SIZE_M = 4.0
 _CLUTTER_CAP = 0.35
@@ -260,11 +260,13 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     conf_ship *= np.clip((solidity - 0.45) / 0.3, 0.0, 1.0) * np.clip((elongation - 1.4) / 1.0, 0.0, 1.0)
     # clutter crowding: glint and whitecaps come in fields of bright blobs, a ship mostly alone; count the
     # other multi-pixel blobs within _CROWD_RADIUS_PX of each blob's centre
+    # other blobs of comparable size (>= 1/4 of its pixels: a ship's own wake fragments are much smaller)
     big = np.flatnonzero(n_on >= 2.0)
     cand = np.flatnonzero(is_ship & (conf_ship >= min_confidence))
     if len(big) > 1 and len(cand):
         d2 = (cx[cand, None] - cx[None, big]) ** 2 + (cy[cand, None] - cy[None, big]) ** 2
-        neighbours = np.count_nonzero(d2 < _CROWD_RADIUS_PX**2, axis=1) - (n_on[cand] >= 2.0)
+        comparable = n_on[None, big] >= 0.25 * n_on[cand, None]
+        neighbours = np.count_nonzero((d2 < _CROWD_RADIUS_PX**2) & comparable, axis=1) - 1  # minus itself
         conf_ship[cand] /= 1.0 + np.maximum(neighbours, 0) / 3.0
     conf = np.where(is_ship, conf_ship, conf_person)
 

@@ -689,7 +689,7 @@ _GREEN = (40, 220, 60)
 _RED = (235, 40, 40)
 
 
-def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: float = 0.5) -> np.ndarray:
+def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: float = 0.5, min_confidence: float = 0.0) -> np.ndarray:
     """Draw detection boxes with ``ship p(o)=0.80`` labels: green if confidence >= threshold, else red.
 
     Green marks "high object locational probability", red "low" (the paper's qualitative figure).
@@ -698,6 +698,7 @@ def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: 
     :param frame: RGB uint8 (h, w, 3).
     :param detections: (k, 7) rows ``class_id, confidence, u, v, w, h, object_id`` or None.
     :param threshold: the confidence that separates high from low locational probability.
+    :param min_confidence: detections below this are not drawn (to declutter a frame full of sea clutter).
     """
     frame = np.asarray(frame)
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
@@ -710,8 +711,8 @@ def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: 
         raise ValueError(f"detections must have shape (k, 7), got {dets.shape}")
     h, w = out.shape[:2]
     font_scale = max(0.28, min(0.6, h / 400.0))
-    for cls, conf, u, v, bw, bh, _ in dets:
-        if conf <= 0.0:
+    for cls, conf, u, v, bw, bh, _ in dets[np.argsort(dets[:, 1], kind="stable")]:  # most confident drawn last, on top
+        if conf <= 0.0 or conf < min_confidence:
             continue
         colour = _GREEN if conf >= threshold else _RED
         x0, y0 = int(round(u - bw / 2.0)) - 1, int(round(v - bh / 2.0)) - 1
@@ -739,6 +740,7 @@ def render_mission_map(
     fov_deg: float | None = None,
     image_size: tuple[int, int] | None = None,
     threshold: float = 0.5,
+    min_confidence: float = 0.0,
 ) -> np.ndarray:
     """Top-down map of the square search area ``[0, area_size]^2``; returns RGB uint8 (size_px, size_px, 3).
 
@@ -756,6 +758,10 @@ def render_mission_map(
     :param confirmed: (O,) bool, whether the team has confirmed each object.
     :param detections_per_uav: per UAV a (k, 7) detections array, or None.
     :param size_px: side of the output image in pixels (>= 64).
+    :param fov_deg: camera field of view, to place detections on the map (optional, see above).
+    :param image_size: camera image (width, height), to place detections on the map (optional).
+    :param threshold: detections at or above are drawn green, below red.
+    :param min_confidence: detections below this are not drawn.
     """
     if not (area_size > 0 and math.isfinite(area_size)):
         raise ValueError(f"area_size={area_size!r} must be a positive finite number of metres")
@@ -826,7 +832,7 @@ def render_mission_map(
                 iw, ih = (256, 144)
                 gx, gy = feet[i, 0] / iw, feet[i, 1] / ih
             for cls, conf, u, v, *_ in dets:
-                if conf <= 0.0:
+                if conf <= 0.0 or conf < min_confidence:
                     continue
                 ground = np.array([pose[0] + (u - iw / 2.0) * gx, pose[1] + (v - ih / 2.0) * gy])
                 colour = _GREEN if conf >= threshold else _RED
