@@ -91,7 +91,9 @@ def build_env(env_id: str, run_dir: Path | None, config: dict[str, Any], args: d
     return venv
 
 
-def write_video(frames: list[np.ndarray], path: str, fps: int = 10, max_width: int = 960, max_gif_frames: int = 100) -> None:
+def write_video(
+    frames: list[np.ndarray], path: str, fps: int = 10, max_width: int = 960, max_gif_frames: int = 100
+) -> None:
     """MP4 (OpenCV) or GIF (Pillow), written to a temporary file and renamed: never half a file.
 
     Frames wider than ``max_width`` are downscaled; a GIF keeps at most ``max_gif_frames`` evenly spaced frames
@@ -106,7 +108,7 @@ def write_video(frames: list[np.ndarray], path: str, fps: int = 10, max_width: i
         raise ValueError(f"video path {path!r}: the extension must be .mp4 or .gif")
     if frames[0].shape[1] > max_width:
         scale = max_width / frames[0].shape[1]
-        size = (max_width, int(round(frames[0].shape[0] * scale)) // 2 * 2)
+        size = (max_width, round(frames[0].shape[0] * scale) // 2 * 2)
         frames = [cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames]
     if suffix == ".gif" and len(frames) > max_gif_frames:
         stride = int(np.ceil(len(frames) / max_gif_frames))
