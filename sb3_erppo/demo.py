@@ -44,8 +44,14 @@ def _annotated_best_frame(venv: Any, policy: Any, steps: int) -> np.ndarray | No
         uav = int(np.argmax(confidences.max(axis=1)))
         score = float(confidences[uav].max()) + 0.01 * float((core.detections[0, uav, :, 1] > 0).sum())
         if score > best_score:
+            import cv2
+
             frame = rendering.render_camera_frame(core.camera_scene(0, uav), core.display_rng(0, uav))
-            best_frame = rendering.annotate_frame(frame, core.detections[0, uav], core.config.confirm_threshold)
+            # 3x larger, so that the labels are readable; the boxes are scaled with it
+            frame = cv2.resize(frame, (frame.shape[1] * 3, frame.shape[0] * 3), interpolation=cv2.INTER_CUBIC)
+            detections = core.detections[0, uav].copy()
+            detections[:, 2:6] *= 3
+            best_frame = rendering.annotate_frame(frame, detections, core.config.confirm_threshold)
             best_score = score
     return best_frame
 
