@@ -269,7 +269,8 @@ class _Geometry:
         self.dv = (sub * (np.arange(self.lo_height) + 0.5) - height / 2.0).astype(np.float32)
         rho2 = (self.du[None, :] ** 2 + self.dv[:, None] ** 2) * self.tau**2
         lo_slant = np.sqrt(1.0 + rho2)
-        self.neg_slant_factor = (-lo_slant).astype(np.float32)
+        self.lo_slant = lo_slant.astype(np.float32)
+        self.neg_slant_factor = -self.lo_slant
         # view direction (sea point -> camera) is (-du tau, -dv tau, 1) / norm
         self.view_x = (-self.du[None, :] * self.tau / lo_slant).astype(np.float32)
         self.view_y = (-self.dv[:, None] * self.tau / lo_slant).astype(np.float32)
@@ -436,22 +437,12 @@ def _box_overlap(a: np.ndarray, half_len: np.ndarray | float, gsd: float) -> np.
     return out
 
 
-def _blend(region: np.ndarray, coverage: np.ndarray, colour: np.ndarray, transmittance: np.ndarray | None) -> None:
-    """Composite ``colour`` seen through the fog over a planar (3, ph, pw) region, weighted by coverage."""
-    if transmittance is None:
-        seen = colour.astype(np.float32)[:, None, None] - region
-    else:
-        seen = (colour - FOG_COLOUR).astype(np.float32)[:, None, None] * transmittance[None]
-        seen += FOG_COLOUR.astype(np.float32)[:, None, None]
-        seen -= region
-    seen *= coverage[None]
-    region += seen
-
-
-def _window(u_lo: float, u_hi: float, v_lo: float, v_hi: float, size: tuple[int, int]) -> tuple[slice, slice] | None:
+def _window(u_lo: float, u_hi: float, v_lo: float, v_hi: float, size: tuple[int, int], sub: int = 1) -> tuple[slice, slice] | None:
+    """Grid cells (rows, cols) covering full-resolution pixel coordinates [u_lo, u_hi] x [v_lo, v_hi] plus a margin,
+    on a grid ``sub`` times coarser than the image (``size`` = that grid's (width, height))."""
     w, h = size
-    i0, i1 = max(int(math.floor(u_lo - 1.5)), 0), min(int(math.ceil(u_hi + 1.5)), w)
-    j0, j1 = max(int(math.floor(v_lo - 1.5)), 0), min(int(math.ceil(v_hi + 1.5)), h)
+    i0, i1 = max(int(math.floor((u_lo - 1.5) / sub)), 0), min(int(math.ceil((u_hi + 1.5) / sub)), w)
+    j0, j1 = max(int(math.floor((v_lo - 1.5) / sub)), 0), min(int(math.ceil((v_hi + 1.5) / sub)), h)
     if i0 >= i1 or j0 >= j1:
         return None
     return slice(j0, j1), slice(i0, i1)
@@ -463,21 +454,137 @@ def _patch_transmittance(geo: _Geometry, rows: slice, cols: slice, beta_z: float
     return np.exp(geo.slant_factor[rows, cols] * np.float32(-beta_z))
 
 
-def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, offsets: np.ndarray) -> None:
+def _composite(region: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], transmittance: np.ndarray | None) -> None:
+    """Paint ``layers`` (coverage, colour), bottom first, over a planar (3, ph, pw) region, seen through the fog.
+
+    Equivalent to blending them one after the other ("over"), folded into one pass per channel:
+    region <- region * prod(1 - a_l) + sum_l w_l seen_l, with w_l = a_l prod_{m > l}(1 - a_m) and
+    seen_l = air + t (colour_l - air).
+    """
+    remaining = None
+    weights = []
+    for coverage, _ in reversed(layers):
+        weights.append(coverage if remaining is None else coverage * remaining)
+        remaining = 1.0 - coverage if remaining is None else remaining * (1.0 - coverage)
+    weights.reverse()
+    total = 1.0 - remaining
+    for c in range(3):
+        paint = weights[0] * np.float32(layers[0][1][c] - FOG_COLOUR[c])
+        for (_, colour), weight in zip(layers[1:], weights[1:]):
+            paint += weight * np.float32(colour[c] - FOG_COLOUR[c])
+        if transmittance is not None:
+            paint *= transmittance
+        paint += total * np.float32(FOG_COLOUR[c])
+        region[c] *= remaining
+        region[c] += paint
+
+
+def _grid_frame(rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: float, gsd: float, sub: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cell centres of a grid window (``sub`` pixels per cell) in an object's frame: a along the heading, c across (m)."""
+    scale = np.float32(gsd * sub)
+    ox = ((np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc / sub)) * scale)[None, :]
+    oy = ((np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc / sub)) * scale)[:, None]
+    return ox * np.float32(ch) + oy * np.float32(sh), oy * np.float32(ch) - ox * np.float32(sh)
+
+
+def _ship_window(
+    a_lo: float, a_hi: float, c_half_lo: float, c_half_hi: float, uc: float, vc: float, ch: float, sh: float, inv_gsd: float, size: tuple[int, int], sub: int
+) -> tuple[slice, slice] | None:
+    # corners (a, c) of the trapezoid a in [a_lo, a_hi], |c| <= c_half at each end; u = a ch - c sh, v = a sh + c ch
+    us, vs = [], []
+    for a, c in ((a_lo, c_half_lo), (a_lo, -c_half_lo), (a_hi, c_half_hi), (a_hi, -c_half_hi)):
+        us.append((a * ch - c * sh) * inv_gsd)
+        vs.append((a * sh + c * ch) * inv_gsd)
+    return _window(uc + min(us), uc + max(us), vc + min(vs), vc + max(vs), size, sub)
+
+
+_WAKE_LENGTH = 2.0  # wake length in ship lengths
+_WAKE_SPREAD = 0.14  # tan of the wake's half-angle (~8 degrees)
+_SHIP_LOW_RES_PX = 40.0  # ships longer than this (pixels) are drawn on the half-resolution sea grid
+
+
+def _object_centres(scene: CameraScene, gsd: float) -> np.ndarray:
     w, h = scene.image_size
-    x, y, z = scene.uav_position
-    beta_z = scene.extinction_per_m * z
+    x, y, _ = scene.uav_position
+    return np.stack([w / 2.0 + (scene.object_positions[:, 0] - x) / gsd, h / 2.0 + (scene.object_positions[:, 1] - y) / gsd], axis=1)
+
+
+def _add_wakes(foam: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, offsets: np.ndarray) -> None:
+    """Add ship wakes (turbulent foam behind the stern, widening and fading downstream) to the sea's
+    whitecap plane on the coarse grid; the foam is then shaded, fogged and glint-masked like whitecaps."""
+    centres = _object_centres(scene, gsd)
     inv_gsd = 1.0 / gsd
-    for pos, cls, size, heading, visible in zip(
-        scene.object_positions, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction
-    ):
-        if visible <= 0.0:
+    sub = geo.sub
+    size_lo = (geo.lo_width, geo.lo_height)
+    cell = gsd * sub
+    for (uc, vc), cls, size, heading, visible in zip(centres, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction):
+        if cls != 1 or visible <= 0.0:
             continue
         length, width = float(size[0]), float(size[1])
-        uc = w / 2.0 + (pos[0] - x) * inv_gsd
-        vc = h / 2.0 + (pos[1] - y) * inv_gsd
+        half_l, w0 = 0.5 * length, 0.4 * width
+        wake_len = _WAKE_LENGTH * length
+        ch, sh = math.cos(heading), math.sin(heading)
+        win = _ship_window(-half_l - wake_len, -half_l, w0 + _WAKE_SPREAD * wake_len, w0, uc, vc, ch, sh, inv_gsd, size_lo, sub)
+        if win is None:
+            continue
+        rows, cols = win
+        a, c = _grid_frame(rows, cols, uc, vc, ch, sh, gsd, sub)
+        behind = np.maximum(-a - np.float32(half_l), 0.0)
+        wake = _box_overlap(c, behind * np.float32(_WAKE_SPREAD) + np.float32(w0), cell)
+        wake *= _box_overlap(a + np.float32(half_l + 0.5 * wake_len), 0.5 * wake_len, cell)
+        behind *= np.float32(-1.0 / (0.45 * wake_len))
+        wake *= np.exp(behind, out=behind)
+        texture = _texture_window(geo.blob_tex, (int(offsets[4]) % (geo.lo_height + 8), int(offsets[5]) % (geo.lo_width + 8)), geo.lo_height, geo.lo_width)
+        wake *= np.clip(texture[rows, cols] * np.float32(0.25) + np.float32(0.75), 0.0, 1.0)
+        wake *= np.float32(0.75 * visible)
+        region = foam[rows, cols]
+        region += wake * (1.0 - region)
+
+
+def _draw_ship_hull(
+    planes: np.ndarray, uc: float, vc: float, heading: float, length: float, width: float, gsd: float, sub: int, slant: np.ndarray, beta_z: float, visible: float
+) -> None:
+    """Hull with a pointed bow (half-width tapers over the forward 30 %), deck, and a white bridge aft, on a grid
+    of ``sub`` pixels per cell (``planes`` and the slant-range factor ``slant`` of that grid)."""
+    half_l, half_w = 0.5 * length, 0.5 * width
+    ch, sh = math.cos(heading), math.sin(heading)
+    size = (planes.shape[2], planes.shape[1])
+    win = _ship_window(-half_l, half_l, half_w, half_w, uc, vc, ch, sh, 1.0 / gsd, size, sub)
+    if win is None:
+        return
+    rows, cols = win
+    a, c = _grid_frame(rows, cols, uc, vc, ch, sh, gsd, sub)
+    cell = gsd * sub
+    taper = np.sqrt(np.clip((np.float32(half_l) - a) * np.float32(1.0 / (0.3 * length)), 0.0, 1.0))
+    vis = np.float32(visible)
+    hull = _box_overlap(a, half_l, cell) * _box_overlap(c, taper * np.float32(half_w), cell)
+    hull *= vis
+    deck = _box_overlap(a + np.float32(0.02 * length), 0.44 * length, cell) * _box_overlap(c, taper * np.float32(0.78 * half_w), cell)
+    deck *= vis
+    bridge = _box_overlap(a + np.float32(0.27 * length), 0.12 * length, cell) * _box_overlap(c, 0.6 * half_w, cell)
+    bridge *= vis
+    t_patch = np.exp(slant[rows, cols] * np.float32(-beta_z)) if beta_z > 0.0 else None
+    _composite(planes[:, rows, cols], [(hull, HULL_COLOUR), (deck, DECK_COLOUR), (bridge, SUPERSTRUCTURE_COLOUR)], t_patch)
+
+
+def _large_ships(scene: CameraScene, gsd: float) -> np.ndarray:
+    return (scene.object_classes == 1) & (scene.object_sizes[:, 0] / gsd > _SHIP_LOW_RES_PX)
+
+
+def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, skip: np.ndarray) -> None:
+    """Full-resolution objects: persons, and ships not already drawn on the coarse grid (``skip``)."""
+    w, h = scene.image_size
+    beta_z = scene.extinction_per_m * scene.uav_position[2]
+    inv_gsd = 1.0 / gsd
+    centres = _object_centres(scene, gsd)
+    for (uc, vc), cls, size, heading, visible, done in zip(
+        centres, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction, skip
+    ):
+        if visible <= 0.0 or done:
+            continue
+        length, width = float(size[0]), float(size[1])
         if cls == 1:
-            _draw_ship(planes, uc, vc, float(heading), length, width, gsd, beta_z, geo, offsets, float(visible), (w, h))
+            _draw_ship_hull(planes, uc, vc, float(heading), length, width, gsd, 1, geo.slant_factor, beta_z, float(visible))
             continue
         # person in water: roughly round from above, drawn axis-aligned: the area-equivalent box of the
         # visible ellipse (head and life jacket) over a faint splash ring; separable box-filter coverage
@@ -488,87 +595,10 @@ def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, geo: _Geom
         rows, cols = win
         ox = (np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd)
         oy = (np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd)
-        region = planes[:, rows, cols]
-        t_patch = _patch_transmittance(geo, rows, cols, beta_z)
         splash = np.outer(_box_overlap(oy, 1.1 * width, gsd) * np.float32(0.22), _box_overlap(ox, 1.1 * length, gsd))
-        _blend(region, splash, SPLASH_COLOUR, t_patch)
         scale = math.sqrt(visible * math.pi / 4.0)
         body = np.outer(_box_overlap(oy, 0.5 * width * scale, gsd), _box_overlap(ox, 0.5 * length * scale, gsd))
-        _blend(region, body, JACKET_COLOUR, t_patch)
-
-
-_WAKE_LENGTH = 2.0  # wake length in ship lengths
-_WAKE_SPREAD = 0.14  # tan of the wake's half-angle (~8 degrees)
-
-
-def _ship_frame(rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: float, gsd: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel centres of a window in the ship's frame: a along the bow (m), c to starboard (m)."""
-    ox = ((np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd))[None, :]
-    oy = ((np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd))[:, None]
-    return ox * np.float32(ch) + oy * np.float32(sh), oy * np.float32(ch) - ox * np.float32(sh)
-
-
-def _ship_window(a_lo: float, a_hi: float, c_half_lo: float, c_half_hi: float, uc: float, vc: float, ch: float, sh: float, inv_gsd: float, size: tuple[int, int]) -> tuple[slice, slice] | None:
-    # corners (a, c) of the trapezoid a in [a_lo, a_hi], |c| <= c_half at each end; u = a ch - c sh, v = a sh + c ch
-    us, vs = [], []
-    for a, c in ((a_lo, c_half_lo), (a_lo, -c_half_lo), (a_hi, c_half_hi), (a_hi, -c_half_hi)):
-        us.append((a * ch - c * sh) * inv_gsd)
-        vs.append((a * sh + c * ch) * inv_gsd)
-    return _window(uc + min(us), uc + max(us), vc + min(vs), vc + max(vs), size)
-
-
-def _draw_ship(
-    planes: np.ndarray,
-    uc: float,
-    vc: float,
-    heading: float,
-    length: float,
-    width: float,
-    gsd: float,
-    beta_z: float,
-    geo: _Geometry,
-    offsets: np.ndarray,
-    visible: float,
-    size: tuple[int, int],
-) -> None:
-    half_l, half_w = 0.5 * length, 0.5 * width
-    ch, sh = math.cos(heading), math.sin(heading)
-    inv_gsd = 1.0 / gsd
-    wake_len = _WAKE_LENGTH * length
-    # wake: turbulent foam behind the stern, widening and fading downstream
-    w0 = 0.8 * half_w
-    win = _ship_window(-half_l - wake_len, -half_l, w0 + _WAKE_SPREAD * wake_len, w0, uc, vc, ch, sh, inv_gsd, size)
-    if win is not None:
-        rows, cols = win
-        a, c = _ship_frame(rows, cols, uc, vc, ch, sh, gsd)
-        behind = np.maximum(-a - np.float32(half_l), 0.0)
-        wake = _box_overlap(c, behind * np.float32(_WAKE_SPREAD) + np.float32(w0), gsd)
-        wake *= _box_overlap(a + np.float32(half_l + 0.5 * wake_len), 0.5 * wake_len, gsd)
-        behind *= np.float32(-1.0 / (0.45 * wake_len))
-        wake *= np.exp(behind, out=behind)
-        foam = _texture_window(geo.foam_tex, (int(offsets[4]), int(offsets[5])), geo.height, geo.width)[rows, cols]
-        wake *= np.clip(foam * np.float32(0.25) + np.float32(0.75), 0.0, 1.0)
-        wake *= np.float32(0.75 * visible)
-        _blend(planes[:, rows, cols], wake, WAKE_COLOUR, _patch_transmittance(geo, rows, cols, beta_z))
-    # hull with a pointed bow (half-width tapers over the forward 30 %), deck, and a white bridge aft
-    win = _ship_window(-half_l, half_l, half_w, half_w, uc, vc, ch, sh, inv_gsd, size)
-    if win is None:
-        return
-    rows, cols = win
-    a, c = _ship_frame(rows, cols, uc, vc, ch, sh, gsd)
-    region = planes[:, rows, cols]
-    t_patch = _patch_transmittance(geo, rows, cols, beta_z)
-    taper = np.sqrt(np.clip((np.float32(half_l) - a) * np.float32(1.0 / (0.3 * length)), 0.0, 1.0))
-    vis = np.float32(visible)
-    hull = _box_overlap(a, half_l, gsd) * _box_overlap(c, taper * np.float32(half_w), gsd)
-    hull *= vis
-    _blend(region, hull, HULL_COLOUR, t_patch)
-    deck = _box_overlap(a + np.float32(0.02 * length), 0.44 * length, gsd) * _box_overlap(c, taper * np.float32(0.78 * half_w), gsd)
-    deck *= vis
-    _blend(region, deck, DECK_COLOUR, t_patch)
-    bridge = _box_overlap(a + np.float32(0.27 * length), 0.12 * length, gsd) * _box_overlap(c, 0.6 * half_w, gsd)
-    bridge *= vis
-    _blend(region, bridge, SUPERSTRUCTURE_COLOUR, t_patch)
+        _composite(planes[:, rows, cols], [(splash, SPLASH_COLOUR), (body, JACKET_COLOUR)], _patch_transmittance(geo, rows, cols, beta_z))
 
 
 # --- the frame -----------------------------------------------------------------------------
@@ -589,6 +619,11 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
     """
     if not isinstance(scene, CameraScene):
         raise ValueError(f"scene must be a CameraScene, got {type(scene).__name__}")
+    with single_threaded_cv2():
+        return _render(scene, rng)
+
+
+def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
     w, h = scene.image_size
     geo = _geometry(w, h, scene.fov_deg)
     lw, lh = geo.lo_width, geo.lo_height
@@ -620,6 +655,12 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
         if peak < 1.0:
             score += np.float32(wc_frac * (1.0 - peak))
         whitecap = score
+
+    has_objects = len(scene.object_positions) > 0
+    if has_objects and np.any(scene.object_classes == 1):
+        if whitecap is None:
+            whitecap = np.zeros((lh, lw), dtype=np.float32)
+        _add_wakes(whitecap, scene, gsd, geo, offsets)
 
     # glint: Gaussian in the slope mismatch, speckled; dimmer when spread over a wide slope distribution
     glint = None
@@ -662,12 +703,22 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
         basis[3] = 0.0
     planes_lo = _matmul(_COLOUR_MATRIX, basis).reshape(3, lh, lw)
 
+    # large ships are smooth on the pixel scale: draw them on the coarse grid (4x fewer cells)
+    large = _large_ships(scene, gsd) if has_objects else None
+    if large is not None and large.any():
+        beta_z = scene.extinction_per_m * z
+        for (uc, vc), size, heading, visible in zip(
+            _object_centres(scene, gsd)[large], scene.object_sizes[large], scene.object_headings[large], scene.object_visible_fraction[large]
+        ):
+            if visible > 0.0:
+                _draw_ship_hull(planes_lo, uc, vc, float(heading), float(size[0]), float(size[1]), gsd, geo.sub, geo.lo_slant, beta_z, float(visible))
+
     planes = geo.planes
     for c in range(3):
         cv2.resize(planes_lo[c], (w, h), dst=planes[c], interpolation=cv2.INTER_LINEAR)
 
-    if len(scene.object_positions):
-        _draw_objects(planes, scene, gsd, geo, offsets)
+    if has_objects:
+        _draw_objects(planes, scene, gsd, geo, large)
 
     # full resolution: sensor noise and rain streaks (equal in all channels), then contrast loss and 8 bits
     # independent noise per channel: three windows of the noise texture at offsets (a, b), (b', a'), (a, a')
