@@ -54,8 +54,10 @@ def locational_entropy(p: np.ndarray | float, kind: EntropyKind = "binary") -> n
     with np.errstate(divide="ignore", invalid="ignore"):
         if kind == "binary":
             q = 1.0 - p
-            h = -(np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
-                  + np.where(q > 0, q * np.log2(np.where(q > 0, q, 1.0)), 0.0))
+            h = -(
+                np.where(p > 0, p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
+                + np.where(q > 0, q * np.log2(np.where(q > 0, q, 1.0)), 0.0)
+            )
         else:
             h = -np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)
     # -0.0 -> 0.0 and guard rounding just outside [0, max]

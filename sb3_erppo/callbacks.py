@@ -143,8 +143,10 @@ class DSACallback(BaseCallback):
         if save_freq is not None and int(save_freq) < 1:
             raise ValueError(f"save_freq must be >= 1 or None, got {save_freq!r}")
         if learner.metadata.get("missed_in_view") and verbose:
-            print("DSACallback: the learner was surveyed with missed_in_view=True; step infos cannot show misses, "
-                  "so retraining moves it towards the paper's literal labels")
+            print(
+                "DSACallback: the learner was surveyed with missed_in_view=True; step infos cannot show misses, "
+                "so retraining moves it towards the paper's literal labels"
+            )
         if sigma is None:
             sigma = float(learner.metadata.get("sigma", DEFAULT_SIGMA))
         if not (np.isfinite(sigma) and 0.0 <= sigma <= 1.0):

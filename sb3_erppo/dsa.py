@@ -807,6 +807,9 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     for key in ("action_type", "max_speed"):
         if key in overrides:
             raise ValueError(f"survey sets {key!r} itself (it teleports the camera with continuous actions); remove it")
+    # one camera per simulated env unless asked otherwise: UAVs do not interact in the physics, and each episode
+    # has one weather, so one UAV per env gives n_uavs times more weathers for the same number of records
+    overrides.setdefault("n_uavs", 1)
     base = maritime_env.make_config(preset, detector=detector, **overrides)
     reach = float(max(base.area_size, base.max_altitude))
     return base.replace(action_type="continuous", max_speed=reach, confirm_threshold=overrides.get("confirm_threshold", 1.0))
@@ -949,7 +952,7 @@ def survey(
     scene: str = "fixed",
     object_positions: np.ndarray | None = None,
     near_fraction: float = 0.5,
-    n_envs: int = 64,
+    n_envs: int = 256,
     poses: np.ndarray | None = None,
     weather: Mapping[str, float] | None = None,
     **config: Any,
@@ -962,7 +965,8 @@ def survey(
     config gets ``max_speed`` = the area size (one action reaches any pose: every step a fresh pose) and
     ``confirm_threshold`` = 1 (no early termination). Each episode draws its weather from the config's ranges
     (the env's own draw); every step 0 … ``max_steps`` of the episode is recorded, so ``t`` (the step index)
-    covers the episode and the objects drift as in training. One record per (env, UAV, step).
+    covers the episode and the objects drift as in training. One record per (env, UAV, step); by default each
+    env flies one UAV (``n_uavs=1``), so every 201 records (one episode) get a fresh weather.
 
     :param n_samples: number of records (default 10 000). In ``mode="grid"`` None means one record per grid cell.
     :param preset: a ``maritime_env.PRESETS`` name or a ``MaritimeSearchConfig``

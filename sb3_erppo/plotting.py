@@ -70,8 +70,9 @@ def plot_ambiguity_map(
 
     weathers = dict(weathers or DEFAULT_WEATHERS)
     n_rows, n_cols = len(weathers), len(altitudes)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(2.6 * n_cols + 1.0, 2.5 * n_rows + 0.6), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(
+        n_rows, n_cols, figsize=(2.6 * n_cols + 1.0, 2.5 * n_rows + 0.6), squeeze=False, constrained_layout=True
+    )
     image: Any = None
     for r, (name, weather) in enumerate(weathers.items()):
         values, xs, ys = ambiguity_slices(learner, altitudes, weather, t=t, resolution=resolution)
