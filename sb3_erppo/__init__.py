@@ -6,10 +6,25 @@ ambiguity-gated entropy regularization; ``CentralizedCriticPolicy`` is its MAPPO
 
 import os
 
+from sb3_erppo.ambiguity import ambiguity_mask, locational_entropy
+from sb3_erppo.callbacks import DSACallback
+from sb3_erppo.dsa import DetectionDataset, DSALearner, survey
 from sb3_erppo.erppo import ERPPO
 from sb3_erppo.policies import CentralizedCriticPolicy
+from sb3_erppo.wrappers import AmbiguityObservation
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as _file_handler:
     __version__ = _file_handler.read().strip()
 
-__all__ = ["ERPPO", "CentralizedCriticPolicy", "__version__"]
+__all__ = [
+    "ERPPO",
+    "AmbiguityObservation",
+    "CentralizedCriticPolicy",
+    "DSACallback",
+    "DSALearner",
+    "DetectionDataset",
+    "__version__",
+    "ambiguity_mask",
+    "locational_entropy",
+    "survey",
+]
