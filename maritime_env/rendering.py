@@ -96,6 +96,7 @@ _SHADE_SLOPE = 0.12  # slope that gives one unit of shading
 _NOISE_SIGMA = 2.0  # sensor noise, DN
 _GLINT_BASE_SLOPE_VAR = 0.004  # Cox-Munk calm-sea mean square slope, unresolved capillaries
 _WHITECAP_PATCH_M = 2.5  # typical whitecap patch size
+_RAIN_STREAK_DN = 14.0  # peak brightness of a rain streak at rain = 1
 SEA_SUBSAMPLE = 2  # the sea is computed on a grid this many times coarser, then upsampled
 
 
@@ -293,10 +294,11 @@ class _Geometry:
         n_streaks = max(8, (th * tw) // 900)
         x0 = tex_rng.uniform(0, tw, n_streaks)
         y0 = tex_rng.uniform(0, th, n_streaks)
-        lengths = tex_rng.uniform(0.05, 0.12, n_streaks) * max(th, tw)
+        lengths = tex_rng.uniform(0.03, 0.07, n_streaks) * max(th, tw)
         for xs, ys, ln in zip(x0, y0, lengths):
             cv2.line(streaks, (int(xs), int(ys)), (int(xs + 0.25 * ln), int(ys + ln)), 1.0, 1, cv2.LINE_AA)
-        self.streak_tex = cv2.GaussianBlur(streaks, (0, 0), 0.6) * 40.0  # DN at rain = 1
+        # faint motion-blurred drops near the lens (not fogged); their main effect is the contrast loss
+        self.streak_tex = cv2.GaussianBlur(streaks, (0, 0), 0.7) * _RAIN_STREAK_DN
         self._sun_cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
 
     def glint_slopes(self, azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray]:
