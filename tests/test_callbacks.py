@@ -112,3 +112,16 @@ def test_callback_bad_arguments():
         DSACallback(learner, save_freq=0)
     with pytest.raises(FileNotFoundError):
         DSACallback.resume("/nonexistent/folder")
+
+
+def test_callback_on_the_simulator():
+    maritime_env = pytest.importorskip("maritime_env")
+    learner = DSALearner(hidden_sizes=(16,))
+    venv = AmbiguityObservation(maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy"), learner)
+    model = PPO("MultiInputPolicy", venv, n_steps=8, batch_size=48, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [16]})
+    callback = DSACallback(learner, retrain_freq=48, min_records=40, epochs=1,
+                           metadata={"area_size": 150.0, "max_altitude": 150.0})
+    model.learn(96, callback=callback)
+    assert learner.is_fitted and callback.n_retrains >= 1 and len(callback.buffer) == 96
+    assert callback.buffer.confidences.shape[1] == 2 + 8  # easy preset: 1 person + 1 ship, 8 detection slots

@@ -181,3 +181,30 @@ def test_neighbourhood_offsets():
     assert neighbourhood_offsets(0).shape == (1, 3)
     off = neighbourhood_offsets(5)
     assert off.shape == (7, 3) and np.all(off[0] == 0) and np.abs(off).max() == 5
+
+
+@pytest.mark.parametrize("backend", ["batched", "supersuit"])
+def test_on_the_simulator_vec_env(backend):
+    maritime_env = pytest.importorskip("maritime_env")
+    from sb3_erppo.dsa import survey
+
+    data = survey(2000, preset="easy", seed=0, n_envs=8)
+    learner = DSALearner(hidden_sizes=(16,))
+    learner.fit(data, epochs=2, val_fraction=0.0)
+    venv = AmbiguityObservation(maritime_env.make_vec_env(2, seed=0, backend=backend, preset="easy", max_steps=4), learner)
+    obs = venv.reset()
+    n = venv.num_envs
+    assert n == 2 * 3 and obs[AMBIGUITY_KEY].shape == (n, 7)
+    rng = np.random.default_rng(0)
+    saw_terminal = False
+    for _ in range(6):
+        actions = rng.uniform(-1, 1, (n, *venv.action_space.shape)).astype(np.float32)
+        obs, _, dones, infos = venv.step(actions)
+        for i in range(n):
+            assert venv.observation_space.contains({k: v[i] for k, v in obs.items()})
+            if dones[i]:
+                saw_terminal = True
+                assert venv.observation_space.contains(infos[i]["terminal_observation"])
+                assert venv.reset_infos[i]["step"] == 0
+    assert saw_terminal
+    venv.close()
