@@ -18,7 +18,9 @@ from maritime_env.rendering import make_demo_images
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images"))
+    parser.add_argument(
+        "--out", default=os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "images")
+    )
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
     for path in make_demo_images(args.out, seed=args.seed):

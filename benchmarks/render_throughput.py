@@ -80,7 +80,14 @@ def _rate(step: Callable[[int], object], duration_s: float) -> dict[str, float]:
         step(n)
         n += 1
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    return {"frames": n, "wall_s": wall, "cpu_s": cpu, "fps_wall": n / wall, "fps_cpu": n / max(cpu, 1e-9), "us_per_frame_cpu": 1e6 * cpu / max(n, 1)}
+    return {
+        "frames": n,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "fps_wall": n / wall,
+        "fps_cpu": n / max(cpu, 1e-9),
+        "us_per_frame_cpu": 1e6 * cpu / max(n, 1),
+    }
 
 
 def run(duration_s: float = 5.0) -> dict:
@@ -102,12 +109,20 @@ def run(duration_s: float = 5.0) -> dict:
             scene = scenes[i % len(scenes)]
             return detect_objects(render_camera_frame(scene, rng), scene)
 
-        results[key] = {"render": _rate(render, duration_s), "detect": _rate(detect, duration_s), "render_detect": _rate(both, duration_s)}
+        results[key] = {
+            "render": _rate(render, duration_s),
+            "detect": _rate(detect, duration_s),
+            "render_detect": _rate(both, duration_s),
+        }
     target = results["256x144"]["render_detect"]
     return {
         "benchmark": "render_throughput",
         "results": results,
-        "target": {"render_detect_fps_256x144": 1000.0, "reached_wall": target["fps_wall"] >= 1000.0, "reached_cpu": target["fps_cpu"] >= 1000.0},
+        "target": {
+            "render_detect_fps_256x144": 1000.0,
+            "reached_wall": target["fps_wall"] >= 1000.0,
+            "reached_cpu": target["fps_cpu"] >= 1000.0,
+        },
         "scenes": f"{N_SCENES} scenes per size from the paper's ranges (make_scenes, seed 0): 1 ship + 2 persons, z 20-500 m",
         "note": (
             "single process, single thread; measured side by side in one run on a machine shared with other jobs: "
@@ -129,7 +144,11 @@ def _machine() -> dict:
         pass
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--", "maritime_env"], capture_output=True, text=True, check=False).stdout.strip())
+        dirty = bool(
+            subprocess.run(
+                ["git", "status", "--porcelain", "--", "maritime_env"], capture_output=True, text=True, check=False
+            ).stdout.strip()
+        )
     except OSError:
         commit, dirty = "", False
     load = os.getloadavg() if hasattr(os, "getloadavg") else None

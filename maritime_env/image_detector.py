@@ -80,7 +80,6 @@ _CLUTTER_CAP = 0.35
 _PURITY = 0.6  # orange / luminance evidence ratio below which a blob is not orange
 _CROWD_RADIUS_PX = 24.0
 _SHIP_SCALE_M = 30.0  # largest object the background estimate must not swallow
-_DEBUG = False
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)  # white blobs without orange are at most this confident of being a person
 
 
@@ -122,7 +121,7 @@ def _background(plane: np.ndarray, ksize: int, offset: float) -> np.ndarray:
 
 def _median_kernel(gsd: float, w: int, h: int) -> int:
     # the median must span well over the largest object (a ~30 m ship): 1.5 x its length in coarse cells
-    cells = int(round(1.5 * _SHIP_SCALE_M / max(gsd, 1e-6) / 8.0))
+    cells = round(1.5 * _SHIP_SCALE_M / max(gsd, 1e-6) / 8.0)
     limit = min(max(w // 8, 3), max(h // 8, 3))
     limit -= 1 - limit % 2  # largest odd kernel that fits
     return max(5, min(cells | 1, limit)) if limit >= 5 else 3
@@ -156,7 +155,9 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
     frame = np.asarray(frame)
     w, h = scene.image_size
     if frame.shape != (h, w, 3) or frame.dtype != np.uint8:
-        raise ValueError(f"frame must be uint8 of shape {(h, w, 3)} (scene.image_size={scene.image_size}), got {frame.dtype} {frame.shape}")
+        raise ValueError(
+            f"frame must be uint8 of shape {(h, w, 3)} (scene.image_size={scene.image_size}), got {frame.dtype} {frame.shape}"
+        )
     with single_threaded_cv2():
         return _detect(frame, scene, max_detections, min_confidence)
 
@@ -239,9 +240,6 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     # solidity: a solid blob of n pixels dilates to ~(sqrt(n) + 2)^2 pixels; scattered glint or whitecap
     # speckles each grow their own rim, so their dilated area is much larger
     solidity = (np.sqrt(n_on) + 2.0) ** 2 / area
-    if _DEBUG:
-        for row in zip(x0, y0, bw, bh, area, n_on, n_on_o, snr_o, snr_l, purity, solidity, elongation):
-            print(" ".join(f"{v:7.2f}" for v in row))
 
     # class by size in metres: ship candidates are long, persons small
     is_ship = size_m >= _SHIP_MIN_SIZE_M
@@ -290,7 +288,9 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     return out
 
 
-def assign_object_ids(u: np.ndarray, v: np.ndarray, box_w: np.ndarray, box_h: np.ndarray, scene: CameraScene, margin: float = 1.0) -> np.ndarray:
+def assign_object_ids(
+    u: np.ndarray, v: np.ndarray, box_w: np.ndarray, box_h: np.ndarray, scene: CameraScene, margin: float = 1.0
+) -> np.ndarray:
     """Label boxes with the true object they contain: the object whose projected position lies inside the
     box (plus ``margin`` pixels) nearest to the box centre, else -1 (a false positive).
 

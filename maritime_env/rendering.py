@@ -96,6 +96,7 @@ _SHADE_SLOPE = 0.12  # slope that gives one unit of shading
 _NOISE_SIGMA = 2.0  # sensor noise, DN
 _GLINT_BASE_SLOPE_VAR = 0.004  # Cox-Munk calm-sea mean square slope, unresolved capillaries
 _WHITECAP_PATCH_M = 2.5  # typical whitecap patch size
+_NOISE_PAD = 40  # the noise texture is this many pixels larger than the image in each direction
 _RAIN_STREAK_DN = 14.0  # peak brightness of a rain streak at rain = 1
 SEA_SUBSAMPLE = 2  # the sea is computed on a grid this many times coarser, then upsampled
 
@@ -238,7 +239,9 @@ def ground_sampling_distance(altitude: float | np.ndarray, fov_deg: float, width
     return 2.0 * np.asarray(altitude) * math.tan(math.radians(fov_deg) / 2.0) / width_px
 
 
-def project_to_pixels(points_xy: np.ndarray, uav_position: np.ndarray, fov_deg: float, image_size: tuple[int, int]) -> np.ndarray:
+def project_to_pixels(
+    points_xy: np.ndarray, uav_position: np.ndarray, fov_deg: float, image_size: tuple[int, int]
+) -> np.ndarray:
     """World ``(X, Y)`` points (N, 2) to pixel ``(u, v)`` (N, 2): u = w/2 + (X-x)/GSD, v = h/2 + (Y-y)/GSD."""
     w, h = image_size
     gsd = ground_sampling_distance(uav_position[2], fov_deg, w)
@@ -279,10 +282,13 @@ class _Geometry:
         n_lo = self.lo_width * self.lo_height
         self.basis = np.empty((5, n_lo), dtype=np.float32)  # scratch: per-cell colour basis planes (last = 1)
         self.basis[4] = 1.0
-        self.planes = np.empty((3, height, width), dtype=np.float32)  # scratch: full-res planar image
+
         tex_rng = np.random.default_rng(12345)  # fixed: textures are part of the model, offsets come from the caller's rng
         th, tw = 2 * height + 8, 2 * width + 8
-        self.noise_tex = tex_rng.standard_normal((th, tw)).astype(np.float32) * _NOISE_SIGMA
+        # independent per channel; kept small (offsets < _NOISE_PAD) so the per-frame window stays in cache
+        self.noise_tex = (
+            tex_rng.standard_normal((height + _NOISE_PAD, width + _NOISE_PAD, 3)).astype(np.float32) * _NOISE_SIGMA
+        )
         lh, lw = 2 * self.lo_height + 8, 2 * self.lo_width + 8
         blobs = cv2.GaussianBlur(tex_rng.standard_normal((lh, lw)).astype(np.float32), (0, 0), 0.9)
         self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1) whitecap blobs
@@ -295,10 +301,10 @@ class _Geometry:
         x0 = tex_rng.uniform(0, tw, n_streaks)
         y0 = tex_rng.uniform(0, th, n_streaks)
         lengths = tex_rng.uniform(0.03, 0.07, n_streaks) * max(th, tw)
-        for xs, ys, ln in zip(x0, y0, lengths):
+        for xs, ys, ln in zip(x0, y0, lengths, strict=False):
             cv2.line(streaks, (int(xs), int(ys)), (int(xs + 0.25 * ln), int(ys + ln)), 1.0, 1, cv2.LINE_AA)
         # faint motion-blurred drops near the lens (not fogged); their main effect is the contrast loss
-        self.streak_tex = cv2.GaussianBlur(streaks, (0, 0), 0.7) * _RAIN_STREAK_DN
+        self.streak_tex = np.repeat((cv2.GaussianBlur(streaks, (0, 0), 0.7) * _RAIN_STREAK_DN)[:, :, None], 3, axis=2)
         self._sun_cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
 
     def glint_slopes(self, azimuth: float, elevation: float) -> tuple[np.ndarray, np.ndarray]:
@@ -424,6 +430,12 @@ def _texture_window(tex: np.ndarray, offset: tuple[int, int], h: int, w: int) ->
 # --- objects -------------------------------------------------------------------------------
 
 
+def _clip01(x: np.ndarray) -> np.ndarray:
+    """In-place clip to [0, 1] with two ufunc calls (np.clip's Python wrapper costs more at these sizes)."""
+    np.maximum(x, 0.0, out=x)
+    return np.minimum(x, 1.0, out=x)
+
+
 def _box_overlap(a: np.ndarray, half_len: np.ndarray | float, gsd: float) -> np.ndarray:
     """Fraction of a pixel (side gsd, centred at a) that lies inside [-half_len, half_len] (1-D box filter).
 
@@ -434,17 +446,19 @@ def _box_overlap(a: np.ndarray, half_len: np.ndarray | float, gsd: float) -> np.
     half_px = 0.5 * gsd
     out = np.minimum(a + half_px, half_len)
     out -= np.maximum(a - half_px, -half_len)
-    np.clip(out, 0.0, gsd, out=out)
+    np.maximum(out, 0.0, out=out)  # never above gsd: (a + g/2) - (a - g/2) = g
     out *= 1.0 / gsd
     return out
 
 
-def _window(u_lo: float, u_hi: float, v_lo: float, v_hi: float, size: tuple[int, int], sub: int = 1) -> tuple[slice, slice] | None:
+def _window(
+    u_lo: float, u_hi: float, v_lo: float, v_hi: float, size: tuple[int, int], sub: int = 1
+) -> tuple[slice, slice] | None:
     """Grid cells (rows, cols) covering full-resolution pixel coordinates [u_lo, u_hi] x [v_lo, v_hi] plus a margin,
     on a grid ``sub`` times coarser than the image (``size`` = that grid's (width, height))."""
     w, h = size
-    i0, i1 = max(int(math.floor((u_lo - 1.5) / sub)), 0), min(int(math.ceil((u_hi + 1.5) / sub)), w)
-    j0, j1 = max(int(math.floor((v_lo - 1.5) / sub)), 0), min(int(math.ceil((v_hi + 1.5) / sub)), h)
+    i0, i1 = max(math.floor((u_lo - 1.5) / sub), 0), min(math.ceil((u_hi + 1.5) / sub), w)
+    j0, j1 = max(math.floor((v_lo - 1.5) / sub), 0), min(math.ceil((v_hi + 1.5) / sub), h)
     if i0 >= i1 or j0 >= j1:
         return None
     return slice(j0, j1), slice(i0, i1)
@@ -457,7 +471,7 @@ def _patch_transmittance(geo: _Geometry, rows: slice, cols: slice, beta_z: float
 
 
 def _composite(region: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], transmittance: np.ndarray | None) -> None:
-    """Paint ``layers`` (coverage, colour), bottom first, over a planar (3, ph, pw) region, seen through the fog.
+    """Paint ``layers`` (coverage, colour), bottom first, over an RGB (ph, pw, 3) region, seen through the fog.
 
     Equivalent to blending them one after the other ("over"), folded into one pass per channel:
     region <- region * prod(1 - a_l) + sum_l w_l seen_l, with w_l = a_l prod_{m > l}(1 - a_m) and
@@ -469,19 +483,13 @@ def _composite(region: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], 
         weights.append(coverage if remaining is None else coverage * remaining)
         remaining = 1.0 - coverage if remaining is None else remaining * (1.0 - coverage)
     weights.reverse()
-    total = 1.0 - remaining
-    for c in range(3):
-        paint = weights[0] * np.float32(layers[0][1][c] - FOG_COLOUR[c])
-        for (_, colour), weight in zip(layers[1:], weights[1:]):
-            paint += weight * np.float32(colour[c] - FOG_COLOUR[c])
-        if transmittance is not None:
-            paint *= transmittance
-        paint += total * np.float32(FOG_COLOUR[c])
-        region[c] *= remaining
-        region[c] += paint
+    weighted = [(wt, colour) for wt, (_, colour) in zip(weights, layers, strict=True)]
+    _composite_weights(region, remaining, weighted, transmittance)
 
 
-def _grid_frame(rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: float, gsd: float, sub: int) -> tuple[np.ndarray, np.ndarray]:
+def _grid_frame(
+    rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: float, gsd: float, sub: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Cell centres of a grid window (``sub`` pixels per cell) in an object's frame: a along the heading, c across (m)."""
     scale = np.float32(gsd * sub)
     ox = ((np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc / sub)) * scale)[None, :]
@@ -490,7 +498,17 @@ def _grid_frame(rows: slice, cols: slice, uc: float, vc: float, ch: float, sh: f
 
 
 def _ship_window(
-    a_lo: float, a_hi: float, c_half_lo: float, c_half_hi: float, uc: float, vc: float, ch: float, sh: float, inv_gsd: float, size: tuple[int, int], sub: int
+    a_lo: float,
+    a_hi: float,
+    c_half_lo: float,
+    c_half_hi: float,
+    uc: float,
+    vc: float,
+    ch: float,
+    sh: float,
+    inv_gsd: float,
+    size: tuple[int, int],
+    sub: int,
 ) -> tuple[slice, slice] | None:
     # corners (a, c) of the trapezoid a in [a_lo, a_hi], |c| <= c_half at each end; u = a ch - c sh, v = a sh + c ch
     us, vs = [], []
@@ -508,7 +526,9 @@ _SHIP_LOW_RES_PX = 40.0  # ships longer than this (pixels) are drawn on the half
 def _object_centres(scene: CameraScene, gsd: float) -> np.ndarray:
     w, h = scene.image_size
     x, y, _ = scene.uav_position
-    return np.stack([w / 2.0 + (scene.object_positions[:, 0] - x) / gsd, h / 2.0 + (scene.object_positions[:, 1] - y) / gsd], axis=1)
+    return np.stack(
+        [w / 2.0 + (scene.object_positions[:, 0] - x) / gsd, h / 2.0 + (scene.object_positions[:, 1] - y) / gsd], axis=1
+    )
 
 
 def _add_wakes(foam: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, offsets: np.ndarray) -> None:
@@ -519,14 +539,18 @@ def _add_wakes(foam: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry,
     sub = geo.sub
     size_lo = (geo.lo_width, geo.lo_height)
     cell = gsd * sub
-    for (uc, vc), cls, size, heading, visible in zip(centres, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction):
+    for (uc, vc), cls, size, heading, visible in zip(
+        centres, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction, strict=False
+    ):
         if cls != 1 or visible <= 0.0:
             continue
         length, width = float(size[0]), float(size[1])
         half_l, w0 = 0.5 * length, 0.4 * width
         wake_len = _WAKE_LENGTH * length
         ch, sh = math.cos(heading), math.sin(heading)
-        win = _ship_window(-half_l - wake_len, -half_l, w0 + _WAKE_SPREAD * wake_len, w0, uc, vc, ch, sh, inv_gsd, size_lo, sub)
+        win = _ship_window(
+            -half_l - wake_len, -half_l, w0 + _WAKE_SPREAD * wake_len, w0, uc, vc, ch, sh, inv_gsd, size_lo, sub
+        )
         if win is None:
             continue
         rows, cols = win
@@ -536,37 +560,54 @@ def _add_wakes(foam: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry,
         wake *= _box_overlap(a + np.float32(half_l + 0.5 * wake_len), 0.5 * wake_len, cell)
         behind *= np.float32(-1.0 / (0.45 * wake_len))
         wake *= np.exp(behind, out=behind)
-        texture = _texture_window(geo.blob_tex, (int(offsets[4]) % (geo.lo_height + 8), int(offsets[5]) % (geo.lo_width + 8)), geo.lo_height, geo.lo_width)
-        wake *= np.clip(texture[rows, cols] * np.float32(0.25) + np.float32(0.75), 0.0, 1.0)
+        texture = _texture_window(
+            geo.blob_tex,
+            (int(offsets[4]) % (geo.lo_height + 8), int(offsets[5]) % (geo.lo_width + 8)),
+            geo.lo_height,
+            geo.lo_width,
+        )
+        wake *= _clip01(texture[rows, cols] * np.float32(0.25) + np.float32(0.75))
         wake *= np.float32(0.75 * visible)
         region = foam[rows, cols]
         region += wake * (1.0 - region)
 
 
 def _draw_ship_hull(
-    planes: np.ndarray, uc: float, vc: float, heading: float, length: float, width: float, gsd: float, sub: int, slant: np.ndarray, beta_z: float, visible: float
+    planes: np.ndarray,
+    uc: float,
+    vc: float,
+    heading: float,
+    length: float,
+    width: float,
+    gsd: float,
+    sub: int,
+    slant: np.ndarray,
+    beta_z: float,
+    visible: float,
 ) -> None:
     """Hull with a pointed bow (half-width tapers over the forward 30 %), deck, and a white bridge aft, on a grid
     of ``sub`` pixels per cell (``planes`` and the slant-range factor ``slant`` of that grid)."""
     half_l, half_w = 0.5 * length, 0.5 * width
     ch, sh = math.cos(heading), math.sin(heading)
-    size = (planes.shape[2], planes.shape[1])
+    size = (planes.shape[1], planes.shape[0])
     win = _ship_window(-half_l, half_l, half_w, half_w, uc, vc, ch, sh, 1.0 / gsd, size, sub)
     if win is None:
         return
     rows, cols = win
     a, c = _grid_frame(rows, cols, uc, vc, ch, sh, gsd, sub)
     cell = gsd * sub
-    taper = np.sqrt(np.clip((np.float32(half_l) - a) * np.float32(1.0 / (0.3 * length)), 0.0, 1.0))
+    taper = np.sqrt(_clip01((np.float32(half_l) - a) * np.float32(1.0 / (0.3 * length))))
     vis = np.float32(visible)
     hull = _box_overlap(a, half_l, cell) * _box_overlap(c, taper * np.float32(half_w), cell)
     hull *= vis
-    deck = _box_overlap(a + np.float32(0.02 * length), 0.44 * length, cell) * _box_overlap(c, taper * np.float32(0.78 * half_w), cell)
+    deck = _box_overlap(a + np.float32(0.02 * length), 0.44 * length, cell) * _box_overlap(
+        c, taper * np.float32(0.78 * half_w), cell
+    )
     deck *= vis
     bridge = _box_overlap(a + np.float32(0.27 * length), 0.12 * length, cell) * _box_overlap(c, 0.6 * half_w, cell)
     bridge *= vis
     t_patch = np.exp(slant[rows, cols] * np.float32(-beta_z)) if beta_z > 0.0 else None
-    _composite(planes[:, rows, cols], [(hull, HULL_COLOUR), (deck, DECK_COLOUR), (bridge, SUPERSTRUCTURE_COLOUR)], t_patch)
+    _composite(planes[rows, cols], [(hull, HULL_COLOUR), (deck, DECK_COLOUR), (bridge, SUPERSTRUCTURE_COLOUR)], t_patch)
 
 
 def _large_ships(scene: CameraScene, gsd: float) -> np.ndarray:
@@ -574,33 +615,83 @@ def _large_ships(scene: CameraScene, gsd: float) -> np.ndarray:
 
 
 def _draw_objects(planes: np.ndarray, scene: CameraScene, gsd: float, geo: _Geometry, skip: np.ndarray) -> None:
-    """Full-resolution objects: persons, and ships not already drawn on the coarse grid (``skip``)."""
-    w, h = scene.image_size
+    """Full-resolution objects: persons (all at once), and ships not already drawn on the coarse grid (``skip``)."""
     beta_z = scene.extinction_per_m * scene.uav_position[2]
-    inv_gsd = 1.0 / gsd
     centres = _object_centres(scene, gsd)
-    for (uc, vc), cls, size, heading, visible, done in zip(
-        centres, scene.object_classes, scene.object_sizes, scene.object_headings, scene.object_visible_fraction, skip
-    ):
-        if visible <= 0.0 or done:
+    visible = scene.object_visible_fraction
+    ships = np.flatnonzero((scene.object_classes == 1) & (visible > 0.0) & ~skip)
+    for i in ships:
+        size = scene.object_sizes[i]
+        _draw_ship_hull(
+            planes,
+            centres[i, 0],
+            centres[i, 1],
+            float(scene.object_headings[i]),
+            float(size[0]),
+            float(size[1]),
+            gsd,
+            1,
+            geo.slant_factor,
+            beta_z,
+            float(visible[i]),
+        )
+    persons = np.flatnonzero((scene.object_classes == 0) & (visible > 0.0))
+    if len(persons):
+        _draw_persons(planes, centres[persons], scene.object_sizes[persons], visible[persons], gsd, geo, beta_z)
+
+
+def _draw_persons(
+    planes: np.ndarray, centres: np.ndarray, sizes: np.ndarray, visible: np.ndarray, gsd: float, geo: _Geometry, beta_z: float
+) -> None:
+    """Persons in water, vectorised over persons: roughly round from above, drawn axis-aligned as the
+    area-equivalent box of the visible ellipse (head and life jacket) over a faint splash ring, with
+    separable box-filter coverage in a K x K window around each."""
+    h, w = planes.shape[:2]
+    n = len(centres)
+    reach = 1.1 * float(sizes.max()) / gsd
+    k = math.ceil(2.0 * reach) + 4
+    start = np.floor(centres - k / 2.0).astype(np.int64)  # (n, 2) window origin (u, v)
+    offs = np.arange(k, dtype=np.float32)
+    # pixel-centre offsets from each person, metres: (n, k) along u and along v
+    ox = (start[:, 0:1] + offs[None, :] + np.float32(0.5) - centres[:, 0:1].astype(np.float32)) * np.float32(gsd)
+    oy = (start[:, 1:2] + offs[None, :] + np.float32(0.5) - centres[:, 1:2].astype(np.float32)) * np.float32(gsd)
+    length = sizes[:, 0:1].astype(np.float32)
+    width = sizes[:, 1:2].astype(np.float32)
+    scale = np.sqrt(visible * (math.pi / 4.0)).astype(np.float32)[:, None]
+    splash = _box_overlap(oy, 1.1 * width, gsd)[:, :, None] * _box_overlap(ox, 1.1 * length, gsd)[:, None, :]
+    splash *= np.float32(0.22)
+    body = _box_overlap(oy, 0.5 * width * scale, gsd)[:, :, None] * _box_overlap(ox, 0.5 * length * scale, gsd)[:, None, :]
+    # "over" compositing of splash then body: weights and what remains of the sea
+    w_splash = splash * (1.0 - body)
+    remaining = (1.0 - splash) * (1.0 - body)
+    for p in range(n):
+        u0, v0 = int(start[p, 0]), int(start[p, 1])
+        i0, i1, j0, j1 = max(u0, 0), min(u0 + k, w), max(v0, 0), min(v0 + k, h)
+        if i0 >= i1 or j0 >= j1:
             continue
-        length, width = float(size[0]), float(size[1])
-        if cls == 1:
-            _draw_ship_hull(planes, uc, vc, float(heading), length, width, gsd, 1, geo.slant_factor, beta_z, float(visible))
-            continue
-        # person in water: roughly round from above, drawn axis-aligned: the area-equivalent box of the
-        # visible ellipse (head and life jacket) over a faint splash ring; separable box-filter coverage
-        reach = 1.1 * max(length, width) * inv_gsd
-        win = _window(uc - reach, uc + reach, vc - reach, vc + reach, (w, h))
-        if win is None:
-            continue
-        rows, cols = win
-        ox = (np.arange(cols.start, cols.stop, dtype=np.float32) + np.float32(0.5 - uc)) * np.float32(gsd)
-        oy = (np.arange(rows.start, rows.stop, dtype=np.float32) + np.float32(0.5 - vc)) * np.float32(gsd)
-        splash = np.outer(_box_overlap(oy, 1.1 * width, gsd) * np.float32(0.22), _box_overlap(ox, 1.1 * length, gsd))
-        scale = math.sqrt(visible * math.pi / 4.0)
-        body = np.outer(_box_overlap(oy, 0.5 * width * scale, gsd), _box_overlap(ox, 0.5 * length * scale, gsd))
-        _composite(planes[:, rows, cols], [(splash, SPLASH_COLOUR), (body, JACKET_COLOUR)], _patch_transmittance(geo, rows, cols, beta_z))
+        win = (slice(j0 - v0, j1 - v0), slice(i0 - u0, i1 - u0))
+        rows, cols = slice(j0, j1), slice(i0, i1)
+        t_patch = _patch_transmittance(geo, rows, cols, beta_z)
+        _composite_weights(
+            planes[rows, cols], remaining[p][win], [(w_splash[p][win], SPLASH_COLOUR), (body[p][win], JACKET_COLOUR)], t_patch
+        )
+
+
+def _composite_weights(
+    region: np.ndarray, remaining: np.ndarray, weighted: list[tuple[np.ndarray, np.ndarray]], transmittance: np.ndarray | None
+) -> None:
+    """region <- region * remaining + sum_l w_l (air + t (colour_l - air)), per channel of an RGB region."""
+    total = 1.0 - remaining
+    for c in range(3):
+        paint = weighted[0][0] * np.float32(weighted[0][1][c] - FOG_COLOUR[c])
+        for weight, colour in weighted[1:]:
+            paint += weight * np.float32(colour[c] - FOG_COLOUR[c])
+        if transmittance is not None:
+            paint *= transmittance
+        paint += total * np.float32(FOG_COLOUR[c])
+        channel = region[..., c]
+        channel *= remaining
+        channel += paint
 
 
 # --- the frame -----------------------------------------------------------------------------
@@ -637,7 +728,8 @@ def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
     ca, sa = math.cos(scene.sun_azimuth), math.sin(scene.sun_azimuth)
     shade = slope_x * np.float32(ca / _SHADE_SLOPE)
     shade += slope_y * np.float32(sa / _SHADE_SLOPE)
-    np.clip(shade, -1.6, 1.6, out=shade)
+    np.maximum(shade, -1.6, out=shade)
+    np.minimum(shade, 1.6, out=shade)
 
     # whitecaps: on crests (height) and in blobs (texture); threshold from the N(0,1) quantile so the
     # covered fraction ~ whitecap_fraction. Patches smaller than a cell become a uniform whitening.
@@ -653,7 +745,8 @@ def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
         thresh = _normal_quantile(1.0 - wc_frac)
         score -= np.float32(thresh)
         score *= np.float32(peak / 0.35)
-        np.clip(score, 0.0, peak, out=score)
+        np.maximum(score, 0.0, out=score)
+        np.minimum(score, peak, out=score)
         if peak < 1.0:
             score += np.float32(wc_frac * (1.0 - peak))
         whitecap = score
@@ -703,37 +796,47 @@ def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
         np.multiply(glint, t_lo, out=basis[3].reshape(lh, lw))
     else:
         basis[3] = 0.0
-    planes_lo = _matmul(_COLOUR_MATRIX, basis).reshape(3, lh, lw)
+    # interleaved RGB directly: (n, 5) @ (5, 3)
+    planes_lo = _matmul(basis.T, _COLOUR_MATRIX.T).reshape(lh, lw, 3)
 
     # large ships are smooth on the pixel scale: draw them on the coarse grid (4x fewer cells)
     large = _large_ships(scene, gsd) if has_objects else None
     if large is not None and large.any():
         beta_z = scene.extinction_per_m * z
         for (uc, vc), size, heading, visible in zip(
-            _object_centres(scene, gsd)[large], scene.object_sizes[large], scene.object_headings[large], scene.object_visible_fraction[large]
+            _object_centres(scene, gsd)[large],
+            scene.object_sizes[large],
+            scene.object_headings[large],
+            scene.object_visible_fraction[large],
+            strict=False,
         ):
             if visible > 0.0:
-                _draw_ship_hull(planes_lo, uc, vc, float(heading), float(size[0]), float(size[1]), gsd, geo.sub, geo.lo_slant, beta_z, float(visible))
+                _draw_ship_hull(
+                    planes_lo,
+                    uc,
+                    vc,
+                    float(heading),
+                    float(size[0]),
+                    float(size[1]),
+                    gsd,
+                    geo.sub,
+                    geo.lo_slant,
+                    beta_z,
+                    float(visible),
+                )
 
-    planes = geo.planes
-    for c in range(3):
-        cv2.resize(planes_lo[c], (w, h), dst=planes[c], interpolation=cv2.INTER_LINEAR)
+    planes = cv2.resize(planes_lo, (w, h), interpolation=cv2.INTER_LINEAR)
 
     if has_objects:
         _draw_objects(planes, scene, gsd, geo, large)
 
     # full resolution: sensor noise and rain streaks (equal in all channels), then contrast loss and 8 bits
-    # independent noise per channel: three windows of the noise texture at offsets (a, b), (b', a'), (a, a')
-    o_a, o_b = int(offsets[0]), int(offsets[1])
-    o_a2, o_b2 = o_b % (h + 8), o_a % (w + 8)
-    planes[0] += _texture_window(geo.noise_tex, (o_a, o_b), h, w)
-    planes[1] += _texture_window(geo.noise_tex, (o_a2, o_b2), h, w)
-    planes[2] += _texture_window(geo.noise_tex, (o_a, o_b2), h, w)
+    o_b = int(offsets[1])
+    cv2.add(planes, _texture_window(geo.noise_tex, (int(offsets[0]) % _NOISE_PAD, o_b % _NOISE_PAD), h, w), dst=planes)
     if scene.rain > 0.0:
-        planes += _texture_window(geo.streak_tex, (int(offsets[4]), o_b), h, w) * np.float32(scene.rain)
+        cv2.scaleAdd(_texture_window(geo.streak_tex, (int(offsets[4]), o_b), h, w), float(scene.rain), planes, dst=planes)
     contrast = 1.0 - 0.4 * scene.rain
-    out = cv2.convertScaleAbs(planes.reshape(3 * h, w), alpha=contrast, beta=RAIN_GREY * (1.0 - contrast))
-    return cv2.merge([out[:h], out[h : 2 * h], out[2 * h :]])
+    return cv2.convertScaleAbs(planes, alpha=contrast, beta=RAIN_GREY * (1.0 - contrast))
 
 
 # --- annotation, map, composite ------------------------------------------------------------
@@ -742,7 +845,9 @@ _GREEN = (40, 220, 60)
 _RED = (235, 40, 40)
 
 
-def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: float = 0.5, min_confidence: float = 0.0) -> np.ndarray:
+def annotate_frame(
+    frame: np.ndarray, detections: np.ndarray | None, threshold: float = 0.5, min_confidence: float = 0.0
+) -> np.ndarray:
     """Draw detection boxes with ``ship p(o)=0.80`` labels: green if confidence >= threshold, else red.
 
     Green marks "high object locational probability", red "low" (the paper's qualitative figure).
@@ -768,8 +873,8 @@ def annotate_frame(frame: np.ndarray, detections: np.ndarray | None, threshold: 
         if conf <= 0.0 or conf < min_confidence:
             continue
         colour = _GREEN if conf >= threshold else _RED
-        x0, y0 = int(round(u - bw / 2.0)) - 1, int(round(v - bh / 2.0)) - 1
-        x1, y1 = int(round(u + bw / 2.0)), int(round(v + bh / 2.0))
+        x0, y0 = round(u - bw / 2.0) - 1, round(v - bh / 2.0) - 1
+        x1, y1 = round(u + bw / 2.0), round(v + bh / 2.0)
         cv2.rectangle(out, (x0, y0), (x1, y1), colour, 1)
         name = CLASS_NAMES[int(cls)] if 0 <= int(cls) < len(CLASS_NAMES) else str(int(cls))
         label = f"{name} p(o)={conf:.2f}"
@@ -829,42 +934,52 @@ def render_mission_map(
     classes = np.asarray(object_classes).reshape(-1)
     conf_mask = np.asarray(confirmed, dtype=bool).reshape(-1)
     if len(classes) != len(objs) or len(conf_mask) != len(objs):
-        raise ValueError(f"object_classes ({len(classes)}) and confirmed ({len(conf_mask)}) need one entry per object ({len(objs)})")
+        raise ValueError(
+            f"object_classes ({len(classes)}) and confirmed ({len(conf_mask)}) need one entry per object ({len(objs)})"
+        )
 
     margin = 14
     scale = (size_px - 2 * margin) / area_size
 
     def to_px(xy: np.ndarray) -> tuple[int, int]:
-        return int(round(margin + xy[0] * scale)), int(round(margin + xy[1] * scale))
+        return round(margin + xy[0] * scale), round(margin + xy[1] * scale)
 
     img = np.empty((size_px, size_px, 3), dtype=np.uint8)
     img[:] = (12, 30, 52)
     cv2.rectangle(img, to_px(np.zeros(2)), to_px(np.full(2, area_size)), (28, 70, 104), -1)
     n_grid = 5
     for g in range(1, n_grid):
-        p = int(round(margin + g * area_size / n_grid * scale))
+        p = round(margin + g * area_size / n_grid * scale)
         cv2.line(img, (p, margin), (p, size_px - margin), (40, 86, 120), 1)
         cv2.line(img, (margin, p), (size_px - margin, p), (40, 86, 120), 1)
     cv2.rectangle(img, to_px(np.zeros(2)), to_px(np.full(2, area_size)), (120, 170, 200), 1)
 
     uav_colours = [(255, 220, 60), (120, 255, 255), (255, 140, 255), (160, 255, 120), (255, 180, 120), (200, 200, 255)]
     footprint_layer = img.copy()
-    for i, (pose, fp) in enumerate(zip(uavs, feet)):
+    for i, (pose, fp) in enumerate(zip(uavs, feet, strict=False)):
         colour = uav_colours[i % len(uav_colours)]
         p0 = to_px(pose[:2] - fp / 2.0)
         p1 = to_px(pose[:2] + fp / 2.0)
         cv2.rectangle(footprint_layer, p0, p1, colour, -1)
     cv2.addWeighted(footprint_layer, 0.18, img, 0.82, 0.0, dst=img)
-    for i, (pose, fp) in enumerate(zip(uavs, feet)):
+    for i, (pose, fp) in enumerate(zip(uavs, feet, strict=False)):
         colour = uav_colours[i % len(uav_colours)]
         cv2.rectangle(img, to_px(pose[:2] - fp / 2.0), to_px(pose[:2] + fp / 2.0), colour, 1)
 
-    for pos, cls, done in zip(objs, classes, conf_mask):
+    for pos, cls, done in zip(objs, classes, conf_mask, strict=False):
         centre = to_px(pos)
         thickness = -1 if done else 2
         if int(cls) == 1:
             r = 7
-            pts = np.array([[centre[0], centre[1] - r], [centre[0] + r, centre[1]], [centre[0], centre[1] + r], [centre[0] - r, centre[1]]], np.int32)
+            pts = np.array(
+                [
+                    [centre[0], centre[1] - r],
+                    [centre[0] + r, centre[1]],
+                    [centre[0], centre[1] + r],
+                    [centre[0] - r, centre[1]],
+                ],
+                np.int32,
+            )
             if done:
                 cv2.fillPoly(img, [pts], (245, 245, 245))
             cv2.polylines(img, [pts], True, (245, 245, 245), 2)
@@ -884,7 +999,7 @@ def render_mission_map(
             else:
                 iw, ih = (256, 144)
                 gx, gy = feet[i, 0] / iw, feet[i, 1] / ih
-            for cls, conf, u, v, *_ in dets:
+            for _cls, conf, u, v, *_ in dets:
                 if conf <= 0.0 or conf < min_confidence:
                     continue
                 ground = np.array([pose[0] + (u - iw / 2.0) * gx, pose[1] + (v - ih / 2.0) * gy])
@@ -895,7 +1010,9 @@ def render_mission_map(
         colour = uav_colours[i % len(uav_colours)]
         centre = to_px(pose[:2])
         cv2.circle(img, centre, 4, colour, -1, cv2.LINE_AA)
-        cv2.putText(img, f"{i} {pose[2]:.0f}m", (centre[0] + 6, centre[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.36, colour, 1, cv2.LINE_AA)
+        cv2.putText(
+            img, f"{i} {pose[2]:.0f}m", (centre[0] + 6, centre[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.36, colour, 1, cv2.LINE_AA
+        )
     return img
 
 
@@ -920,16 +1037,20 @@ def compose_render(mission_map: np.ndarray, camera_frames: Sequence[np.ndarray])
     n_rows = math.ceil(n / n_cols)
     fh, fw = frames[0].shape[:2]
     cell_h = max(8, (map_h - (n_rows + 1) * 4) // n_rows)
-    cell_w = max(8, int(round(cell_h * fw / fh)))
+    cell_w = max(8, round(cell_h * fw / fh))
     grid_w = n_cols * cell_w + (n_cols + 1) * 4
     grid = np.full((map_h, grid_w, 3), 18, dtype=np.uint8)
     for idx, f in enumerate(frames):
         r, c = divmod(idx, n_cols)
         y0 = 4 + r * (cell_h + 4)
         x0 = 4 + c * (cell_w + 4)
-        cell = cv2.resize(f.astype(np.uint8), (cell_w, cell_h), interpolation=cv2.INTER_NEAREST if cell_h >= fh else cv2.INTER_AREA)
+        cell = cv2.resize(
+            f.astype(np.uint8), (cell_w, cell_h), interpolation=cv2.INTER_NEAREST if cell_h >= fh else cv2.INTER_AREA
+        )
         grid[y0 : y0 + cell_h, x0 : x0 + cell_w] = cell
-        cv2.putText(grid, f"uav_{idx}", (x0 + 3, y0 + cell_h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            grid, f"uav_{idx}", (x0 + 3, y0 + cell_h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA
+        )
     return np.concatenate([mission_map.astype(np.uint8), grid], axis=1)
 
 
@@ -980,7 +1101,9 @@ def make_demo_images(out_dir: str = "docs/images", seed: int = 7) -> list[str]:
     objects = np.array([[150.0, 310.0], [335.0, 140.0], [162.0, 322.0]])
     classes = np.array([0, 0, 1])
     sizes = np.array([[0.7, 0.5], [0.7, 0.5], [30.0, 8.0]])
-    uavs = np.array([[158.0, 312.0, 45.0], [340.0, 150.0, 110.0], [90.0, 90.0, 260.0], [400.0, 400.0, 160.0], [250.0, 240.0, 70.0]])
+    uavs = np.array(
+        [[158.0, 312.0, 45.0], [340.0, 150.0, 110.0], [90.0, 90.0, 260.0], [400.0, 400.0, 160.0], [250.0, 240.0, 70.0]]
+    )
     frames, all_dets, feet = [], [], []
     for i, pose in enumerate(uavs):
         sc = CameraScene(
@@ -1008,7 +1131,17 @@ def make_demo_images(out_dir: str = "docs/images", seed: int = 7) -> list[str]:
         feet.append([256 * sc.gsd, 144 * sc.gsd])
     confirmed = np.array([True, False, True])
     mission = render_mission_map(
-        area, uavs, np.array(feet), objects, classes, confirmed, all_dets, size_px=400, fov_deg=80.0, image_size=(256, 144), min_confidence=0.2
+        area,
+        uavs,
+        np.array(feet),
+        objects,
+        classes,
+        confirmed,
+        all_dets,
+        size_px=400,
+        fov_deg=80.0,
+        image_size=(256, 144),
+        min_confidence=0.2,
     )
     path = os.path.join(out_dir, "mission_map_composite.png")
     cv2.imwrite(path, cv2.cvtColor(compose_render(mission, frames), cv2.COLOR_RGB2BGR))

@@ -36,7 +36,12 @@ __all__ = ["YOLOWorldDetector", "yolo_boxes_to_detections"]
 
 
 def yolo_boxes_to_detections(
-    xywh: np.ndarray, confidences: np.ndarray, class_indices: np.ndarray, class_ids: Sequence[int], scene: CameraScene, max_detections: int = 8
+    xywh: np.ndarray,
+    confidences: np.ndarray,
+    class_indices: np.ndarray,
+    class_ids: Sequence[int],
+    scene: CameraScene,
+    max_detections: int = 8,
 ) -> np.ndarray:
     """Convert YOLO boxes (centre x, y, width, height in pixels) to the project's (k, 7) detections array.
 
@@ -53,7 +58,9 @@ def yolo_boxes_to_detections(
     conf = np.asarray(confidences, dtype=np.float64).reshape(-1)
     cls_idx = np.asarray(class_indices, dtype=np.int64).reshape(-1)
     if not (len(xywh) == len(conf) == len(cls_idx)):
-        raise ValueError(f"xywh ({len(xywh)}), confidences ({len(conf)}) and class_indices ({len(cls_idx)}) must have equal lengths")
+        raise ValueError(
+            f"xywh ({len(xywh)}), confidences ({len(conf)}) and class_indices ({len(cls_idx)}) must have equal lengths"
+        )
     ids = np.asarray(class_ids, dtype=np.int64)
     valid = (cls_idx >= 0) & (cls_idx < len(ids))
     mapped = np.where(valid, ids[np.clip(cls_idx, 0, max(len(ids) - 1, 0))], -1) if len(ids) else np.full(len(cls_idx), -1)

@@ -61,7 +61,9 @@ def test_output_format():
     np.testing.assert_array_equal(dets[empty, 6], -1)
     np.testing.assert_array_equal(dets[empty, :6], 0)
     assert set(np.unique(dets[~empty, 0])) <= {0.0, 1.0}
-    assert detect_objects(render_camera_frame(make_scene(), np.random.default_rng(0)), make_scene(), max_detections=3).shape == (3, 7)
+    assert detect_objects(
+        render_camera_frame(make_scene(), np.random.default_rng(0)), make_scene(), max_detections=3
+    ).shape == (3, 7)
     np.testing.assert_array_equal(empty_detections(2), [[0, 0, 0, 0, 0, 0, -1]] * 2)
 
 
@@ -80,8 +82,12 @@ def test_finds_clear_ship_and_person_in_calm_clear_weather(seed):
 
 def test_heavy_fog_misses_more_and_lowers_confidence():
     clear, foggy = make_scene(), make_scene(extinction_per_m=0.07)  # visibility 56 m
-    conf_clear = np.array([[best_confidence(d, SHIP, 1), best_confidence(d, PERSON, 0)] for d in (detect(clear, s) for s in range(N_SEEDS))])
-    conf_fog = np.array([[best_confidence(d, SHIP, 1), best_confidence(d, PERSON, 0)] for d in (detect(foggy, s) for s in range(N_SEEDS))])
+    conf_clear = np.array(
+        [[best_confidence(d, SHIP, 1), best_confidence(d, PERSON, 0)] for d in (detect(clear, s) for s in range(N_SEEDS))]
+    )
+    conf_fog = np.array(
+        [[best_confidence(d, SHIP, 1), best_confidence(d, PERSON, 0)] for d in (detect(foggy, s) for s in range(N_SEEDS))]
+    )
     assert conf_fog.mean() < conf_clear.mean() - 0.3
     assert (conf_fog < 0.5).sum() > (conf_clear < 0.5).sum()  # more misses at the 0.5 level
     assert conf_fog[:, 1].mean() < conf_clear[:, 1].mean()
@@ -123,7 +129,13 @@ def test_bad_input():
 
 def test_assign_object_ids():
     scene = make_scene(z=100.0)  # gsd ~0.65: ship at about (112.6, 65.8), person at (138.8, 76.6)
-    ids = assign_object_ids(np.array([113.0, 139.0, 20.0]), np.array([66.0, 77.0, 20.0]), np.array([10.0, 3.0, 4.0]), np.array([6.0, 3.0, 4.0]), scene)
+    ids = assign_object_ids(
+        np.array([113.0, 139.0, 20.0]),
+        np.array([66.0, 77.0, 20.0]),
+        np.array([10.0, 3.0, 4.0]),
+        np.array([6.0, 3.0, 4.0]),
+        scene,
+    )
     np.testing.assert_array_equal(ids, [SHIP, PERSON, -1])
 
 

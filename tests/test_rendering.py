@@ -15,6 +15,7 @@ from maritime_env.rendering import (
     render_camera_frame,
     render_mission_map,
 )
+import itertools
 
 SHIP, PERSON = 0, 1  # object rows in make_scene
 
@@ -59,8 +60,16 @@ def test_render_is_deterministic_for_a_seed():
 
 
 def test_sea_is_not_noise_and_mostly_blue():
-    frame = render_camera_frame(make_scene(object_positions=np.zeros((0, 2)), object_classes=[], object_sizes=np.zeros((0, 2)),
-                                           object_headings=[], object_visible_fraction=[]), np.random.default_rng(0)).astype(float)
+    frame = render_camera_frame(
+        make_scene(
+            object_positions=np.zeros((0, 2)),
+            object_classes=[],
+            object_sizes=np.zeros((0, 2)),
+            object_headings=[],
+            object_visible_fraction=[],
+        ),
+        np.random.default_rng(0),
+    ).astype(float)
     assert frame[..., 2].mean() > frame[..., 0].mean() + 20  # a blue sea
     # neighbouring pixels are strongly correlated (waves), unlike white noise
     lum = frame.mean(axis=2)
@@ -80,7 +89,9 @@ def _orange_excess(scene: CameraScene, seed: int = 0) -> float:
     with_person = render_camera_frame(scene, np.random.default_rng(seed)).astype(float)
     hidden = scene.object_visible_fraction.copy()
     hidden[PERSON] = 0.0
-    without = render_camera_frame(make_scene(**{**_fields(scene), "object_visible_fraction": hidden}), np.random.default_rng(seed)).astype(float)
+    without = render_camera_frame(
+        make_scene(**{**_fields(scene), "object_visible_fraction": hidden}), np.random.default_rng(seed)
+    ).astype(float)
     diff = with_person - without
     return float((diff[..., 0] - diff[..., 2]).sum())
 
@@ -92,10 +103,12 @@ def _fields(scene: CameraScene) -> dict:
 def test_sub_pixel_person_still_contributes_and_fades_smoothly_with_altitude():
     excess = []
     for z in (20.0, 60.0, 150.0, 400.0):
-        scene = make_scene(uav_position=np.array([250.0, 250.0, z]), object_positions=np.array([[238.0, 246.0], [251.0, 251.0]]))
+        scene = make_scene(
+            uav_position=np.array([250.0, 250.0, z]), object_positions=np.array([[238.0, 246.0], [251.0, 251.0]])
+        )
         excess.append(_orange_excess(scene))
     # the person's total colour excess is ~ its area in pixels: falls with altitude (like 1/z^2), never vanishes
-    assert all(a > b for a, b in zip(excess, excess[1:])), excess
+    assert all(a > b for a, b in itertools.pairwise(excess)), excess
     assert excess[-1] > 0.0
     assert excess[0] / excess[1] == pytest.approx(9.0, rel=0.35)
 
@@ -109,7 +122,9 @@ def test_visible_fraction_scales_the_person():
 def test_fog_reduces_contrast_towards_airlight():
     stds, means = [], []
     for beta in (0.0, 0.005, 0.03):
-        frame = render_camera_frame(make_scene(extinction_per_m=beta, wave_amplitude=40.0), np.random.default_rng(1)).astype(float)
+        frame = render_camera_frame(make_scene(extinction_per_m=beta, wave_amplitude=40.0), np.random.default_rng(1)).astype(
+            float
+        )
         stds.append(frame.mean(axis=2).std())
         means.append(frame.mean())
     assert stds[0] > stds[1] > stds[2]
@@ -121,7 +136,11 @@ def test_whitecaps_and_glint_add_bright_pixels():
         frame = render_camera_frame(make_scene(**kw), np.random.default_rng(2))
         return float((frame.min(axis=2) > 180).mean())
 
-    assert bright_fraction(whitecap_fraction=0.0) < bright_fraction(whitecap_fraction=0.02) < bright_fraction(whitecap_fraction=0.1)
+    assert (
+        bright_fraction(whitecap_fraction=0.0)
+        < bright_fraction(whitecap_fraction=0.02)
+        < bright_fraction(whitecap_fraction=0.1)
+    )
     assert bright_fraction(glint_strength=0.0, sun_elevation=1.3) < bright_fraction(glint_strength=1.0, sun_elevation=1.3)
 
 
@@ -191,7 +210,9 @@ def test_mission_map_and_composite_shapes():
     feet = np.array([[84.0, 47.0], [336.0, 189.0]])
     objects = np.array([[120.0, 90.0], [400.0, 200.0], [250.0, 250.0]])
     dets = [np.array([[0, 0.8, 150, 60, 4, 4, 0]], np.float32), None]
-    mission = render_mission_map(500.0, uavs, feet, objects, np.array([0, 0, 1]), np.array([True, False, False]), dets, size_px=300)
+    mission = render_mission_map(
+        500.0, uavs, feet, objects, np.array([0, 0, 1]), np.array([True, False, False]), dets, size_px=300
+    )
     assert mission.shape == (300, 300, 3) and mission.dtype == np.uint8
     frames = [render_camera_frame(make_scene(), np.random.default_rng(i)) for i in range(5)]
     comp = compose_render(mission, frames)
