@@ -72,13 +72,19 @@ def make_scenes(image_size: tuple[int, int], n: int = N_SCENES, seed: int = 0) -
     return scenes
 
 
-def _rate(step: Callable[[int], object], duration_s: float) -> dict[str, float]:
+def _rate(step: Callable[[int], object], duration_s: float, batch: int = 32) -> dict[str, float]:
+    """Frames per second over ``duration_s``: by wall clock, by this process's CPU time, and in the fastest
+    batch of ``batch`` frames (the least disturbed by other jobs on a shared machine)."""
     step(0)  # warm the caches
     n = 0
+    best = float("inf")
     wall0, cpu0 = time.perf_counter(), time.process_time()
     while time.perf_counter() - wall0 < duration_s:
-        step(n)
-        n += 1
+        t0 = time.perf_counter()
+        for _ in range(batch):
+            step(n)
+            n += 1
+        best = min(best, time.perf_counter() - t0)
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     return {
         "frames": n,
@@ -86,6 +92,7 @@ def _rate(step: Callable[[int], object], duration_s: float) -> dict[str, float]:
         "cpu_s": cpu,
         "fps_wall": n / wall,
         "fps_cpu": n / max(cpu, 1e-9),
+        "fps_best_batch": batch / best,
         "us_per_frame_cpu": 1e6 * cpu / max(n, 1),
     }
 
@@ -126,7 +133,8 @@ def run(duration_s: float = 5.0) -> dict:
         "scenes": f"{N_SCENES} scenes per size from the paper's ranges (make_scenes, seed 0): 1 ship + 2 persons, z 20-500 m",
         "note": (
             "single process, single thread; measured side by side in one run on a machine shared with other jobs: "
-            "fps_wall is frames per wall-clock second, fps_cpu frames per second of this process's CPU time"
+            "fps_wall is frames per wall-clock second, fps_cpu frames per second of this process's CPU time, "
+            "fps_best_batch the rate in the fastest batch of 32 frames (closest to an idle machine)"
         ),
         "machine": _machine(),
     }
@@ -177,7 +185,11 @@ def main() -> None:
     with open(args.out, "w") as fh:
         json.dump(report, fh, indent=2)
     for size, res in report["results"].items():
-        print(size, " ".join(f"{k}: {v['fps_wall']:.0f} fps wall / {v['fps_cpu']:.0f} fps cpu" for k, v in res.items()))
+        rates = (
+            f"{k}: {v['fps_wall']:.0f} wall / {v['fps_cpu']:.0f} cpu / {v['fps_best_batch']:.0f} best-batch fps"
+            for k, v in res.items()
+        )
+        print(size, "; ".join(rates))
     print("wrote", args.out)
 
 

@@ -5,7 +5,7 @@ for two things a real UAV knows anyway, the camera geometry (altitude and field 
 ground sampling distance, to judge object sizes in metres), and, for bookkeeping only, the true
 object positions, to label which true object a box belongs to (``object_id``).
 
-Pipeline (about 0.2-0.4 ms at 256x144 on one core):
+Pipeline (a few dozen OpenCV/numpy calls on 256x144 planes; ``benchmarks/render_throughput.py`` times it):
 
 1. Two feature planes from the RGB frame:
 
@@ -14,20 +14,25 @@ Pipeline (about 0.2-0.4 ms at 256x144 on one core):
      glint and fog (which mixes towards grey) barely move it;
    - ``luminance``: the mean of R, G, B (ships, wakes, whitecaps, glint).
 
-2. Local sea background of each plane: an 8x area downsample, a 5x5 median (robust to objects up
-   to ~20 px), bilinear upsample; residual = plane - background.
-3. Noise scale of each residual from a strided subsample (mean absolute deviation, which includes
-   the wave shading, so rough seas raise the threshold), threshold at ``k`` sigma, 3x3 dilation,
-   ``connectedComponentsWithStats``.
-4. Per component: box, summed orange and luminance evidence (``np.bincount`` over the foreground
-   pixels only), pixels above threshold ``n``. The matched-filter signal-to-noise ratio
-   ``SNR = sum(residual) / (sigma sqrt(area))`` goes into a logistic detection term, and the pixels
-   on target ``N = sqrt(n)`` into a Johnson-criteria recognition term
-   ``R = (N/N50)^E / (1 + (N/N50)^E)``, ``E = 2.7 + 0.7 N/N50`` (NVESD TTP; DESIGN.md section 4).
-5. Class from the size in metres and colour: orange blobs are persons; large (>= ~8 m) bright or
-   dark blobs are ships; small white blobs (whitecaps, glint) are reported as "person" with a
-   confidence capped at 0.35, so they are the low-confidence false positives a real detector makes
-   on sea clutter.
+2. Local sea background of each plane: an 8x area downsample, a median over the coarse grid wide
+   enough to span 1.5 ship lengths (a ~30 m ship at the current GSD), bilinear upsample;
+   residual = plane - background (the luminance residual after a 3x3 box filter, a matched filter
+   that keeps faint hulls in fog in one piece).
+3. Robust noise scale of each residual (1.4826 x median of its absolute value on a strided
+   subsample; it includes the wave shading, so rough seas raise the threshold); threshold at
+   ``k`` sigma (orange pixels must also be "pure": orange > 0.6 |luminance|), 3x3 dilation,
+   connected components (labels only; per-component statistics with numpy over the foreground).
+4. Per component: box, summed orange and luminance evidence, pixels above threshold ``n``, second
+   moments. The matched-filter signal-to-noise ratio ``SNR = sum(residual) / (sigma sqrt(area))``
+   goes into a detection term ``(SNR/10)^2 / (1 + (SNR/10)^2)``, the pixels on target
+   ``N = sqrt(n)`` into a Johnson-criteria recognition term ``R = (N/N50)^E / (1 + (N/N50)^E)``,
+   ``E = 2.7 + 0.7 N/N50`` (NVESD TTP; DESIGN.md section 4), N50 = 1.6 px for persons, 3 px for ships.
+5. Class from the size in metres: blobs at least 8 m long are ship candidates, the rest persons.
+   A person's confidence needs pure orange evidence; white blobs (whitecaps, glint) are reported as
+   "person" with a confidence capped at 0.35, the low-confidence false positives a real detector
+   makes on sea clutter. A ship's confidence also needs contrast per pixel (CNR), solidity (a hull
+   is solid, glint speckle is not), elongation, and few comparable blobs around it (glint and
+   whitecap fields come in crowds).
 
 Confidence therefore falls smoothly with altitude (fewer pixels on target, lower contrast per
 pixel), with fog (contrast transmittance ``exp(-beta R)`` cuts the residual, not the noise), with

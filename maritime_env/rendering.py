@@ -17,13 +17,24 @@ Camera model (fixed for the whole project, see ``notes/common.md``): nadir camer
 Pixel ``(row j, column i)`` covers ``u in [i, i + 1)``, so its centre is at ``u = i + 0.5``.
 
 Speed: everything that depends only on ``(image_size, fov)`` (pixel offsets, slant-range factor,
-view directions, noise textures) is computed once and cached. The wave field is separable in
-the pixel coordinates (the phase of a plane wave is linear in ``u`` and ``v``), so the height and
-both slopes of all wave components come out of one small matrix product; the sea colour is a
-second small matrix product of five per-pixel basis planes (fog transmittance, shading,
-whitecap, glint, additive noise) with a colour matrix. Objects are composited only inside their
-bounding boxes, with exact box-filter coverage so that a sub-pixel person still tints its pixel
-by its area fraction.
+view directions, noise textures) is computed once and cached. The sea (waves, glint, whitecaps,
+wakes, fog) is smooth on the pixel scale and is computed on a grid of half the resolution, then
+upsampled bilinearly; sensor noise, rain streaks, persons and small ships are drawn at full
+resolution. The wave field is separable in the pixel coordinates (a plane wave's phase is linear
+in ``u`` and ``v``), so height and both slopes of all components come out of one small matrix
+product; the sea colour is a second small product of five per-cell basis planes (fog
+transmittance, shading, whitecap/wake foam, glint, 1) with a colour matrix. Objects are
+composited only inside their bounding boxes, with exact box-filter coverage, so a sub-pixel
+person still tints its pixel by its area fraction and detectability falls smoothly with altitude.
+``benchmarks/render_throughput.py`` measures the rate (results in ``benchmarks/results``).
+
+Physical choices (documented, not measured): sea colour deep blue-teal with slope shading along a
+colour direction of equal red and blue weight; glint where the resolved slope matches the slope
+that mirrors the sun into the camera, with a Cox-Munk-like tolerance (calm-sea mean square slope
+0.004 plus the variance of unresolved waves); whitecaps on crests with the area fraction
+``whitecap_fraction``; fog ``pixel = t * scene + (1 - t) * airlight``, ``t = exp(-beta R)``;
+rain streaks (faint, near the lens, not fogged) and a contrast loss of ``0.4 * rain`` towards grey;
+sensor noise 2 DN per channel.
 
 Public API
 ----------
