@@ -27,7 +27,10 @@ updates on CartPole-v1 and Pendulum-v1).
 
 from __future__ import annotations
 
+import io
+import os
 import warnings
+from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -477,6 +480,39 @@ class ERPPO(PPO):
         if self.value_loss == "huber":
             return F.huber_loss(values_pred, returns, delta=self.huber_delta)
         return F.mse_loss(returns, values_pred)
+
+    # --- persistence: atomic saves, clear errors on bad files ---------------------------------------------------
+    def save(
+        self,
+        path: str | os.PathLike | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """SB3's ``save``, written to a temporary file and renamed: a crash never leaves half a model file."""
+        if isinstance(path, (str, os.PathLike)):
+            from sb3_erppo.checkpoints import atomic_save_model
+
+            atomic_save_model(self, path, exclude=exclude, include=include)
+        else:
+            super().save(path, exclude=exclude, include=include)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfERPPO],
+        path: str | os.PathLike | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfERPPO:
+        """SB3's ``load``; a missing, truncated or foreign file raises an error that names it."""
+        if isinstance(path, (str, os.PathLike)):
+            from sb3_erppo.checkpoints import check_model_file
+
+            path = check_model_file(path)
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def learn(
         self: SelfERPPO,

@@ -125,9 +125,14 @@ def n_uavs_of(env_kwargs: dict[str, Any] | None) -> int:
 
 
 def make_maritime_vec_env(
-    env_id: str, n_envs: int, seed: int | None, env_kwargs: dict[str, Any] | None, monitor_dir: str | None = None
+    env_id: str,
+    n_envs: int,
+    seed: int | None,
+    env_kwargs: dict[str, Any] | None,
+    monitor_dir: str | None = None,
+    monitor_name: str = "vec",
 ) -> VecEnv:
-    """The parameter-sharing VecEnv for a registered maritime id, with a VecMonitor."""
+    """The parameter-sharing VecEnv for a registered maritime id, with a VecMonitor (``<monitor_name>.monitor.csv``)."""
     import maritime_env
 
     kwargs = {**MARITIME_ENV_IDS[env_id], **(env_kwargs or {})}
@@ -136,7 +141,7 @@ def make_maritime_vec_env(
     filename = None
     if monitor_dir is not None:
         os.makedirs(monitor_dir, exist_ok=True)
-        filename = os.path.join(monitor_dir, "vec")
+        filename = os.path.join(monitor_dir, monitor_name)
     return VecMonitor(venv, filename=filename)
 
 
@@ -212,6 +217,7 @@ class MaritimeExperimentManager(ExperimentManager):
     # --- hyperparameters ------------------------------------------------------------------------------------
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         hyperparams, saved_hyperparams = super().read_hyperparameters()
+        self.raw_hyperparams = dict(saved_hyperparams)
         validate_hyperparameters(zoo_utils.ALGOS[self.algo], hyperparams, f"{self.config} [{self.env_name.gym_id}]")
         return hyperparams, saved_hyperparams
 
@@ -312,7 +318,40 @@ class MaritimeExperimentManager(ExperimentManager):
             super().create_callbacks()
         finally:
             self.n_envs = n_envs
+        # SB3's CheckpointCallback writes files in place; ours writes them atomically, with the DSA learner and
+        # buffer and the run's configuration, and a manifest that `--resume` reads.
+        from stable_baselines3.common.callbacks import CheckpointCallback
+
+        from sb3_erppo.callbacks import DSACallback
+        from sb3_erppo.checkpoints import AtomicCheckpointCallback
+
+        dsa_callback = next((c for c in self.callbacks if isinstance(c, DSACallback)), None)
+        for i, callback in enumerate(self.callbacks):
+            if isinstance(callback, CheckpointCallback):
+                self.callbacks[i] = AtomicCheckpointCallback(
+                    save_freq=callback.save_freq,
+                    save_path=callback.save_path,
+                    name_prefix=callback.name_prefix,
+                    dsa_callback=dsa_callback,
+                    config=self.run_config(callback.save_freq),
+                    verbose=callback.verbose,
+                )
         return None
+
+    def run_config(self, save_freq: int) -> dict[str, Any]:
+        """What ``--resume`` needs to rebuild the run (JSON-serializable)."""
+        return {
+            "algo": self.algo,
+            "env_id": self.env_name.gym_id,
+            "n_envs": self.n_envs,
+            "seed": self.seed,
+            "n_timesteps": self.n_timesteps,
+            "env_kwargs": dict(self.env_kwargs or {}),
+            "hyperparams": dict(self.raw_hyperparams),
+            "dsa": self.dsa_settings,
+            "save_freq": save_freq,
+            "tensorboard_log": self.tensorboard_log,
+        }
 
 
 def install() -> None:

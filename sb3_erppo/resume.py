@@ -1,0 +1,117 @@
+"""Resume a training run from its last complete checkpoint (``python -m sb3_erppo.train --resume RUN_DIR``).
+
+A run trained with ``--save-freq`` keeps, next to its model checkpoints, a manifest of the last complete one
+(:mod:`sb3_erppo.checkpoints`). Resuming restores, from that checkpoint, the model with its step count, update
+count, hyperparameters and schedules (their progress continues where it stopped), the VecNormalize statistics,
+and the DSA learner with its record buffer and retrain counters; then it trains up to the run's total budget
+(or ``-n``), writing checkpoints into the same folder.
+
+The curves join: episodes the interrupted run logged after the checkpoint are dropped from its monitor file, and
+the resumed run logs into a new monitor file in the same folder, so ``sb3_erppo.plot`` draws one curve. The
+simulator's episode state at the checkpoint is not restored (a checkpoint falls mid-episode): the resumed run
+starts fresh episodes, seeded from the run's seed and the checkpoint's step count.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sb3_erppo.checkpoints import AtomicCheckpointCallback, atomic_write, check_model_file, load_vecnormalize, read_manifest
+
+
+def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
+    """Drop the episodes logged after ``num_timesteps`` environment steps (they belong to the lost tail)."""
+    for path in glob.glob(str(run_dir / "*.monitor.csv")):
+        with open(path) as handle:
+            header = handle.readline()
+        frame = pd.read_csv(path, skiprows=1)
+        if frame.empty:
+            continue
+        keep = frame[np.cumsum(frame["l"].to_numpy()) <= num_timesteps]
+        if len(keep) == len(frame):
+            continue
+
+        def write(tmp: str, keep: pd.DataFrame = keep, header: str = header) -> None:
+            with open(tmp, "w") as out:
+                out.write(header)
+                keep.to_csv(out, index=False)
+
+        atomic_write(path, write)
+
+
+def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = None, verbose: int = 1) -> Any:
+    """Continue the run in ``run_dir`` from its last complete checkpoint; returns the trained model."""
+    from rl_zoo3.utils import ALGOS, get_wrapper_class
+
+    from sb3_erppo.zoo import install, make_maritime_vec_env
+
+    install()
+    run_dir = Path(run_dir)
+    manifest = read_manifest(run_dir)
+    files = manifest["files"]
+    if "config" not in files:
+        raise ValueError(f"checkpoint in {run_dir} has no run configuration: it was not written by the sb3-erppo trainer")
+    config_path = run_dir / files["config"]
+    try:
+        config = json.loads(config_path.read_text())
+    except (OSError, json.JSONDecodeError) as error:
+        raise ValueError(f"run configuration {config_path} is unreadable or corrupt: {error}") from error
+    steps = int(manifest["num_timesteps"])
+    total = int(total_timesteps if total_timesteps is not None else config["n_timesteps"])
+    if total <= steps:
+        raise ValueError(f"the checkpoint in {run_dir} is at {steps} steps: nothing to do for a total of {total}")
+
+    _trim_monitor_files(run_dir, steps)
+    seed = None if config["seed"] is None else int(config["seed"]) + steps
+    venv = make_maritime_vec_env(config["env_id"], int(config["n_envs"]), seed, config["env_kwargs"],
+                                 monitor_dir=str(run_dir), monitor_name=f"resumed_{steps}")
+    wrapper = get_wrapper_class(dict(config["hyperparams"]), "vec_env_wrapper")
+    if wrapper is not None:
+        venv = wrapper(venv)
+    callbacks: list[Any] = []
+    dsa_callback = None
+    if "dsa" in files:
+        from sb3_erppo.callbacks import DSACallback
+        from sb3_erppo.dsa import DSALearner
+        from sb3_erppo.wrappers import AmbiguityObservation
+
+        settings = config["dsa"] or {}
+        folder = run_dir / files["dsa"]
+        learner = DSALearner.load(folder / "dsa_learner.pt")
+        venv = AmbiguityObservation(venv, learner, neighbourhood=float(settings.get("neighbourhood", 10.0)),
+                                    default_value=float(settings.get("default_value", 0.5)))
+        dsa_callback = DSACallback.resume(
+            folder,
+            learner=learner,
+            retrain_freq=int(settings.get("retrain_freq", 50_000)),
+            epochs=int(settings.get("retrain_epochs", 2)),
+            min_records=int(settings.get("min_records", 1_000)),
+            seed=int(config["seed"] or 0),
+            verbose=verbose,
+        )
+        dsa_callback.save_path = str(run_dir)  # the latest learner lives next to the model, as in the first run
+        callbacks.append(dsa_callback)
+    if "vecnormalize" in files:
+        venv = load_vecnormalize(run_dir / files["vecnormalize"], venv)
+
+    model_file = check_model_file(run_dir / files["model"])
+    model = ALGOS[config["algo"]].load(model_file, env=venv, device="cpu")
+    if model.num_timesteps != steps:
+        raise ValueError(f"{model_file} holds {model.num_timesteps} steps but the manifest says {steps}")
+    callbacks.append(AtomicCheckpointCallback(int(config["save_freq"]), run_dir, dsa_callback=dsa_callback,
+                                              config=config, verbose=verbose))
+    if verbose:
+        print(f"Resuming {config['algo']} on {config['env_id']} from {steps} steps to {total} ({run_dir})")
+    model.learn(total - steps, callback=callbacks, reset_num_timesteps=False)
+    model.save(run_dir / f"{config['env_id']}.zip")
+    return model
+
+
+__all__ = ["resume_training"]
