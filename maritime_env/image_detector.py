@@ -186,9 +186,11 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
 
     # orange pixels: above the noise and pure (warm glint and grey decks move orange by a small
     # fraction of their luminance change, a life jacket by ~2x)
-    above_o = cv2.compare(orange, _K_ORANGE * sigma_o, cv2.CMP_GT)
-    cv2.bitwise_and(above_o, cv2.compare(cv2.scaleAdd(luma_abs, -_PURITY, orange), 0.0, cv2.CMP_GT), dst=above_o)
-    above_l = cv2.compare(luma_abs, _K_LUMA * sigma_l, cv2.CMP_GT)
+    # (OpenCV takes a scalar as the second operand; its type stubs only list arrays)
+    above_o = cv2.compare(orange, _K_ORANGE * sigma_o, cv2.CMP_GT)  # type: ignore[call-overload]
+    pure = cv2.compare(cv2.scaleAdd(luma_abs, -_PURITY, orange), 0.0, cv2.CMP_GT)  # type: ignore[call-overload]
+    cv2.bitwise_and(above_o, pure, dst=above_o)
+    above_l = cv2.compare(luma_abs, _K_LUMA * sigma_l, cv2.CMP_GT)  # type: ignore[call-overload]
     above = cv2.bitwise_or(above_o, above_l)
     if cv2.countNonZero(above) == 0:
         return out

@@ -202,7 +202,7 @@ class CameraScene:
         self.object_positions = positions
 
         def per_object(name: str, value: object, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
-            arr = np.asarray(value, dtype=dtype)
+            arr: np.ndarray = np.asarray(value, dtype=dtype)
             if arr.size == 0 and n_obj == 0:
                 return arr.reshape(shape)
             if arr.shape != shape:
@@ -239,7 +239,7 @@ class CameraScene:
     @property
     def gsd(self) -> float:
         """Ground sampling distance in metres per pixel."""
-        return ground_sampling_distance(self.uav_position[2], self.fov_deg, self.image_size[0])
+        return float(ground_sampling_distance(self.uav_position[2], self.fov_deg, self.image_size[0]))
 
 
 # --- camera model --------------------------------------------------------------------------
@@ -488,11 +488,12 @@ def _composite(region: np.ndarray, layers: list[tuple[np.ndarray, np.ndarray]], 
     region <- region * prod(1 - a_l) + sum_l w_l seen_l, with w_l = a_l prod_{m > l}(1 - a_m) and
     seen_l = air + t (colour_l - air).
     """
-    remaining = None
-    weights = []
-    for coverage, _ in reversed(layers):
-        weights.append(coverage if remaining is None else coverage * remaining)
-        remaining = 1.0 - coverage if remaining is None else remaining * (1.0 - coverage)
+    top = layers[-1][0]
+    remaining = 1.0 - top
+    weights = [top]
+    for coverage, _ in reversed(layers[:-1]):
+        weights.append(coverage * remaining)
+        remaining *= 1.0 - coverage
     weights.reverse()
     weighted = [(wt, colour) for wt, (_, colour) in zip(weights, layers, strict=True)]
     _composite_weights(region, remaining, weighted, transmittance)
@@ -797,8 +798,8 @@ def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
     b1 = basis[1].reshape(lh, lw)
     np.multiply(shade, t_lo, out=b1)
     if whitecap is not None or glint is not None:
-        whiten = whitecap if glint is None else (glint if whitecap is None else whitecap + glint)
-        b1 *= 1.0 - whiten
+        whiten = whitecap + glint if whitecap is not None and glint is not None else (whitecap if glint is None else glint)
+        b1 *= 1.0 - whiten  # type: ignore[operator]
     if whitecap is not None:
         np.multiply(whitecap, t_lo, out=basis[2].reshape(lh, lw))
     else:
@@ -838,7 +839,7 @@ def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
 
     planes = cv2.resize(planes_lo, (w, h), interpolation=cv2.INTER_LINEAR)
 
-    if has_objects:
+    if large is not None:
         _draw_objects(planes, scene, gsd, geo, large)
 
     # full resolution: sensor noise and rain streaks (equal in all channels), then contrast loss and 8 bits

@@ -146,7 +146,7 @@ class YOLOWorldDetector:
             raise ValueError(f"frame must be an RGB uint8 (h, w, 3) array, got {frame.dtype} {frame.shape}")
         imgsz = self.imgsz or int(32 * np.ceil(max(frame.shape[:2]) / 32))
         bgr = np.ascontiguousarray(frame[..., ::-1])  # ultralytics takes numpy images in OpenCV's BGR order
-        kwargs = {"conf": self.conf, "iou": self.iou, "imgsz": imgsz, "verbose": False}
+        kwargs: dict[str, object] = {"conf": self.conf, "iou": self.iou, "imgsz": imgsz, "verbose": False}
         if self.device is not None:
             kwargs["device"] = self.device
         result = self.model.predict(bgr, **kwargs)[0]
