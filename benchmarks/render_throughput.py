@@ -129,6 +129,7 @@ def run(duration_s: float = 5.0) -> dict:
             "render_detect_fps_256x144": 1000.0,
             "reached_wall": target["fps_wall"] >= 1000.0,
             "reached_cpu": target["fps_cpu"] >= 1000.0,
+            "reached_best_batch": target["fps_best_batch"] >= 1000.0,
         },
         "scenes": f"{N_SCENES} scenes per size from the paper's ranges (make_scenes, seed 0): 1 ship + 2 persons, z 20-500 m",
         "note": (
