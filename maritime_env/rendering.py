@@ -302,11 +302,9 @@ class _Geometry:
         )
         lh, lw = 2 * self.lo_height + 8, 2 * self.lo_width + 8
         blobs = cv2.GaussianBlur(tex_rng.standard_normal((lh, lw)).astype(np.float32), (0, 0), 0.9)
-        self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1) whitecap blobs
+        self.blob_tex = ((blobs - blobs.mean()) / blobs.std()).astype(np.float32)  # ~N(0, 1) whitecap and wake foam
         sparkle = tex_rng.standard_normal((lh, lw)).astype(np.float32) ** 2
         self.sparkle_tex = (sparkle / sparkle.mean()).astype(np.float32)  # mean 1, heavy-tailed speckle
-        foam = cv2.GaussianBlur(tex_rng.standard_normal((th, tw)).astype(np.float32), (0, 0), 1.5)
-        self.foam_tex = ((foam - foam.mean()) / foam.std()).astype(np.float32)  # wake turbulence, full res
         streaks = np.zeros((th, tw), dtype=np.float32)
         n_streaks = max(8, (th * tw) // 900)
         x0 = tex_rng.uniform(0, tw, n_streaks)
