@@ -56,7 +56,7 @@ def make_scenes(image_size: tuple[int, int], n: int = N_SCENES, seed: int = 0) -
                 object_classes=np.array([1, 0, 0]),
                 object_sizes=np.array([[30.0, 8.0], [0.7, 0.5], [0.7, 0.5]]),
                 object_headings=rng.uniform(-np.pi, np.pi, 3),
-                object_visible_fraction=rng.uniform(0.3, 1.0, 3),
+                object_visible_fraction=np.array([1.0, *rng.uniform(0.3, 1.0, 2)]),  # persons hide in troughs, ships do not
                 wave_length=rng.uniform(521.0, 6000.0),
                 wave_amplitude=rng.uniform(4.0, 80.0),
                 time_s=rng.uniform(0.0, 200.0),
