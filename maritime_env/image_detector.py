@@ -132,10 +132,10 @@ def _median_kernel(gsd: float, w: int, h: int) -> int:
     return max(5, min(cells | 1, limit)) if limit >= 5 else 3
 
 
-def _noise_scale(residual_abs: np.ndarray, floor: float) -> float:
-    """Robust noise scale of a residual from a strided subsample of its absolute values: 1.4826 x median
-    (a large ship or a glint field do not inflate it the way a mean or standard deviation would)."""
-    return max(1.4826 * float(np.median(residual_abs[1::4, 1::4])), floor)
+def _noise_scale(residual: np.ndarray, floor: float) -> float:
+    """Robust noise scale of a residual from a strided subsample: 1.4826 x median |x| (a large ship or a
+    glint field do not inflate it the way a mean or standard deviation would)."""
+    return max(1.4826 * float(np.median(np.abs(residual[1::4, 1::4]))), floor)
 
 
 def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8, min_confidence: float = 0.1) -> np.ndarray:
@@ -172,16 +172,15 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     out = empty_detections(max_detections)
     r, g, b = cv2.split(frame)
     ax = _ORANGE_AXIS
-    orange = cv2.addWeighted(r, float(ax[0]), g, float(ax[1]), 0.0, dtype=cv2.CV_32F)
-    orange = cv2.scaleAdd(b.astype(np.float32), float(ax[2]), orange)
-    luma = cv2.addWeighted(r, 1.0 / 3.0, g, 1.0 / 3.0, 0.0, dtype=cv2.CV_32F)
-    luma = cv2.scaleAdd(b.astype(np.float32), 1.0 / 3.0, luma)
+    b32 = b.astype(np.float32)
+    orange = cv2.scaleAdd(b32, float(ax[2]), cv2.addWeighted(r, float(ax[0]), g, float(ax[1]), 0.0, dtype=cv2.CV_32F))
+    luma = cv2.scaleAdd(b32, 1.0 / 3.0, cv2.addWeighted(r, 1.0 / 3.0, g, 1.0 / 3.0, 0.0, dtype=cv2.CV_32F))
     ksize = _median_kernel(float(scene.gsd), w, h)
     orange = cv2.subtract(orange, _background(orange, ksize, 128.0))  # orange of the sea is ~ -45 DN
     # a 3x3 box filter on the luminance residual: a matched filter for extended objects (hulls, wakes), so a
     # faint ship in fog stays one solid blob instead of fragmenting at the threshold
     luma_abs = cv2.absdiff(cv2.blur(luma, (3, 3)), _background(luma, ksize, 0.0))
-    sigma_o = _noise_scale(np.abs(orange), _MIN_SIGMA_ORANGE)
+    sigma_o = _noise_scale(orange, _MIN_SIGMA_ORANGE)
     sigma_l = _noise_scale(luma_abs, _MIN_SIGMA_LUMA)
 
     # orange pixels: above the noise and pure (warm glint and grey decks move orange by a small
