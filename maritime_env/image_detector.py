@@ -48,7 +48,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, project_to_pixels, single_threaded_cv2
+from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, _ensure_opencv_threads, project_to_pixels
 
 __all__ = ["DETECTION_COLUMNS", "assign_object_ids", "detect_objects", "empty_detections"]
 
@@ -163,8 +163,8 @@ def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 
         raise ValueError(
             f"frame must be uint8 of shape {(h, w, 3)} (scene.image_size={scene.image_size}), got {frame.dtype} {frame.shape}"
         )
-    with single_threaded_cv2():
-        return _detect(frame, scene, max_detections, min_confidence)
+    _ensure_opencv_threads()  # OpenCV single-threaded for the process on first use (rendering.configure_opencv_threads)
+    return _detect(frame, scene, max_detections, min_confidence)
 
 
 def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_confidence: float) -> np.ndarray:

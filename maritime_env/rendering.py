@@ -44,6 +44,8 @@ Public API
 - :func:`render_mission_map`, :func:`compose_render`: the top-down map and the composite view.
 - :func:`ground_sampling_distance`, :func:`project_to_pixels`: the camera model.
 - :func:`make_demo_images`: regenerates the pictures in ``docs/images/``.
+- :func:`configure_opencv_threads`: the first render or detection sets OpenCV single-threaded for
+  the process (faster at these image sizes); call this first to choose otherwise.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ __all__ = [
     "CameraScene",
     "annotate_frame",
     "compose_render",
+    "configure_opencv_threads",
     "ground_sampling_distance",
     "make_demo_images",
     "project_to_pixels",
@@ -331,24 +334,29 @@ class _Geometry:
         return cached
 
 
-class single_threaded_cv2:
-    """Context manager: run OpenCV single-threaded inside (restores the previous setting on exit).
+_OPENCV_THREADS_CONFIGURED = False
 
-    At 256x144 OpenCV's thread pool costs more than it saves (its parallel connected-components
-    labelling is several times slower than the sequential one on a loaded 2-core machine).
-    Changing the thread count is process-wide, so do not use it while other threads call OpenCV.
+
+def configure_opencv_threads(n_threads: int | None = 1) -> None:
+    """Set OpenCV's thread count for this process (``None``: leave it alone), once and for all.
+
+    The renderer and the image detector work on images of ~36k pixels, where OpenCV's thread pool
+    costs more than it saves: on the loaded 2-core development machine its parallel
+    connected-components labelling ran ~4x slower than the sequential one, and switching the pool
+    off and on around each call cost 0.2-0.4 ms. So on their first call, unless this function was
+    called before, they set OpenCV single-threaded for the process (RL environments usually run one
+    per core anyway; SB3's Atari wrappers likewise switch OpenCL off globally). Call
+    ``configure_opencv_threads(None)`` first to keep your own setting.
     """
+    global _OPENCV_THREADS_CONFIGURED
+    _OPENCV_THREADS_CONFIGURED = True
+    if n_threads is not None:
+        cv2.setNumThreads(int(n_threads))
 
-    __slots__ = ("_previous",)
 
-    def __enter__(self) -> None:
-        self._previous = cv2.getNumThreads()
-        if self._previous != 1:
-            cv2.setNumThreads(1)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._previous != 1:
-            cv2.setNumThreads(self._previous)
+def _ensure_opencv_threads() -> None:
+    if not _OPENCV_THREADS_CONFIGURED:
+        configure_opencv_threads(1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -718,12 +726,13 @@ def render_camera_frame(scene: CameraScene, rng: np.random.Generator) -> np.ndar
     unresolved waves), ship (wake, hull, deck, bridge) and persons with box-filter coverage,
     fog (pixel = t * scene + (1 - t) * airlight, t = exp(-beta R), R the per-pixel slant range),
     rain (streaks, then a contrast loss towards grey), sensor noise, 8-bit quantisation.
-    Not thread-safe (it reuses per-geometry scratch buffers).
+    Not thread-safe (it reuses per-geometry scratch buffers). On first use it sets OpenCV
+    single-threaded for the process, see :func:`configure_opencv_threads`.
     """
     if not isinstance(scene, CameraScene):
         raise ValueError(f"scene must be a CameraScene, got {type(scene).__name__}")
-    with single_threaded_cv2():
-        return _render(scene, rng)
+    _ensure_opencv_threads()
+    return _render(scene, rng)
 
 
 def _render(scene: CameraScene, rng: np.random.Generator) -> np.ndarray:
