@@ -1,0 +1,405 @@
+"""Aggregate a learning-benchmark profile: per-seed numbers, rliable statistics, plots.
+
+Reads only the run folders written by ``benchmarks/learning.py`` and writes
+``benchmarks/results/learning/<profile>/aggregate/``:
+
+- ``per_seed.csv``: one row per run (failed runs included, with their error), every metric of its evaluation and
+  the normalized scores;
+- ``aggregate.json``: the same per-seed numbers plus, per action type and contestant, the interquartile mean (IQM)
+  with a stratified-bootstrap 95 % CI of the normalized return and of objects confirmed per episode, the means of
+  time to confirm and false confirmations, the probability of improvement of ERPPO over every other contestant
+  (with its CI), the retraining scenario's slopes and reward gap, the machine and the git commit;
+- ``curves_<action_type>.png`` (normalized return during training), ``profile_<action_type>.png`` (performance
+  profiles), ``retrain.png`` (the retraining scenario).
+
+Normalized return (issue 6): (R − R_random) / (R_oracle − R_random), with R_random and R_oracle the references'
+returns on the *same* evaluation episodes (same seed, same action type). ``normalized_confirmed`` applies the same
+formula to objects confirmed per episode.
+
+Statistics follow rliable (Agarwal et al. 2021): IQM over runs, percentile stratified bootstrap (``reps`` resamples,
+``random_state`` fixed), probability of improvement P(X > Y) of the Mann-Whitney kind. With one task per action type,
+the stratification is over seeds only.
+
+Run: ``python benchmarks/aggregate.py --profile quick``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.learning import CONTESTANTS, PROFILES, RESULTS_ROOT, write_json_atomic  # noqa: E402
+
+METRICS = ("return", "confirmed", "confirmed_fraction", "time_to_confirm", "false_confirmations", "length")
+REFERENCE = "erppo"
+RANDOM_STATE = 0
+REPS = 2_000  # rliable's default for profiles; 10 000 took minutes on 2 shared cores
+
+
+def _load_runs(profile_dir: Path) -> list[dict[str, Any]]:
+    """Every main-scenario run: its result.json, or its error."""
+    runs = []
+    for action_dir in sorted(p for p in profile_dir.iterdir() if p.is_dir() and p.name in ("continuous", "discrete")):
+        for contestant_dir in sorted(p for p in action_dir.iterdir() if p.is_dir()):
+            for seed_dir in sorted(contestant_dir.glob("seed_*")):
+                result_path, error_path = seed_dir / "result.json", seed_dir / "error.txt"
+                base = {"action_type": action_dir.name, "contestant": contestant_dir.name,
+                        "seed": int(seed_dir.name.split("_")[1]), "dir": str(seed_dir.relative_to(ROOT))}
+                if result_path.exists():
+                    result = json.loads(result_path.read_text())
+                    curve = _read_curve(seed_dir / "curve.csv")
+                    runs.append({**base, "status": "ok", "result": result, "curve": curve})
+                elif error_path.exists():
+                    runs.append({**base, "status": "failed", "error": error_path.read_text().splitlines()[0]})
+    return runs
+
+
+def _read_curve(path: Path) -> list[dict[str, float]]:
+    if not path.exists() or path.stat().st_size == 0:
+        return []
+    with open(path) as handle:
+        return [{k: float(v) if v not in ("", "nan") else math.nan for k, v in row.items()} for row in csv.DictReader(handle)]
+
+
+def _normalize(value: float, low: float, high: float) -> float:
+    if not (np.isfinite(value) and np.isfinite(low) and np.isfinite(high)) or high == low:
+        return math.nan
+    return (value - low) / (high - low)
+
+
+def per_seed_table(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    refs: dict[tuple[str, str, int], dict[str, float]] = {}
+    for run in runs:
+        if run["status"] == "ok" and run["contestant"] in ("random", "oracle"):
+            refs[(run["action_type"], run["contestant"], run["seed"])] = run["result"]["summary"]
+    rows = []
+    for run in runs:
+        row: dict[str, Any] = {k: run[k] for k in ("action_type", "contestant", "seed", "status", "dir")}
+        if run["status"] != "ok":
+            row["error"] = run["error"]
+            rows.append(row)
+            continue
+        summary = run["result"]["summary"]
+        for metric in METRICS:
+            row[metric] = summary.get(metric, math.nan)
+        rnd = refs.get((run["action_type"], "random", run["seed"]))
+        orc = refs.get((run["action_type"], "oracle", run["seed"]))
+        for name, metric in (("normalized_return", "return"), ("normalized_confirmed", "confirmed")):
+            row[name] = (_normalize(summary[metric], rnd[metric], orc[metric]) if rnd and orc else math.nan)
+        row["timesteps"] = run["result"].get("timesteps", 0)
+        row["wall_s"] = run["result"].get("wall_s", math.nan)
+        row["error"] = ""
+        rows.append(row)
+    return rows
+
+
+def _rliable_library() -> Any:
+    """rliable's library, made to work with arch >= 8 (needed with pandas 3: arch 7 does not import there).
+
+    rliable 1.2 passes ``random_state=`` to arch's bootstrap classes, which arch 8 renamed ``seed=`` (and now takes
+    any unknown keyword for data). The shim maps the one onto the other. rliable draws its resampling indices from
+    numpy's global generator, so every call here also seeds it with :data:`RANDOM_STATE`.
+    """
+    import inspect
+
+    import arch.bootstrap as arch_bs
+    from rliable import library as rly
+
+    for cls in (arch_bs.IIDBootstrap, arch_bs.IndependentSamplesBootstrap):
+        init = cls.__init__
+        if "random_state" in inspect.signature(init).parameters or getattr(init, "_random_state_shim", False):
+            continue
+
+        def wrapped(self: Any, *args: Any, random_state: Any = None, seed: Any = None, _init: Any = init,
+                    **kwargs: Any) -> None:
+            _init(self, *args, seed=seed if seed is not None else random_state, **kwargs)
+
+        wrapped._random_state_shim = True  # type: ignore[attr-defined]
+        cls.__init__ = wrapped
+    np.random.seed(RANDOM_STATE)
+    return rly
+
+
+def _iqm_with_ci(scores: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    from rliable import metrics
+
+    rly = _rliable_library()
+
+    finite = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
+    if not finite:
+        return {}
+    point, interval = rly.get_interval_estimates(
+        finite, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS,
+        random_state=np.random.RandomState(RANDOM_STATE))
+    return {k: {"iqm": float(point[k][0]), "ci_low": float(interval[k][0, 0]), "ci_high": float(interval[k][1, 0]),
+                "n_runs": int(finite[k].shape[0])} for k in finite}
+
+
+def _probability_of_improvement(scores: dict[str, np.ndarray], reference: str) -> dict[str, dict[str, float]]:
+    from rliable import metrics
+
+    rly = _rliable_library()
+
+    if reference not in scores or not np.all(np.isfinite(scores[reference])):
+        return {}
+    pairs = {name: [scores[reference], s] for name, s in scores.items()
+             if name != reference and s.size and np.all(np.isfinite(s))}
+    if not pairs:
+        return {}
+    point, interval = rly.get_interval_estimates(
+        pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=REPS,
+        random_state=np.random.RandomState(RANDOM_STATE))
+    return {k: {"probability": float(point[k][0]), "ci_low": float(interval[k][0, 0]),
+                "ci_high": float(interval[k][1, 0])} for k in pairs}
+
+
+def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[str, Any]:
+    ok = [r for r in rows if r["action_type"] == action_type and r["status"] == "ok"]
+    contestants = [c for c in CONTESTANTS if any(r["contestant"] == c for r in ok)]
+    out: dict[str, Any] = {"contestants": {}}
+    score_sets = {}
+    for score in ("normalized_return", "normalized_confirmed", "confirmed"):
+        score_sets[score] = {c: np.array([[r[score]] for r in ok if r["contestant"] == c], dtype=np.float64)
+                             for c in contestants}
+    iqm = {score: _iqm_with_ci(s) for score, s in score_sets.items()}
+    for c in contestants:
+        mine = [r for r in ok if r["contestant"] == c]
+        entry: dict[str, Any] = {"n_runs": len(mine), "seeds": sorted(r["seed"] for r in mine)}
+        for score in score_sets:
+            entry[score] = iqm[score].get(c)
+        for metric in ("return", "time_to_confirm", "false_confirmations", "length"):
+            values = np.array([r[metric] for r in mine], dtype=np.float64)
+            values = values[np.isfinite(values)]
+            entry[metric] = {"mean": float(values.mean()) if values.size else math.nan,
+                             "std": float(values.std(ddof=1)) if values.size > 1 else math.nan,
+                             "n_runs": int(values.size)}
+        entry["wall_s_mean"] = float(np.mean([r["wall_s"] for r in mine]))
+        out["contestants"][c] = entry
+    out["probability_of_improvement"] = {
+        score: _probability_of_improvement(score_sets[score], REFERENCE) for score in ("normalized_return", "confirmed")}
+    out["failed"] = [{"contestant": r["contestant"], "seed": r["seed"], "error": r["error"]}
+                     for r in rows if r["action_type"] == action_type and r["status"] != "ok"]
+    return out
+
+
+# ====================================================================== retraining scenario
+def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
+    base = profile_dir / "retrain"
+    if not base.exists():
+        return None
+    out: dict[str, Any] = {"runs": [], "contestants": {}}
+    curves: dict[str, list[list[dict[str, float]]]] = {}
+    for action_dir in sorted(p for p in base.iterdir() if p.is_dir()):
+        for contestant_dir in sorted(p for p in action_dir.iterdir() if p.is_dir() and not p.name.startswith("pretrain_")):
+            for seed_dir in sorted(contestant_dir.glob("seed_*")):
+                result_path = seed_dir / "result.json"
+                if not result_path.exists():
+                    error = (seed_dir / "error.txt").read_text().splitlines()[0] if (seed_dir / "error.txt").exists() else \
+                        "not finished"
+                    out["runs"].append({"contestant": contestant_dir.name, "seed_dir": seed_dir.name, "error": error})
+                    continue
+                result = json.loads(result_path.read_text())
+                curve = _read_curve(seed_dir / "curve.csv")
+                steps = np.array([p["timesteps"] for p in curve])
+                returns = np.array([p["return"] for p in curve])
+                slope = float(np.polyfit(steps / 1e4, returns, 1)[0]) if len(curve) >= 2 else math.nan
+                tail = returns[len(returns) // 2:] if len(returns) else np.array([math.nan])
+                out["runs"].append({"contestant": contestant_dir.name, "action_type": action_dir.name,
+                                    "seed": result["seed"], "slope_per_1e4_steps": slope,
+                                    "late_return": float(np.mean(tail)), "final_eval_return": result["summary"]["return"],
+                                    "final_eval_confirmed": result["summary"]["confirmed"],
+                                    "first_curve_return": float(returns[0]) if len(returns) else math.nan})
+                curves.setdefault(contestant_dir.name, []).append(curve)
+    for c in sorted({r["contestant"] for r in out["runs"] if "slope_per_1e4_steps" in r}):
+        mine = [r for r in out["runs"] if r["contestant"] == c and "slope_per_1e4_steps" in r]
+        out["contestants"][c] = {key: float(np.mean([r[key] for r in mine])) for key in
+                                 ("slope_per_1e4_steps", "late_return", "final_eval_return", "final_eval_confirmed",
+                                  "first_curve_return")}
+        out["contestants"][c]["n_runs"] = len(mine)
+    if "erppo" in out["contestants"] and "mappo" in out["contestants"]:
+        e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
+        out["reward_gap_late_return"] = e["late_return"] - m["late_return"]
+        out["slope_ratio"] = (e["slope_per_1e4_steps"] / m["slope_per_1e4_steps"]
+                              if m["slope_per_1e4_steps"] not in (0.0,) and np.isfinite(m["slope_per_1e4_steps"]) else math.nan)
+    out["_curves"] = curves
+    return out
+
+
+# ====================================================================== plots
+def _plot_curves(runs: list[dict[str, Any]], rows: list[dict[str, Any]], action_type: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    refs = {(r["contestant"], r["seed"]): r for r in rows if r["action_type"] == action_type and r["status"] == "ok"}
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for contestant in CONTESTANTS:
+        curves = [(r["seed"], r["curve"]) for r in runs if r["action_type"] == action_type and r["status"] == "ok"
+                  and r["contestant"] == contestant and r["curve"]]
+        if not curves:
+            continue
+        n = min(len(c) for _, c in curves)
+        steps = np.array([p["timesteps"] for p in curves[0][1][:n]])
+        values = []
+        for seed, curve in curves:
+            rnd, orc = refs.get(("random", seed)), refs.get(("oracle", seed))
+            if not (rnd and orc):
+                continue
+            values.append([_normalize(p["return"], rnd["return"], orc["return"]) for p in curve[:n]])
+        if not values:
+            continue
+        values_arr = np.array(values)
+        mean = np.nanmean(values_arr, axis=0)
+        line, = ax.plot(steps, mean, label=contestant, marker="o", markersize=3)
+        ax.fill_between(steps, np.nanmin(values_arr, axis=0), np.nanmax(values_arr, axis=0), alpha=0.15,
+                        color=line.get_color())
+    for ref, style in (("lawnmower", ":"), ("oracle", "--"), ("random", "-.")):
+        vals = [r["normalized_return"] for r in rows if r["action_type"] == action_type and r["contestant"] == ref
+                and r["status"] == "ok"]
+        if vals:
+            ax.axhline(float(np.nanmean(vals)), linestyle=style, color="grey", linewidth=1, label=ref)
+    ax.set_xlabel("environment steps (agent-steps)")
+    ax.set_ylabel("normalized return")
+    ax.set_title(f"Learning curves, {action_type} actions (mean over seeds, min-max band)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_profiles(rows: list[dict[str, Any]], action_type: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    rly = _rliable_library()
+
+    scores = {}
+    for c in CONTESTANTS:
+        vals = [r["normalized_return"] for r in rows if r["action_type"] == action_type and r["contestant"] == c
+                and r["status"] == "ok"]
+        if vals and np.all(np.isfinite(vals)):
+            scores[c] = np.array(vals, dtype=np.float64)[:, None]
+    if not scores:
+        return
+    taus = np.linspace(-0.5, 1.5, 81)
+    profiles, cis = rly.create_performance_profile(scores, taus, reps=2000)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
+                                         colors=dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores))))),
+                                         xlabel="normalized return (τ)")
+    ax.legend(list(scores), fontsize=7, ncol=2)
+    ax.set_title(f"Performance profiles, {action_type} actions")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_retrain(retrain: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for contestant, curves in retrain["_curves"].items():
+        for i, curve in enumerate(curves):
+            ax.plot([p["timesteps"] for p in curve], [p["return"] for p in curve], alpha=0.8,
+                    color="C0" if contestant == "erppo" else "C1", label=contestant if i == 0 else None, marker="o",
+                    markersize=3)
+    ax.set_xlabel("retraining steps in the unseen ocean")
+    ax.set_ylabel("evaluation return (information reward)")
+    ax.set_title("Retraining from the pretrained checkpoint (one line per seed)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ====================================================================== main
+def aggregate(profile: str) -> dict[str, Any]:
+    from benchmarks._machine import machine_info
+
+    profile_dir = RESULTS_ROOT / profile
+    if not profile_dir.exists():
+        raise SystemExit(f"no results for profile {profile!r} in {profile_dir}")
+    out_dir = profile_dir / "aggregate"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs = _load_runs(profile_dir)
+    rows = per_seed_table(runs)
+    fields = ["action_type", "contestant", "seed", "status", *METRICS, "normalized_return", "normalized_confirmed",
+              "timesteps", "wall_s", "error", "dir"]
+    with open(out_dir / "per_seed.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    result: dict[str, Any] = {"profile": profile, "settings": {
+        "reference": REFERENCE, "bootstrap_reps": REPS, "random_state": RANDOM_STATE, "ci": 0.95,
+        "normalization": "(R - R_random) / (R_oracle - R_random), references on the same seed's evaluation episodes"},
+        "profile_settings": {k: v for k, v in vars(PROFILES[profile]).items()} if profile in PROFILES else {},
+        "per_seed": rows, "action_types": {}}
+    for action_type in sorted({r["action_type"] for r in rows}):
+        result["action_types"][action_type] = aggregate_action_type(rows, action_type)
+        _plot_curves(runs, rows, action_type, out_dir / f"curves_{action_type}.png")
+        _plot_profiles(rows, action_type, out_dir / f"profile_{action_type}.png")
+    retrain = retrain_analysis(profile_dir)
+    if retrain is not None:
+        if retrain["_curves"]:
+            _plot_retrain(retrain, out_dir / "retrain.png")
+        retrain.pop("_curves")
+        result["retrain"] = retrain
+    # the references under the paper's detection-count reward (why the benchmark uses the information reward)
+    detection = {}
+    for run in runs:
+        if run["status"] == "ok" and "detection_reward" in run["result"]:
+            key = f"{run['action_type']}/{run['contestant']}"
+            detection.setdefault(key, []).append(run["result"]["detection_reward"])
+    result["references_detection_reward"] = {
+        key: {m: float(np.nanmean([s[m] for s in summaries])) for m in ("return", "confirmed", "length")}
+        for key, summaries in sorted(detection.items())}
+    extras = {}
+    for run in runs:
+        if run["status"] == "ok" and run["contestant"] == "lawnmower":
+            extras.setdefault(f"lawnmower_altitude_m/{run['action_type']}", run["result"].get("altitude_m"))
+        if run["status"] == "ok" and run["contestant"] == "oracle":
+            extras.setdefault(f"oracle_altitudes_m/{run['action_type']}", run["result"].get("altitudes_m"))
+    result["reference_settings"] = extras
+    runs_log = profile_dir / "runs.json"
+    if runs_log.exists():
+        sessions = json.loads(runs_log.read_text())["sessions"]
+        result["sessions"] = [{k: s[k] for k in ("wall_s", "max_concurrent", "finished_at", "ray_address")}
+                              | {"n_outcomes": len(s["outcomes"])} for s in sessions]
+    result["machine"] = machine_info()
+    write_json_atomic(out_dir / "aggregate.json", result)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--profile", default="quick")
+    args = parser.parse_args(argv)
+    result = aggregate(args.profile)
+    for action_type, table in result["action_types"].items():
+        print(f"== {action_type}")
+        for c, entry in table["contestants"].items():
+            nr = entry["normalized_return"] or {}
+            print(f"  {c:16s} norm. return IQM {nr.get('iqm', math.nan):6.3f} [{nr.get('ci_low', math.nan):6.3f}, "
+                  f"{nr.get('ci_high', math.nan):6.3f}]  confirmed {entry['confirmed']['iqm'] if entry['confirmed'] else math.nan:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,595 @@
+"""Learning benchmark: does ERPPO help search? Every contestant × seed × action type is one Ray task.
+
+Contestants (names used in the result files)
+--------------------------------------------
+=================  ====================================================================================
+``erppo``          ERPPO (hyperparams/erppo.yml): policy entropy, batch gating, ambiguity observation (DSA)
+``erppo_detection`` the same with ``er_entropy="detection"`` (paper Eq. (exp_entropy), M̂ as detection entropy)
+``erppo_sample``   the same with ``er_gating="sample"``
+``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
+``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
+``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
+``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
+``ddqn``           hyperparams/ddqn.yml (discrete only), :class:`sb3_erppo.baselines.DoubleDQN`
+``qmix``           optional (discrete only): needs BenchMARL or TorchRL; the run records why it cannot run here
+``random``         uniform random actions
+``lawnmower``      :func:`sb3_erppo.search_policies.lawnmower_policy` (parallel sweep, search-theory altitude)
+``oracle``         :func:`sb3_erppo.search_policies.oracle_policy` (knows the true positions; normalization)
+=================  ====================================================================================
+
+The hyperparameters are read from the packaged YAMLs (``sb3_erppo/hyperparams``); a profile only overrides the
+budget-related keys (``n_timesteps``, ``n_envs``, replay warm-up and buffer sizes, the DSA survey size and retrain
+frequency), listed in the profile and recorded in every ``result.json``.
+
+Profiles
+--------
+``smoke``   the pipeline end to end in a minute or two (1 seed, tiny budgets); results are not meaningful.
+``quick``   every contestant, 3 seeds, both action types, the ``easy`` preset, small budgets, plus the retraining
+            scenario (ERPPO vs MAPPO); sized to finish in under 30 minutes on a 2-core machine.
+``full``    ≥ 5 seeds, the ``paper`` preset, the YAMLs' own budgets (2e6 PPO-family, 1e6 off-policy steps). It does
+            not finish on a laptop: it is resumable (finished runs are skipped) and runs on a cluster with
+            ``--ray-address``.
+
+Both profiles train and evaluate with ``reward="information"`` (paper Eq. (value), the team's gain in best
+locational probability). The paper's detection-count reward is kept for the references only
+(``--profile ... --reward-check``): with termination once every object is confirmed, a per-step detection count
+pays for *not* finishing, so an oracle scores below random on it (measured, see ``references_detection_reward``
+in the aggregate), which would make the normalized return meaningless.
+
+Layout: ``benchmarks/results/learning/<profile>/<action_type>/<contestant>/seed_<n>/`` with ``result.json``
+(hyperparameters, budgets, wall time, evaluation episodes and their mean), ``curve.csv`` (evaluation during
+training) and ``error.txt`` when the run failed. The retraining scenario writes under
+``<profile>/retrain/<action_type>/<contestant>/seed_<n>/`` (``curve.csv`` over the retraining steps, its first
+point the pretrained policy's zero-shot score); its pretraining run is the contestant's main run, which keeps
+``model.zip``.
+
+Run: ``python benchmarks/learning.py --profile quick`` (local Ray, 2 tasks at once);
+``--ray-address auto`` for a cluster; ``--only erppo,mappo`` to restrict; ``--list`` to print the runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+RESULTS_ROOT = ROOT / "benchmarks" / "results" / "learning"
+HYPERPARAMS_DIR = ROOT / "sb3_erppo" / "hyperparams"
+ENV_IDS = {"continuous": "MaritimeSearch-v0", "discrete": "MaritimeSearchDiscrete-v0"}
+#: evaluation envs never replay training episodes (same offset as the zoo workflow)
+EVAL_SEED_OFFSET = 10_000
+
+CONTESTANTS: dict[str, dict[str, Any]] = {
+    "erppo": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {}},
+    "erppo_detection": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_entropy": "detection"}},
+    "erppo_sample": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_gating": "sample"}},
+    "erppo_noamb": {"yaml": "erppo", "algo": "erppo", "dsa": False, "overrides": {}},
+    "mappo": {"yaml": "mappo", "algo": "erppo", "dsa": False, "overrides": {}},
+    "ippo": {"yaml": "ppo", "algo": "ppo", "dsa": False, "overrides": {}},
+    "sac": {"yaml": "sac", "algo": "sac", "dsa": False, "overrides": {}, "action_types": ("continuous",)},
+    "ddqn": {"yaml": "ddqn", "algo": "ddqn", "dsa": False, "overrides": {}, "action_types": ("discrete",)},
+    "qmix": {"algo": "qmix", "action_types": ("discrete",)},
+    "random": {"algo": "reference"},
+    "lawnmower": {"algo": "reference"},
+    "oracle": {"algo": "reference"},
+}
+PPO_FAMILY = ("erppo", "ppo")
+OFF_POLICY = ("sac", "ddqn")
+
+
+@dataclass
+class Profile:
+    """Budgets of one benchmark profile (everything else comes from the YAMLs)."""
+
+    name: str
+    seeds: tuple[int, ...]
+    preset: str
+    env_config: dict[str, Any]
+    ppo_timesteps: int
+    off_policy_timesteps: int
+    n_envs: int | None  # None: the YAML's n_envs
+    off_policy_overrides: dict[str, Any]
+    dsa_overrides: dict[str, Any]
+    eval_episodes: int
+    eval_envs: int
+    curve_points: int
+    curve_episodes: int
+    retrain: dict[str, Any] | None = None
+    action_types: tuple[str, ...] = ("continuous", "discrete")
+    notes: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+#: the unseen ocean of the retraining scenario: rougher and foggier than the pretraining ocean
+ROUGH_OCEAN = {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0), "wave_amplitude_range": (30.0, 80.0)}
+
+PROFILES: dict[str, Profile] = {
+    "smoke": Profile(
+        name="smoke", seeds=(0,), preset="easy", env_config={"reward": "information"},
+        ppo_timesteps=2_400, off_policy_timesteps=600, n_envs=2,
+        off_policy_overrides={"learning_starts": 200, "buffer_size": 10_000, "gradient_steps": 1},
+        dsa_overrides={"survey_samples": 1_000, "fit_epochs": 2, "retrain_freq": 1_200, "min_records": 100},
+        eval_episodes=2, eval_envs=2, curve_points=2, curve_episodes=2,
+        retrain={"pretrain_timesteps": 2_400, "retrain_timesteps": 2_400, "contestants": ("erppo", "mappo"),
+                 "action_type": "continuous", "ocean": ROUGH_OCEAN},
+        notes="pipeline check only",
+    ),
+    "quick": Profile(
+        name="quick", seeds=(0, 1, 2), preset="easy", env_config={"reward": "information"},
+        ppo_timesteps=36_000, off_policy_timesteps=18_000, n_envs=4,
+        off_policy_overrides={"learning_starts": 1_000, "buffer_size": 50_000, "gradient_steps": 1},
+        dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 12_000, "min_records": 500},
+        eval_episodes=16, eval_envs=8, curve_points=6, curve_episodes=4,
+        retrain={"pretrain_timesteps": 36_000, "retrain_timesteps": 36_000, "contestants": ("erppo", "mappo"),
+                 "action_type": "continuous", "ocean": ROUGH_OCEAN},
+        notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence",
+    ),
+    "full": Profile(
+        name="full", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "information"},
+        ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+        off_policy_overrides={}, dsa_overrides={},
+        eval_episodes=32, eval_envs=8, curve_points=20, curve_episodes=8,
+        retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
+                 "action_type": "continuous", "ocean": {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0),
+                                                        "wave_amplitude_range": (40.0, 80.0)}},
+        notes="paper preset, the YAMLs' budgets; resumable, needs a cluster or days",
+    ),
+}
+
+
+# ====================================================================== files
+def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as handle:
+        json.dump(payload, handle, indent=2, default=_json_default)
+        tmp = handle.name
+    os.replace(tmp, path)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return repr(value)
+
+
+def run_dir(profile: str, action_type: str, contestant: str, seed: int, scenario: str = "main") -> Path:
+    base = RESULTS_ROOT / profile
+    if scenario == "retrain":
+        base = base / "retrain"
+    return base / action_type / contestant / f"seed_{seed}"
+
+
+# ====================================================================== hyperparameters
+def load_hyperparameters(yaml_name: str, action_type: str) -> dict[str, Any]:
+    """The packaged YAML's entry for the action type's env id (merge keys resolved)."""
+    import yaml
+
+    with open(HYPERPARAMS_DIR / f"{yaml_name}.yml") as handle:
+        table = yaml.safe_load(handle)
+    env_id = ENV_IDS[action_type]
+    if env_id not in table:
+        raise ValueError(f"{yaml_name}.yml has no entry for {env_id} ({action_type} actions)")
+    return dict(table[env_id])
+
+
+def effective_hyperparameters(contestant: str, action_type: str, profile: Profile, timesteps: int | None = None
+                              ) -> dict[str, Any]:
+    """YAML hyperparameters with the contestant's variant and the profile's budget overrides applied."""
+    spec = CONTESTANTS[contestant]
+    hp = load_hyperparameters(spec["yaml"], action_type)
+    hp.update(spec["overrides"])
+    if spec["algo"] in OFF_POLICY:
+        hp.update(profile.off_policy_overrides)
+        hp["n_timesteps"] = profile.off_policy_timesteps
+    else:
+        hp["n_timesteps"] = profile.ppo_timesteps
+    if timesteps is not None:
+        hp["n_timesteps"] = timesteps
+    if profile.n_envs is not None:
+        hp["n_envs"] = profile.n_envs
+    if spec.get("dsa"):
+        hp["dsa"] = {**hp.get("dsa", {}), **profile.dsa_overrides}
+    else:
+        hp.pop("dsa", None)
+    return hp
+
+
+def _resolve_policy(name: str) -> Any:
+    if "." in name:
+        import importlib
+
+        module, _, attr = name.rpartition(".")
+        return getattr(importlib.import_module(module), attr)
+    return name
+
+
+def _policy_kwargs(value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if isinstance(value, dict):
+        return value
+    import torch
+
+    return eval(value, {"dict": dict, "nn": torch.nn, "th": torch, "torch": torch})  # the zoo's convention
+
+
+# ====================================================================== environments
+def env_config(profile: Profile, action_type: str, ocean: dict[str, Any] | None = None) -> dict[str, Any]:
+    return {"preset": profile.preset, "action_type": action_type, **profile.env_config, **(ocean or {})}
+
+
+def make_env(config: dict[str, Any], n_envs: int, seed: int, wrappers: list[Any]) -> Any:
+    import maritime_env
+
+    venv = maritime_env.make_vec_env(n_envs, seed=seed, backend="batched", **config)
+    for wrap in wrappers:
+        venv = wrap(venv)
+    return venv
+
+
+def _wrapper_list(hp: dict[str, Any], learner: Any) -> list[Any]:
+    from functools import partial
+
+    wrappers: list[Any] = []
+    for entry in hp.get("vec_env_wrapper") or []:
+        (path, kwargs), = entry.items()
+        wrappers.append(partial(_resolve_policy(path), **(kwargs or {})))
+    if learner is not None:
+        from sb3_erppo.wrappers import AmbiguityObservation
+
+        dsa = hp["dsa"]
+        wrappers.append(partial(AmbiguityObservation, learner=learner, neighbourhood=float(dsa.get("neighbourhood", 10.0)),
+                                default_value=float(dsa.get("default_value", 0.5))))
+    return wrappers
+
+
+def fit_dsa_learner(profile: Profile, hp_dsa: dict[str, Any], path: Path, config: dict[str, Any]) -> Any:
+    """Survey + fit once per profile (shared by all ERPPO runs, which then keep retraining their own copy)."""
+    from sb3_erppo.dsa import DSALearner, survey
+
+    if path.exists():
+        return DSALearner.load(path)
+    sim_config = {k: v for k, v in config.items() if k not in ("preset", "action_type", "reward")}
+    dataset = survey(n_samples=int(hp_dsa.get("survey_samples", 20_000)), preset=config["preset"],
+                     detector=hp_dsa.get("detector", "analytic"), seed=0, **sim_config)
+    learner = DSALearner(hidden_sizes=tuple(hp_dsa.get("hidden_sizes", (128, 128))))
+    learner.fit(dataset, epochs=int(hp_dsa.get("fit_epochs", 30)))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.pt")
+    learner.save(tmp)
+    os.replace(tmp, path)
+    return learner
+
+
+# ====================================================================== one run
+class CurveCallback:
+    """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``."""
+
+    @staticmethod
+    def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float) -> Any:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        from sb3_erppo.evaluation import evaluate, model_policy, summarize
+
+        class _Curve(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.next_eval = every
+
+            def _on_step(self) -> bool:
+                if self.num_timesteps >= self.next_eval:
+                    self.next_eval += every
+                    summary = summarize(evaluate(model_policy(self.model), eval_env, episodes))
+                    rows.append({"timesteps": self.num_timesteps, "wall_s": time.perf_counter() - start, **summary})
+                return True
+
+        return _Curve()
+
+
+def _build_model(contestant: str, hp: dict[str, Any], venv: Any, seed: int) -> Any:
+    from stable_baselines3 import PPO, SAC
+
+    from sb3_erppo.baselines import DoubleDQN
+    from sb3_erppo.erppo import ERPPO
+
+    algo = CONTESTANTS[contestant]["algo"]
+    classes = {"erppo": ERPPO, "ppo": PPO, "sac": SAC, "ddqn": DoubleDQN}
+    kwargs = {k: v for k, v in hp.items() if k not in ("n_envs", "n_timesteps", "policy", "vec_env_wrapper", "dsa")}
+    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
+    return classes[algo](_resolve_policy(hp["policy"]), venv, seed=seed, verbose=0, device="cpu", **kwargs)
+
+
+def _evaluate_policy(policy: Any, venv: Any, episodes: int) -> list[dict[str, float]]:
+    from sb3_erppo.evaluation import evaluate
+
+    return evaluate(policy, venv, episodes)
+
+
+def run_one(task: dict[str, Any]) -> dict[str, Any]:
+    """Train (or play) one contestant for one seed and write its folder. Never raises: failures go to error.txt."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(task["dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    try:
+        result = _run(task, out, start)
+        result["wall_s"] = time.perf_counter() - start
+        write_json_atomic(out / "result.json", result)
+        (out / "error.txt").unlink(missing_ok=True)
+        return {"dir": str(out), "status": "ok", "wall_s": result["wall_s"]}
+    except Exception as exc:  # a failed run is reported, the others go on
+        (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
+        return {"dir": str(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                "wall_s": time.perf_counter() - start}
+
+
+def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
+    from sb3_erppo.evaluation import random_policy, summarize
+    from sb3_erppo.search_policies import lawnmower_policy, oracle_policy
+
+    profile = PROFILES[task["profile"]]
+    contestant, action_type, seed = task["contestant"], task["action_type"], int(task["seed"])
+    spec = CONTESTANTS[contestant]
+    config = env_config(profile, action_type, task.get("ocean"))
+    base = {"profile": profile.name, "contestant": contestant, "action_type": action_type, "seed": seed,
+            "scenario": task.get("scenario", "main"), "env_config": config,
+            "eval_seed": seed + EVAL_SEED_OFFSET, "eval_episodes": profile.eval_episodes}
+    if spec["algo"] == "qmix":
+        raise RuntimeError(qmix_unavailable_reason())
+    if spec["algo"] == "reference":
+        venv = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+        policy = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
+                  "oracle": oracle_policy}[contestant](venv)
+        episodes = _evaluate_policy(policy, venv, profile.eval_episodes)
+        extra = {}
+        if contestant == "lawnmower":
+            extra["altitude_m"] = policy.altitude
+        if contestant == "oracle":
+            extra["altitudes_m"] = policy.altitudes
+        if task.get("reward_check"):
+            detection_config = {**config, "reward": "detections"}
+            venv2 = make_env(detection_config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+            policy2 = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
+                       "oracle": oracle_policy}[contestant](venv2)
+            extra["detection_reward"] = summarize(_evaluate_policy(policy2, venv2, profile.eval_episodes))
+        return {**base, "kind": "reference", "timesteps": 0, "episodes": episodes,
+                "summary": summarize(episodes), **extra}
+
+    # --- a learner
+    timesteps = task.get("timesteps")
+    hp = effective_hyperparameters(contestant, action_type, profile, timesteps)
+    learner = None
+    if spec.get("dsa"):
+        from sb3_erppo.dsa import DSALearner
+
+        # the retraining run continues from the learner its pretraining run kept retraining, when there is one
+        pretrained = Path(task["load_from"]).parent / "dsa_learner.pt" if task.get("load_from") else None
+        learner = DSALearner.load(pretrained if pretrained is not None and pretrained.exists() else task["dsa_learner"])
+    wrappers = _wrapper_list(hp, learner)
+    venv = make_env(config, int(hp["n_envs"]), seed, wrappers)
+    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, wrappers)
+    if task.get("load_from"):
+        model = _load_model(contestant, task["load_from"], venv, hp, seed)
+    else:
+        model = _build_model(contestant, hp, venv, seed)
+    rows: list[dict[str, Any]] = []
+    if task.get("load_from"):  # zero-shot score of the pretrained policy in the new ocean: the curve's first point
+        from sb3_erppo.evaluation import evaluate, model_policy, summarize
+
+        rows.append({"timesteps": 0, "wall_s": time.perf_counter() - start,
+                     **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
+    every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
+    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start)]
+    if learner is not None:
+        from sb3_erppo.callbacks import DSACallback
+
+        dsa = hp["dsa"]
+        callbacks.append(DSACallback(learner, retrain_freq=int(dsa["retrain_freq"]),
+                                     buffer_size=int(dsa.get("buffer_size", 200_000)),
+                                     epochs=int(dsa.get("retrain_epochs", 2)),
+                                     min_records=int(dsa.get("min_records", 1_000)), save_path=str(out), seed=seed))
+    from stable_baselines3.common.callbacks import CallbackList
+
+    train_start = time.perf_counter()
+    model.learn(total_timesteps=int(hp["n_timesteps"]), callback=CallbackList(callbacks), reset_num_timesteps=True)
+    train_s = time.perf_counter() - train_start
+    from sb3_erppo.evaluation import model_policy
+
+    episodes = _evaluate_policy(model_policy(model), eval_env, profile.eval_episodes)
+    if task.get("save_model"):
+        model.save(out / "model.zip")
+    with open(out / "curve.csv", "w", newline="") as handle:
+        if rows:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
+            "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
+            "load_from": task.get("load_from")}
+
+
+def _load_model(contestant: str, path: str, venv: Any, hp: dict[str, Any], seed: int) -> Any:
+    from stable_baselines3 import PPO
+
+    from sb3_erppo.erppo import ERPPO
+
+    cls = {"erppo": ERPPO, "ppo": PPO}[CONTESTANTS[contestant]["algo"]]
+    model = cls.load(path, env=venv, device="cpu")
+    model.set_random_seed(seed)
+    return model
+
+
+def qmix_unavailable_reason() -> str:
+    """Why QMIX cannot run here (checked at run time, so a machine that has it gets a real attempt)."""
+    try:
+        import benchmarl  # noqa: F401
+    except ImportError:
+        benchmarl_reason = ("BenchMARL is not installed: `pip install --dry-run benchmarl` (1.5.2) resolves "
+                            "torchrl<0.12 -> torch 2.14.1 plus the CUDA 13 wheels, i.e. it would replace the "
+                            "pinned CPU torch 2.13.0")
+    else:
+        benchmarl_reason = "BenchMARL is installed but the QMIX adapter for maritime_env is not written yet"
+    return ("QMIX not run: " + benchmarl_reason + "; TorchRL alone (0.14.1, installable without touching torch) has "
+            "QMixerLoss, but no QMIX training loop over maritime_env's PettingZoo env has been written and "
+            "validated in this repository yet")
+
+
+# ====================================================================== the plan
+def plan(profile: Profile, only: set[str] | None, reward_check: bool) -> tuple[list[dict[str, Any]], list[list[dict[str, Any]]]]:
+    """(independent tasks, chains of dependent tasks (pretrain -> retrain))."""
+    tasks: list[dict[str, Any]] = []
+    for action_type in profile.action_types:
+        for contestant, spec in CONTESTANTS.items():
+            if only and contestant not in only:
+                continue
+            if action_type not in spec.get("action_types", ("continuous", "discrete")):
+                continue
+            for seed in profile.seeds:
+                tasks.append({"profile": profile.name, "contestant": contestant, "action_type": action_type,
+                              "seed": seed, "scenario": "main", "reward_check": reward_check,
+                              "dir": str(run_dir(profile.name, action_type, contestant, seed))})
+    chains: list[list[dict[str, Any]]] = []
+    if profile.retrain:
+        # the pretraining run of the retraining scenario is the contestant's main run (same ocean, same budget,
+        # same seed: bit-identical), which keeps its model; the retraining run then starts from that checkpoint
+        r = profile.retrain
+        if r["pretrain_timesteps"] not in (None, profile.ppo_timesteps):
+            raise ValueError("the retraining scenario pretrains with the main budget (pretrain_timesteps must equal "
+                             f"ppo_timesteps={profile.ppo_timesteps}), got {r['pretrain_timesteps']}")
+        for contestant in r["contestants"]:
+            if only and contestant not in only:
+                continue
+            for seed in profile.seeds:
+                main_dir = str(run_dir(profile.name, r["action_type"], contestant, seed))
+                pre = next((t for t in tasks if t["dir"] == main_dir), None)
+                if pre is None:
+                    continue
+                tasks.remove(pre)
+                pre["save_model"] = True
+                re = {"profile": profile.name, "contestant": contestant, "action_type": r["action_type"], "seed": seed,
+                      "scenario": "retrain", "timesteps": r["retrain_timesteps"], "ocean": r["ocean"],
+                      "load_from": str(Path(main_dir) / "model.zip"),
+                      "dir": str(run_dir(profile.name, r["action_type"], contestant, seed, "retrain"))}
+                chains.append([pre, re])
+    return tasks, chains
+
+
+def is_done(task: dict[str, Any]) -> bool:
+    return (Path(task["dir"]) / "result.json").exists()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--profile", default="quick", choices=sorted(PROFILES))
+    parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray)")
+    parser.add_argument("--max-concurrent", type=int, default=2, help="local Ray CPUs (one per task)")
+    parser.add_argument("--only", default=None, help="comma-separated contestants")
+    parser.add_argument("--no-retrain", action="store_true", help="skip the retraining scenario")
+    parser.add_argument("--no-reward-check", action="store_true",
+                        help="skip the references' second evaluation with the paper's detection reward")
+    parser.add_argument("--list", action="store_true", help="print the runs and their state, run nothing")
+    parser.add_argument("--retry-failed", action="store_true", help="redo runs that have an error.txt")
+    args = parser.parse_args(argv)
+
+    profile = PROFILES[args.profile]
+    if args.no_retrain:
+        profile.retrain = None
+    only = set(args.only.split(",")) if args.only else None
+    unknown = (only or set()) - set(CONTESTANTS)
+    if unknown:
+        parser.error(f"unknown contestant(s) {sorted(unknown)}: allowed {sorted(CONTESTANTS)}")
+    tasks, chains = plan(profile, only, not args.no_reward_check)
+    if args.list:
+        for t in tasks + [t for c in chains for t in c]:
+            state = "done" if is_done(t) else ("failed" if (Path(t["dir"]) / "error.txt").exists() else "todo")
+            print(f"{state:6s} {t['dir']}")
+        return 0
+
+    def pending(t: dict[str, Any]) -> bool:
+        if is_done(t):
+            return False
+        return args.retry_failed or not (Path(t["dir"]) / "error.txt").exists()
+
+    from benchmarks._machine import machine_info
+
+    profile_dir = RESULTS_ROOT / profile.name
+    # the DSA learner, fitted once per profile and action-type-independent (the survey places cameras itself)
+    dsa_path = profile_dir / "dsa_learner.pt"
+    needs_dsa = any(CONTESTANTS[t["contestant"]].get("dsa") for t in tasks + [t for c in chains for t in c] if pending(t))
+    wall = time.perf_counter()
+    if needs_dsa and not dsa_path.exists():
+        hp_dsa = {**load_hyperparameters("erppo", "continuous").get("dsa", {}), **profile.dsa_overrides}
+        t0 = time.perf_counter()
+        fit_dsa_learner(profile, hp_dsa, dsa_path, env_config(profile, "continuous"))
+        print(f"DSA learner fitted in {time.perf_counter() - t0:.0f} s -> {dsa_path}", flush=True)
+    for t in tasks + [t for c in chains for t in c]:
+        t["dsa_learner"] = str(dsa_path)
+
+    import ray
+
+    if args.ray_address:
+        ray.init(address=args.ray_address)
+    else:
+        ray.init(num_cpus=args.max_concurrent, include_dashboard=False, log_to_driver=False)
+    remote_run = ray.remote(num_cpus=1)(run_one)
+
+    @ray.remote(num_cpus=1)
+    def run_chain(chain: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        outcomes = []
+        for t in chain:
+            if is_done(t):
+                outcomes.append({"dir": t["dir"], "status": "skipped"})
+                continue
+            outcome = run_one(t)
+            outcomes.append(outcome)
+            if outcome["status"] != "ok":
+                break
+        return outcomes
+
+    # longest first: the chains and the learners, then the references
+    todo_chains = [c for c in chains if any(pending(t) for t in c)]
+    todo = sorted([t for t in tasks if pending(t)], key=lambda t: CONTESTANTS[t["contestant"]]["algo"] == "reference")
+    print(f"profile {profile.name}: {len(todo)} runs + {len(todo_chains)} retraining chains to do "
+          f"({sum(not pending(t) for t in tasks)} done or failed before)", flush=True)
+    refs = [run_chain.remote(c) for c in todo_chains] + [remote_run.remote(t) for t in todo]
+    outcomes: list[dict[str, Any]] = []
+    while refs:
+        ready, refs = ray.wait(refs, num_returns=1)
+        got = ray.get(ready[0])
+        for outcome in got if isinstance(got, list) else [got]:
+            outcomes.append(outcome)
+            print(f"[{time.perf_counter() - wall:7.0f} s] {outcome['status']:7s} {outcome['dir']} "
+                  f"{outcome.get('error', '')}", flush=True)
+    total = time.perf_counter() - wall
+    log = profile_dir / "runs.json"
+    previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
+    previous["sessions"].append({"machine": machine_info(), "wall_s": total, "max_concurrent": args.max_concurrent,
+                                 "ray_address": args.ray_address, "outcomes": outcomes,
+                                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+    write_json_atomic(log, previous)
+    print(f"profile {profile.name}: {len(outcomes)} outcomes in {total:.0f} s", flush=True)
+    ray.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
