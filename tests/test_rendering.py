@@ -232,3 +232,23 @@ def test_demo_images(tmp_path):
     for p in paths:
         img = cv2.imread(p)
         assert img is not None and img.ndim == 3 and img.shape[0] >= 144
+
+
+def test_opencv_threads_set_once_unless_configured(monkeypatch):
+    import cv2
+
+    import maritime_env.rendering as rendering
+
+    previous = cv2.getNumThreads()
+    try:
+        monkeypatch.setattr(rendering, "_OPENCV_THREADS_CONFIGURED", False)
+        cv2.setNumThreads(2)
+        render_camera_frame(make_scene(), np.random.default_rng(0))
+        assert cv2.getNumThreads() == 1  # the first call makes OpenCV single-threaded
+        monkeypatch.setattr(rendering, "_OPENCV_THREADS_CONFIGURED", False)
+        rendering.configure_opencv_threads(None)  # the user keeps their own setting
+        cv2.setNumThreads(2)
+        render_camera_frame(make_scene(), np.random.default_rng(0))
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(previous)
