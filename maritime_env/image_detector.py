@@ -290,15 +290,23 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     out[:k, 3] = vc
     out[:k, 4] = bwk
     out[:k, 5] = bhk
-    out[:k, 6] = assign_object_ids(uc, vc, bw[order], bh[order], scene, margin=0.0)
+    out[:k, 6] = assign_object_ids(uc, vc, bw[order], bh[order], scene, margin=0.0, class_ids=is_ship[order].astype(np.int64))
     return out
 
 
 def assign_object_ids(
-    u: np.ndarray, v: np.ndarray, box_w: np.ndarray, box_h: np.ndarray, scene: CameraScene, margin: float = 1.0
+    u: np.ndarray,
+    v: np.ndarray,
+    box_w: np.ndarray,
+    box_h: np.ndarray,
+    scene: CameraScene,
+    margin: float = 1.0,
+    class_ids: np.ndarray | None = None,
 ) -> np.ndarray:
     """Label boxes with the true object they contain: the object whose projected position lies inside the
-    box (plus ``margin`` pixels) nearest to the box centre, else -1 (a false positive).
+    box (plus ``margin`` pixels) nearest to the box centre, else -1 (a false positive). With ``class_ids``
+    (the boxes' classes), objects of the box's class come first (a ship box that also holds a swimmer in
+    its wake is the ship's).
 
     Bookkeeping only (the detector itself never looks at the truth). Returns float (k,) object ids.
     """
@@ -312,6 +320,10 @@ def assign_object_ids(
     dv = true_uv[None, :, 1] - v[:, None]
     half_w = np.asarray(box_w, dtype=np.float64).reshape(-1, 1) / 2.0 + margin
     half_h = np.asarray(box_h, dtype=np.float64).reshape(-1, 1) / 2.0 + margin
-    dist = np.where((np.abs(du) <= half_w) & (np.abs(dv) <= half_h), du**2 + dv**2, np.inf)
+    dist = du**2 + dv**2
+    if class_ids is not None:
+        mismatch = np.asarray(class_ids).reshape(-1, 1) != scene.object_classes[None, :]
+        dist = dist + np.where(mismatch, 1e12, 0.0)
+    dist = np.where((np.abs(du) <= half_w) & (np.abs(dv) <= half_h), dist, np.inf)
     nearest = np.argmin(dist, axis=1)
     return np.where(np.isfinite(dist[np.arange(k), nearest]), nearest, -1).astype(np.float64)

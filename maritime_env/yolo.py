@@ -72,7 +72,7 @@ def yolo_boxes_to_detections(
     out[:k, 0] = mapped[keep]
     out[:k, 1] = np.clip(conf[keep], 0.0, 1.0)
     out[:k, 2:6] = xywh[keep]
-    out[:k, 6] = assign_object_ids(xywh[keep, 0], xywh[keep, 1], xywh[keep, 2], xywh[keep, 3], scene)
+    out[:k, 6] = assign_object_ids(xywh[keep, 0], xywh[keep, 1], xywh[keep, 2], xywh[keep, 3], scene, class_ids=mapped[keep])
     return out
 
 

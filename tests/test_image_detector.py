@@ -169,3 +169,11 @@ def test_yolo_box_conversion():
     np.testing.assert_allclose(dets[:3, :2], [[1, 0.9], [0, 0.3], [0, 0.1]], atol=1e-6)
     np.testing.assert_array_equal(dets[:, 6], [SHIP, PERSON, -1, -1])
     assert dets[3, 1] == 0
+
+
+def test_assign_object_ids_prefers_the_box_class():
+    scene = make_scene(z=100.0, object_positions=np.array([[240.0, 246.0], [241.0, 246.5]]))  # swimmer beside the ship
+    uv = np.array([114.0]), np.array([66.0])
+    box = np.array([30.0]), np.array([14.0])
+    assert assign_object_ids(*uv, *box, scene, class_ids=np.array([1]))[0] == SHIP
+    assert assign_object_ids(*uv, *box, scene, class_ids=np.array([0]))[0] == PERSON
