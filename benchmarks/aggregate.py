@@ -54,7 +54,7 @@ def _load_runs(profile_dir: Path) -> list[dict[str, Any]]:
             for seed_dir in sorted(contestant_dir.glob("seed_*")):
                 result_path, error_path = seed_dir / "result.json", seed_dir / "error.txt"
                 base = {"action_type": action_dir.name, "contestant": contestant_dir.name,
-                        "seed": int(seed_dir.name.split("_")[1]), "dir": str(seed_dir.relative_to(ROOT))}
+                        "seed": int(seed_dir.name.split("_")[1]), "dir": _rel(seed_dir)}
                 if result_path.exists():
                     result = json.loads(result_path.read_text())
                     curve = _read_curve(seed_dir / "curve.csv")
@@ -62,6 +62,13 @@ def _load_runs(profile_dir: Path) -> list[dict[str, Any]]:
                 elif error_path.exists():
                     runs.append({**base, "status": "failed", "error": error_path.read_text().splitlines()[0]})
     return runs
+
+
+def _rel(path: Path) -> str:
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(path)
 
 
 def _read_curve(path: Path) -> list[dict[str, float]]:

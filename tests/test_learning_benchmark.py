@@ -1,0 +1,125 @@
+"""Tests for the learning benchmark pipeline (benchmarks/learning.py, aggregate.py, make_report.py)."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks import aggregate as agg  # noqa: E402
+from benchmarks import learning, make_report  # noqa: E402
+
+CONTESTANT_NAMES = {"erppo", "erppo_detection", "erppo_sample", "erppo_noamb", "mappo", "ippo", "sac", "ddqn", "qmix",
+                    "random", "lawnmower", "oracle"}
+
+
+def test_plan_covers_every_contestant_and_chains_the_retraining():
+    profile = learning.PROFILES["quick"]
+    tasks, chains = learning.plan(profile, None, reward_check=False)
+    all_tasks = tasks + [t for c in chains for t in c]
+    assert {t["contestant"] for t in all_tasks} == CONTESTANT_NAMES
+    assert not any(t["contestant"] == "sac" and t["action_type"] == "discrete" for t in all_tasks)
+    assert not any(t["contestant"] in ("ddqn", "qmix") and t["action_type"] == "continuous" for t in all_tasks)
+    for t in all_tasks:
+        assert Path(t["dir"]).name == f"seed_{t['seed']}"
+    assert len({t["dir"] for t in all_tasks}) == len(all_tasks)
+    for pre, re in chains:  # pretraining is the main run, which keeps its model; retraining loads it
+        assert pre["scenario"] == "main" and pre["save_model"]
+        assert re["load_from"] == str(Path(pre["dir"]) / "model.zip")
+        assert re["ocean"] == profile.retrain["ocean"]
+    assert len(learning.PROFILES["full"].seeds) >= 5
+
+
+def test_hyperparameters_come_from_the_yamls():
+    profile = learning.PROFILES["quick"]
+    hp = learning.effective_hyperparameters("mappo", "continuous", profile)
+    raw = learning.load_hyperparameters("mappo", "continuous")
+    assert hp["n_epochs"] == raw["n_epochs"] and hp["max_grad_norm"] == raw["max_grad_norm"]
+    assert hp["n_timesteps"] == profile.ppo_timesteps and hp["n_envs"] == profile.n_envs
+    assert learning.effective_hyperparameters("erppo_sample", "discrete", profile)["er_gating"] == "sample"
+    assert "dsa" not in learning.effective_hyperparameters("erppo_noamb", "discrete", profile)
+    assert learning.effective_hyperparameters("erppo", "discrete", profile)["dsa"]["survey_samples"] == \
+        profile.dsa_overrides["survey_samples"]
+    sac = learning.effective_hyperparameters("sac", "continuous", profile)
+    assert sac["learning_starts"] == profile.off_policy_overrides["learning_starts"]
+    with pytest.raises(ValueError, match="no entry"):
+        learning.load_hyperparameters("sac", "discrete")
+
+
+def _task(tmp_path, contestant, action_type="continuous", **extra):
+    return {"profile": "smoke", "contestant": contestant, "action_type": action_type, "seed": 0,
+            "dir": str(tmp_path / action_type / contestant / "seed_0"), **extra}
+
+
+def test_reference_run_writes_its_folder_and_failures_are_reported(tmp_path):
+    task = _task(tmp_path, "random")
+    outcome = learning.run_one(task)
+    assert outcome["status"] == "ok" and learning.is_done(task)
+    result = json.loads((Path(task["dir"]) / "result.json").read_text())
+    assert result["contestant"] == "random" and len(result["episodes"]) == learning.PROFILES["smoke"].eval_episodes
+    failed = learning.run_one(_task(tmp_path, "qmix", "discrete"))
+    assert failed["status"] == "failed" and "QMIX" in failed["error"]
+    assert (tmp_path / "discrete" / "qmix" / "seed_0" / "error.txt").read_text().startswith("RuntimeError")
+
+
+@pytest.mark.slow
+def test_learner_run_end_to_end(tmp_path):
+    task = _task(tmp_path, "erppo_noamb", "discrete", timesteps=1_200)
+    assert learning.run_one(task)["status"] == "ok"
+    result = json.loads((Path(task["dir"]) / "result.json").read_text())
+    assert result["timesteps"] >= 1_200 and result["hyperparameters"]["gamma"] == 0.99
+    assert (Path(task["dir"]) / "curve.csv").read_text().startswith("timesteps")
+
+
+def _fake_run(root, action_type, contestant, seed, ret, confirmed):
+    folder = root / action_type / contestant / f"seed_{seed}"
+    folder.mkdir(parents=True)
+    summary = {"return": ret, "confirmed": confirmed, "confirmed_fraction": confirmed / 2, "time_to_confirm": 10.0,
+               "false_confirmations": 0.0, "length": 50.0}
+    (folder / "result.json").write_text(json.dumps({"seed": seed, "summary": summary, "timesteps": 100, "wall_s": 1.0}))
+    (folder / "curve.csv").write_text("timesteps,return\n50,%f\n100,%f\n" % (ret / 2, ret))
+
+
+def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
+    monkeypatch.setattr(agg, "RESULTS_ROOT", tmp_path)
+    monkeypatch.setattr(agg, "REPS", 200)
+    root = tmp_path / "unit"
+    for seed in range(3):
+        _fake_run(root, "continuous", "random", seed, 0.1 * (seed + 1), 0.5)
+        _fake_run(root, "continuous", "oracle", seed, 1.0 + seed, 2.0)
+        _fake_run(root, "continuous", "erppo", seed, 0.5 + seed, 1.5)
+        _fake_run(root, "continuous", "mappo", seed, 0.2 + seed, 1.0)
+    (root / "continuous" / "sac" / "seed_0").mkdir(parents=True)
+    (root / "continuous" / "sac" / "seed_0" / "error.txt").write_text("RuntimeError: boom\n")
+    result = agg.aggregate("unit")
+    rows = {(r["contestant"], r["seed"]): r for r in result["per_seed"]}
+    for seed in range(3):
+        assert rows[("random", seed)]["normalized_return"] == pytest.approx(0.0)
+        assert rows[("oracle", seed)]["normalized_return"] == pytest.approx(1.0)
+        expected = (0.5 + seed - 0.1 * (seed + 1)) / (1.0 + seed - 0.1 * (seed + 1))
+        assert rows[("erppo", seed)]["normalized_return"] == pytest.approx(expected)
+    table = result["action_types"]["continuous"]
+    assert table["failed"] == [{"contestant": "sac", "seed": 0, "error": "RuntimeError: boom"}]
+    poi = table["probability_of_improvement"]["normalized_return"]["mappo"]
+    x = np.array([rows[("erppo", s)]["normalized_return"] for s in range(3)])
+    y = np.array([rows[("mappo", s)]["normalized_return"] for s in range(3)])
+    expected_poi = np.mean((x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :]))  # Mann-Whitney, all pairs
+    assert poi["probability"] == pytest.approx(expected_poi) and 0.0 <= poi["ci_low"] <= poi["ci_high"] <= 1.0
+    iqm = table["contestants"]["erppo"]["normalized_return"]
+    assert iqm["ci_low"] <= iqm["iqm"] <= iqm["ci_high"]
+    assert (root / "aggregate" / "per_seed.csv").exists() and (root / "aggregate" / "curves_continuous.png").exists()
+    assert "git_commit" in result["machine"]
+    assert agg.aggregate("unit")["action_types"] == json.loads(json.dumps(result["action_types"]))  # deterministic
+
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n\nbefore\n<!-- results:start (x) -->\nold\n<!-- results:end -->\nafter\n")
+    block = make_report.readme_block(json.loads((root / "aggregate" / "aggregate.json").read_text()))
+    assert make_report.replace_block(readme, block)
+    text = readme.read_text()
+    assert text.startswith("# title\n\nbefore\n<!-- results:start") and text.endswith("<!-- results:end -->\nafter\n")
+    assert "old" not in text and "`erppo`" in text and "`sac`" in text
+    assert np.isfinite(iqm["iqm"])
