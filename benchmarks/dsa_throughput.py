@@ -56,6 +56,7 @@ def main() -> None:
         "torch_threads": torch.get_num_threads(),
         "commit": commit(),
         "note": "one run on a shared machine: compare ratios within this file, not across machines",
+        "load_average_at_start": list(os.getloadavg()),
     }
 
     # --- survey throughput, both detectors back to back (n_uavs=1 per env, the survey default)
@@ -97,6 +98,7 @@ def main() -> None:
         "finite_in_unit_interval": bool(np.isfinite(m).all() and m.min() >= 0 and m.max() <= 1),
     }
     print("predict_map", out["predict_map"])
+    out["load_average_at_end"] = list(os.getloadavg())
     os.makedirs(RESULTS, exist_ok=True)
     name = "dsa_throughput_quick.json" if args.quick else "dsa_throughput.json"
     with open(os.path.join(RESULTS, name), "w") as f:

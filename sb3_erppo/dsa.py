@@ -426,6 +426,20 @@ class DetectionDataset:
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 
 
+def _forward_inplace(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` with in-place activations and fused bias GEMMs (``x`` is a scratch tensor: overwritten)."""
+    for layer in layers:
+        if isinstance(layer, nn.Linear):
+            x = torch.addmm(layer.bias, x, layer.weight.t())
+        elif isinstance(layer, nn.ReLU):
+            x = torch.relu_(x)
+        elif isinstance(layer, nn.Sigmoid):
+            x = torch.sigmoid_(x)
+        else:
+            x = layer(x)
+    return x
+
+
 class DSALearner:
     """The DSA surrogate ``q_Θ(x, t, W)`` → M̂ ∈ [0, 1] (paper Eq. for ``\\hat M``): an MLP with a sigmoid output.
 
@@ -713,7 +727,7 @@ class DSALearner:
             base = az + ax[ix][None, :]  # (nz, h)
             for iy in range(0, ny, rows_per_chunk):
                 pre = ay[iy : iy + rows_per_chunk, None, :] + base[None, :, :]  # (rows, nz, h)
-                val = rest(pre.reshape(-1, pre.shape[-1])).reshape(pre.shape[0], nz)
+                val = _forward_inplace(rest, pre.reshape(-1, pre.shape[-1])).reshape(pre.shape[0], nz)
                 out[ix, iy : iy + rows_per_chunk] = val.cpu().numpy()
         return out
 
