@@ -11,7 +11,10 @@ Contestants (names used in the result files)
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
 ``ddqn``           hyperparams/ddqn.yml (discrete only), :class:`sb3_erppo.baselines.DoubleDQN`
-``qmix``           optional (discrete only): needs BenchMARL or TorchRL; the run records why it cannot run here
+``qmix``           discrete only, optional extra: TorchRL's QMixer/QMixerLoss/SoftUpdate/replay buffer on the same
+                   batched VecEnv (ddqn.yml's replay and exploration settings); without TorchRL the run records why.
+                   BenchMARL is not used: ``pip install --dry-run benchmarl`` (1.5.2) pins torchrl<0.12, which pulls
+                   torch 2.14.1 + CUDA wheels over the pinned CPU torch 2.13.0; torchrl 0.14.1 alone keeps it
 ``random``         uniform random actions
 ``lawnmower``      :func:`sb3_erppo.search_policies.lawnmower_policy` (parallel sweep, search-theory altitude)
 ``oracle``         :func:`sb3_erppo.search_policies.oracle_policy` (knows the true positions; normalization)
@@ -354,7 +357,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             "scenario": task.get("scenario", "main"), "env_config": config,
             "eval_seed": seed + EVAL_SEED_OFFSET, "eval_episodes": profile.eval_episodes}
     if spec["algo"] == "qmix":
-        raise RuntimeError(qmix_unavailable_reason())
+        return {**base, **_run_qmix(task, profile, config, seed, start, out)}
     if spec["algo"] == "reference":
         venv = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
         policy = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
@@ -438,6 +441,131 @@ def _load_model(contestant: str, path: str, venv: Any, hp: dict[str, Any], seed:
     return model
 
 
+def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], seed: int, start: float, out: Path
+              ) -> dict[str, Any]:
+    """QMIX (Rashid et al. 2018) with TorchRL's modules (MultiAgentMLP, QValueModule, QMixer, QMixerLoss, SoftUpdate,
+    replay buffer) on the same batched maritime VecEnv as every other contestant (one env copy = one team).
+
+    There is no qmix.yml: the replay, exploration, optimizer and network settings are ddqn.yml's (the other
+    value-based contestant) with the profile's off-policy overrides; QMIX-specific: mixer embedding 32, soft target
+    update tau 0.005, the team reward (UAV 0's, identical for all with the team reward) as the global reward, the
+    global state as the mixer's input.
+    """
+    try:
+        import torchrl  # noqa: F401
+    except ImportError:
+        raise RuntimeError(qmix_unavailable_reason()) from None
+    import torch
+    from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torch import nn
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.modules import QValueModule
+    from torchrl.modules.models.multiagent import MultiAgentMLP, QMixer
+    from torchrl.objectives import SoftUpdate, ValueEstimators
+    from torchrl.objectives.multiagent.qmixer import QMixerLoss
+
+    from sb3_erppo.evaluation import evaluate, summarize
+
+    hp = load_hyperparameters("ddqn", "discrete")
+    hp.update(profile.off_policy_overrides)
+    hp["n_timesteps"] = int(task.get("timesteps") or profile.off_policy_timesteps)
+    hp.update({"mixing_embed_dim": 32, "tau": 0.005})
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    n_envs = int(hp["n_envs"] if profile.n_envs is None else profile.n_envs)
+    venv = make_env(config, n_envs, seed, [])
+    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+    n_u = venv.get_attr("config", [0])[0].n_uavs
+    obs_dim = venv.observation_space["obs"].shape[0]
+    state_dim = venv.observation_space["state"].shape[0]
+    n_actions = int(venv.action_space.n)
+    hidden = _policy_kwargs(hp.get("policy_kwargs")).get("net_arch", [128, 128])
+
+    net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=n_actions, n_agents=n_u, centralised=False,
+                        share_params=True, device="cpu", depth=len(hidden), num_cells=hidden[0], activation_class=nn.ReLU)
+    qnet = TensorDictSequential(
+        TensorDictModule(net, in_keys=[("agents", "observation")], out_keys=[("agents", "action_value")]),
+        QValueModule(action_space="categorical", action_value_key=("agents", "action_value"),
+                     out_keys=[("agents", "action"), ("agents", "action_value"), ("agents", "chosen_action_value")]),
+    )
+    mixer = TensorDictModule(QMixer(state_shape=(state_dim,), mixing_embed_dim=hp["mixing_embed_dim"], n_agents=n_u,
+                                    device="cpu"),
+                             in_keys=[("agents", "chosen_action_value"), "state"], out_keys=["chosen_action_value"])
+    loss_module = QMixerLoss(qnet, mixer, action_space="categorical", delay_value=True)
+    loss_module.set_keys(action_value=("agents", "action_value"), local_value=("agents", "chosen_action_value"),
+                         global_value="chosen_action_value", action=("agents", "action"))
+    loss_module.make_value_estimator(ValueEstimators.TD0, gamma=float(hp["gamma"]))
+    target_updater = SoftUpdate(loss_module, tau=hp["tau"])
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=float(hp["learning_rate"]))
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(int(hp["buffer_size"])), batch_size=int(hp["batch_size"]))
+
+    def team_td(obs: dict[str, np.ndarray]) -> TensorDict:
+        b = obs["obs"].shape[0] // n_u
+        return TensorDict({("agents", "observation"): torch.as_tensor(obs["obs"]).reshape(b, n_u, obs_dim),
+                           "state": torch.as_tensor(obs["state"][::n_u]).reshape(b, state_dim)}, batch_size=[b])
+
+    def greedy(obs: dict[str, np.ndarray]) -> np.ndarray:
+        with torch.no_grad():
+            return qnet(team_td(obs))["agents", "action"].reshape(-1).numpy()
+
+    rows: list[dict[str, Any]] = []
+    every = max(hp["n_timesteps"] // profile.curve_points, 1)
+    next_eval, timesteps, losses = every, 0, []
+    exploration_steps = max(float(hp["exploration_fraction"]) * hp["n_timesteps"], 1.0)
+    obs = venv.reset()
+    while timesteps < hp["n_timesteps"]:
+        eps = max(float(hp["exploration_final_eps"]), 1.0 - (1.0 - float(hp["exploration_final_eps"])) * timesteps
+                  / exploration_steps)
+        actions = greedy(obs)
+        explore = rng.random(actions.shape) < eps
+        actions = np.where(explore, rng.integers(0, n_actions, actions.shape), actions)
+        next_obs, rewards, dones, infos = venv.step(actions)
+        timesteps += venv.num_envs
+        true_next = {k: np.array(v, copy=True) for k, v in next_obs.items()}
+        truncated = np.zeros(venv.num_envs, dtype=bool)
+        for i in np.flatnonzero(dones):
+            for k in true_next:
+                true_next[k][i] = infos[i]["terminal_observation"][k]
+            truncated[i] = bool(infos[i].get("TimeLimit.truncated", False))
+        b = venv.num_envs // n_u
+        done_team = torch.as_tensor(dones.reshape(b, n_u)[:, :1])
+        terminated_team = torch.as_tensor((dones & ~truncated).reshape(b, n_u)[:, :1])
+        td = team_td(obs)
+        td["agents", "action"] = torch.as_tensor(actions.reshape(b, n_u))
+        nxt = team_td(true_next)
+        nxt["reward"] = torch.as_tensor(rewards.reshape(b, n_u)[:, :1], dtype=torch.float32)
+        nxt["done"], nxt["terminated"] = done_team, terminated_team
+        td["next"] = nxt
+        buffer.extend(td)
+        obs = next_obs
+        if timesteps >= int(hp["learning_starts"]) and (timesteps // venv.num_envs) % int(hp["train_freq"]) == 0:
+            for _ in range(int(hp["gradient_steps"])):
+                loss = loss_module(buffer.sample())["loss"]
+                optimizer.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), 10.0)
+                optimizer.step()
+                target_updater.step()
+                losses.append(float(loss.detach()))
+        if timesteps >= next_eval:
+            next_eval += every
+            rows.append({"timesteps": timesteps, "wall_s": time.perf_counter() - start,
+                         **summarize(evaluate(greedy, eval_env, profile.curve_episodes))})
+    episodes = evaluate(greedy, eval_env, profile.eval_episodes)
+    with open(out / "curve.csv", "w", newline="") as handle:
+        if rows:
+            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    import torchrl as _torchrl
+
+    return {"kind": "learner", "timesteps": timesteps, "train_s": time.perf_counter() - start,
+            "hyperparameters": {**hp, "implementation": f"TorchRL {_torchrl.__version__} modules, own collection loop"},
+            "episodes": episodes, "summary": summarize(episodes),
+            "final_loss": float(np.mean(losses[-100:])) if losses else None}
+
+
 def qmix_unavailable_reason() -> str:
     """Why QMIX cannot run here (checked at run time, so a machine that has it gets a real attempt)."""
     try:
@@ -448,9 +576,8 @@ def qmix_unavailable_reason() -> str:
                             "pinned CPU torch 2.13.0")
     else:
         benchmarl_reason = "BenchMARL is installed but the QMIX adapter for maritime_env is not written yet"
-    return ("QMIX not run: " + benchmarl_reason + "; TorchRL alone (0.14.1, installable without touching torch) has "
-            "QMixerLoss, but no QMIX training loop over maritime_env's PettingZoo env has been written and "
-            "validated in this repository yet")
+    return ("QMIX not run: " + benchmarl_reason + "; and TorchRL is not installed either (`pip install torchrl==0.14.1` "
+            "keeps torch 2.13.0: tensordict 0.14.3 and small pure-Python deps only)")
 
 
 # ====================================================================== the plan

@@ -61,9 +61,10 @@ def test_reference_run_writes_its_folder_and_failures_are_reported(tmp_path):
     assert outcome["status"] == "ok" and learning.is_done(task)
     result = json.loads((Path(task["dir"]) / "result.json").read_text())
     assert result["contestant"] == "random" and len(result["episodes"]) == learning.PROFILES["smoke"].eval_episodes
-    failed = learning.run_one(_task(tmp_path, "qmix", "discrete"))
-    assert failed["status"] == "failed" and "QMIX" in failed["error"]
-    assert (tmp_path / "discrete" / "qmix" / "seed_0" / "error.txt").read_text().startswith("RuntimeError")
+    failed = learning.run_one(_task(tmp_path, "sac", "discrete"))  # SAC has no discrete-action entry
+    assert failed["status"] == "failed" and "no entry" in failed["error"]
+    assert (tmp_path / "discrete" / "sac" / "seed_0" / "error.txt").read_text().startswith("ValueError")
+    assert not learning.is_done(_task(tmp_path, "sac", "discrete"))
 
 
 @pytest.mark.slow
@@ -73,6 +74,19 @@ def test_learner_run_end_to_end(tmp_path):
     result = json.loads((Path(task["dir"]) / "result.json").read_text())
     assert result["timesteps"] >= 1_200 and result["hyperparameters"]["gamma"] == 0.99
     assert (Path(task["dir"]) / "curve.csv").read_text().startswith("timesteps")
+
+
+@pytest.mark.slow
+def test_qmix_runs_or_says_why(tmp_path):
+    task = _task(tmp_path, "qmix", "discrete", timesteps=600)
+    outcome = learning.run_one(task)
+    try:
+        import torchrl  # noqa: F401
+    except ImportError:
+        assert outcome["status"] == "failed" and "QMIX not run" in outcome["error"]
+    else:
+        assert outcome["status"] == "ok", outcome
+        assert json.loads((Path(task["dir"]) / "result.json").read_text())["timesteps"] >= 600
 
 
 def _fake_run(root, action_type, contestant, seed, ret, confirmed):
