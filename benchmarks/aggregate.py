@@ -384,6 +384,16 @@ def aggregate(profile: str) -> dict[str, Any]:
         if run["status"] == "ok" and run["contestant"] == "oracle":
             extras.setdefault(f"oracle_altitudes_m/{run['action_type']}", run["result"].get("altitudes_m"))
     result["reference_settings"] = extras
+    gate = {}
+    for run in runs:
+        stats = run.get("result", {}).get("ambiguity_on_evaluation") if run["status"] == "ok" else None
+        if stats:
+            gate.setdefault(f"{run['action_type']}/{run['contestant']}", []).append(stats)
+    result["ambiguity_on_evaluation"] = {
+        key: {"mean": float(np.mean([s["mean"] for s in v])), "max": float(np.max([s["max"] for s in v])),
+              "threshold": v[0]["threshold"],
+              "fraction_at_or_above_threshold": float(np.mean([s["fraction_at_or_above_threshold"] for s in v])),
+              "n_runs": len(v)} for key, v in sorted(gate.items())}
     runs_log = profile_dir / "runs.json"
     if runs_log.exists():
         sessions = json.loads(runs_log.read_text())["sessions"]

@@ -417,7 +417,21 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     train_s = time.perf_counter() - train_start
     from sb3_erppo.evaluation import model_policy
 
-    episodes = _evaluate_policy(model_policy(model), eval_env, profile.eval_episodes)
+    ambiguity: list[np.ndarray] = []
+
+    def record_ambiguity(_venv: Any, obs: Any, _actions: Any, _infos: Any) -> None:
+        if isinstance(obs, dict) and "ambiguity" in obs:
+            ambiguity.append(np.asarray(obs["ambiguity"])[:, 0])
+
+    from sb3_erppo.evaluation import evaluate
+
+    episodes = evaluate(model_policy(model), eval_env, profile.eval_episodes, on_step=record_ambiguity)
+    ambiguity_stats = None
+    if ambiguity:  # how often the ER term's gate could open (M̂ >= ambiguity_threshold) on the evaluation episodes
+        values = np.concatenate(ambiguity)
+        threshold = float(hp.get("ambiguity_threshold", 0.5))
+        ambiguity_stats = {"mean": float(values.mean()), "max": float(values.max()), "threshold": threshold,
+                           "fraction_at_or_above_threshold": float(np.mean(values >= threshold))}
     if task.get("save_model"):
         model.save(out / "model.zip")
     with open(out / "curve.csv", "w", newline="") as handle:
@@ -427,7 +441,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             writer.writerows(rows)
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
             "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
-            "load_from": task.get("load_from")}
+            "load_from": task.get("load_from"), "ambiguity_on_evaluation": ambiguity_stats}
 
 
 def _load_model(contestant: str, path: str, venv: Any, hp: dict[str, Any], seed: int) -> Any:

@@ -101,6 +101,13 @@ def readme_block(agg: dict[str, Any]) -> str:
         verdict = _verdict(table)
         if verdict:
             lines += ["", verdict]
+    gate = agg.get("ambiguity_on_evaluation", {})
+    if gate:
+        top = max(v["fraction_at_or_above_threshold"] for v in gate.values())
+        peak = max(v["max"] for v in gate.values())
+        lines += ["", f"ERPPO's gate: the learned ambiguity M̂ reached σ on at most {_f(100 * top, 1)} % of evaluation "
+                  f"steps (largest M̂ {_f(peak, 3)}, σ {_f(next(iter(gate.values()))['threshold'])})"
+                  + (": the ER term stayed on its L2 branch, so batch and sample gating coincide." if top == 0 else ".")]
     retrain = agg.get("retrain")
     if retrain and retrain.get("contestants"):
         rc = retrain["contestants"]
@@ -197,6 +204,18 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
                   "| action type / reference | return (detections reward) | confirmed | episode length |", "| --- | --- | --- | --- |"]
         for key, v in detection.items():
             lines.append(f"| {key} | {_f(v['return'])} | {_f(v['confirmed'])} | {_f(v['length'], 1)} |")
+        lines.append("")
+    gate = agg.get("ambiguity_on_evaluation", {})
+    if gate:
+        lines += ["## Did the ERPPO term ever see ambiguity?", "",
+                  "M̂ (the DSA learner's ambiguity at the UAV's pose, obs key `ambiguity` element 0) on the evaluation "
+                  "episodes of the runs that have it. Where it never reaches σ, every sample is on the L2 branch, so "
+                  "`er_gating=\"batch\"` and `\"sample\"` are the same algorithm.", "",
+                  "| action type / contestant | mean M̂ | max M̂ | σ | fraction of steps with M̂ ≥ σ | runs |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for key, v in gate.items():
+            lines.append(f"| {key} | {_f(v['mean'], 3)} | {_f(v['max'], 3)} | {_f(v['threshold'])} | "
+                         f"{_f(v['fraction_at_or_above_threshold'], 4)} | {v['n_runs']} |")
         lines.append("")
     refs = agg.get("reference_settings", {})
     if refs:
