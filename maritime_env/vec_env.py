@@ -273,6 +273,10 @@ class SuperSuitVecEnv(VecEnvWrapper):
         self._base_seed = None
         self._reset_seeds()
         self._reset_options()
+        if hasattr(self._inner, "idx_starts"):  # ProcConcatVec returns its reset infos compressed, per process
+            from supersuit.vector.multiproc_vec import decompress_info
+
+            infos = decompress_info(self.num_envs, self._inner.idx_starts, infos)
         self.reset_infos = [info.get(_RESET_INFO_KEY, info) for info in infos]
         return obs
 

@@ -1,0 +1,232 @@
+"""SB3 VecEnvs of maritime_env: SuperSuit fixes, the batched backend, their equivalence, and SB3 PPO smoke tests."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+
+import maritime_env
+from maritime_env import BatchedMaritimeVecEnv, make_vec_env
+from maritime_env.vec_env import SuperSuitVecEnv
+
+BACKENDS = ["supersuit", "batched"]
+ACTION_TYPES = ["continuous", "discrete"]
+INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives",
+             "TimeLimit.truncated"}
+
+
+def _actions(venv, rng):
+    if isinstance(venv.action_space.sample(), np.ndarray) and venv.action_space.shape == (3,):
+        return rng.uniform(-1, 1, (venv.num_envs, 3)).astype(np.float32)
+    return rng.integers(0, 7, venv.num_envs)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("action_type", ACTION_TYPES)
+def test_vec_env_contract(backend, action_type):
+    venv = make_vec_env(2, seed=0, backend=backend, preset="easy", action_type=action_type, max_steps=12)
+    assert isinstance(venv, VecEnv)
+    assert venv.num_envs == 2 * 3
+    obs = venv.reset()
+    assert venv.observation_space.contains({k: v[0] for k, v in obs.items()})
+    assert len(venv.reset_infos) == venv.num_envs and set(venv.reset_infos[0]) == INFO_KEYS - {"TimeLimit.truncated"}
+    rng = np.random.default_rng(0)
+    saw_time_limit = False
+    for t in range(30):
+        obs, rewards, dones, infos = venv.step(_actions(venv, rng))
+        assert rewards.dtype == np.float32 and rewards.shape == (venv.num_envs,) and np.all(np.isfinite(rewards))
+        assert dones.dtype == bool and dones.shape == (venv.num_envs,)
+        for i in range(venv.num_envs):
+            assert venv.observation_space.contains({k: v[i] for k, v in obs.items()})
+            assert np.all(np.isfinite(obs["obs"][i])) and np.all(np.isfinite(obs["state"][i]))
+            assert set(infos[i]) - {"terminal_observation"} == INFO_KEYS
+            if dones[i]:
+                terminal = infos[i]["terminal_observation"]
+                assert venv.observation_space.contains(terminal)
+                if infos[i]["step"] == 12:
+                    # truncation at the time limit: flagged, so SB3 bootstraps from the terminal observation
+                    assert infos[i]["TimeLimit.truncated"] is True
+                    saw_time_limit = True
+                # the step infos are the final step's, the next episode's are in reset_infos
+                assert infos[i]["step"] >= 1 and venv.reset_infos[i]["step"] == 0
+            else:
+                assert infos[i]["TimeLimit.truncated"] is False and "terminal_observation" not in infos[i]
+    assert saw_time_limit
+    venv.close()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_distinct_seeds_per_copy_and_seed_method(backend):
+    venv = make_vec_env(3, seed=5, backend=backend, preset="easy")
+    obs = venv.reset()
+    n_u = 3
+    states = obs["state"][::n_u]
+    assert not np.array_equal(states[0], states[1]) and not np.array_equal(states[1], states[2])
+    # seed() works and replays; seeds are per copy (shared by the UAVs of a copy)
+    assert venv.seed(5) == [5, 5, 5, 6, 6, 6, 7, 7, 7]
+    np.testing.assert_array_equal(venv.reset()["state"], obs["state"])
+    venv.seed(6)
+    shifted = venv.reset()["state"]
+    np.testing.assert_array_equal(shifted[:n_u], obs["state"][n_u:2 * n_u])  # copy 0 with seed 6 == old copy 1
+    # seed=None still gives distinct copies, and two unseeded vec envs differ
+    a = make_vec_env(2, backend=backend, preset="easy").reset()["state"]
+    b = make_vec_env(2, backend=backend, preset="easy").reset()["state"]
+    assert not np.array_equal(a[0], a[n_u]) and not np.array_equal(a, b)
+    # a plain reset() after the seeded one continues the streams (a new episode, not a replay)
+    venv.seed(5)
+    venv.reset()
+    assert not np.array_equal(venv.reset()["state"], obs["state"])
+
+
+def _trajectory(backend, action_type, n_steps=45, **kw):
+    venv = make_vec_env(3, seed=11, backend=backend, preset="easy", action_type=action_type, max_steps=20, **kw)
+    rng = np.random.default_rng(1)
+    out = [venv.reset(), [dict(i) for i in venv.reset_infos]]
+    for _ in range(n_steps):
+        out.append(venv.step(_actions(venv, rng)))
+        out.append([dict(i) for i in venv.reset_infos])
+    venv.close()
+    return out
+
+
+def _assert_same(a, b, path="root"):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            _assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{path}[{i}]")
+    else:
+        assert type(a) is type(b) or isinstance(a, np.ndarray), (path, type(a), type(b))
+        np.testing.assert_array_equal(a, b, err_msg=path)
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype, path
+
+
+@pytest.mark.parametrize("action_type", ACTION_TYPES)
+def test_supersuit_and_batched_give_identical_trajectories(action_type):
+    # 45 steps with max_steps 20 covers two time-limit auto-resets; infos, reset_infos and terminal obs included
+    _assert_same(_trajectory("supersuit", action_type), _trajectory("batched", action_type))
+
+
+def test_supersuit_and_batched_identical_with_terminations():
+    # a close, calm start makes the easy preset terminate (all objects confirmed) at different steps per copy
+    def run(backend):
+        venv = make_vec_env(3, seed=2, backend=backend, preset="easy", action_type="discrete",
+                            initial_altitude_range=(10.0, 12.0), person_spread=5.0, area_size=60.0,
+                            max_altitude=60.0, wave_amplitude_range=(4.0, 5.0), fog_range=(0.0, 0.0),
+                            rain_range=(0.0, 0.0))
+        out = [venv.reset()]
+        rng = np.random.default_rng(0)
+        n_term = 0
+        for _ in range(60):
+            step = venv.step(rng.integers(0, 7, venv.num_envs))
+            n_term += sum(d and not i["TimeLimit.truncated"] for d, i in zip(step[2], step[3]))
+            out.append(step)
+        return out, n_term
+
+    (a, n_a), (b, n_b) = run("supersuit"), run("batched")
+    assert n_a > 0 and n_a == n_b
+    _assert_same(a, b)
+
+
+@pytest.mark.slow
+def test_supersuit_multiprocess_seeds_match_batched():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mp = make_vec_env(4, seed=3, backend="supersuit", num_cpus=2, preset="easy")
+    try:
+        batched = make_vec_env(4, seed=3, backend="batched", preset="easy")
+        np.testing.assert_array_equal(mp.reset()["state"], batched.reset()["state"])
+        _assert_same(mp.reset_infos, batched.reset_infos)
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            actions = _actions(mp, rng)
+            _assert_same(mp.step(actions), batched.step(actions))
+    finally:
+        mp.close()
+
+
+def test_batched_attributes_and_methods():
+    venv = make_vec_env(2, seed=0, backend="batched", preset="easy")
+    assert isinstance(venv, BatchedMaritimeVecEnv)
+    venv.reset()
+    assert venv.get_attr("n_uavs") == [3] * 6
+    assert venv.get_attr("agent", indices=[0, 4]) == ["uav_0", "uav_1"]
+    assert venv.env_is_wrapped(VecMonitor) == [False] * 6
+    states = venv.env_method("state", indices=[0, 3])
+    assert states[0].shape == venv.observation_space["state"].shape
+    with pytest.raises(AttributeError):
+        venv.get_attr("does_not_exist")
+
+
+def test_supersuit_attributes_and_methods():
+    venv = make_vec_env(2, seed=0, backend="supersuit", preset="easy")
+    assert isinstance(venv, SuperSuitVecEnv)
+    obs = venv.reset()
+    assert venv.get_attr("max_steps") == [100] * 6
+    state = venv.env_method("state", indices=[3])[0]
+    np.testing.assert_array_equal(state, obs["state"][3])
+
+
+def test_vec_monitor_records_episodes():
+    venv = VecMonitor(make_vec_env(2, seed=0, backend="batched", preset="easy", max_steps=5))
+    venv.reset()
+    episodes = []
+    for _ in range(5):
+        _, _, dones, infos = venv.step(np.zeros((venv.num_envs, 3), np.float32))
+        episodes += [i["episode"] for i in infos if "episode" in i]
+    assert len(episodes) == venv.num_envs and episodes[0]["l"] == 5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_envs": 0}, "n_envs=0"),
+        ({"n_envs": 2, "backend": "ray"}, "backend='ray'.*'supersuit', 'batched'"),
+        ({"n_envs": 2, "num_cpus": -1}, "num_cpus=-1"),
+        ({"n_envs": 2, "seed": -3}, "seed=-3"),
+        ({"n_envs": 2, "n_uavs": 0}, "n_uavs=0"),
+        ({"n_envs": 2, "preset": "nope"}, "preset='nope'"),
+    ],
+)
+def test_make_vec_env_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_vec_env(**kwargs)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_vec_env_bad_actions(backend):
+    venv = make_vec_env(1, seed=0, backend=backend, preset="easy")
+    venv.reset()
+    bad = np.zeros((venv.num_envs, 3), np.float32)
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        venv.step(bad)
+    venv = make_vec_env(1, seed=0, backend=backend, preset="easy", action_type="discrete")
+    venv.reset()
+    with pytest.raises(ValueError, match="discrete actions"):
+        venv.step(np.array([0, 9, 1]))
+
+
+@pytest.mark.parametrize(("backend", "action_type"), [("batched", "continuous"), ("batched", "discrete"),
+                                                      ("supersuit", "continuous"), ("supersuit", "discrete")])
+def test_ppo_smoke(backend, action_type):
+    venv = make_vec_env(2, seed=0, backend=backend, preset="easy", action_type=action_type)
+    model = PPO("MultiInputPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, seed=0, device="cpu",
+                policy_kwargs={"net_arch": [16]})
+    model.learn(total_timesteps=2 * 16 * venv.num_envs)  # two updates
+    assert model.num_timesteps == 2 * 16 * venv.num_envs
+    action, _ = model.predict({k: v[:1] for k, v in venv.reset().items()}, deterministic=True)
+    assert venv.action_space.contains(action[0])
+
+
+def test_package_exports():
+    for name in ("parallel_env", "env", "MaritimeSearchConfig", "PRESETS", "make_vec_env", "BatchedMaritimeVecEnv"):
+        assert hasattr(maritime_env, name)
