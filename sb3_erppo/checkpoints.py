@@ -84,7 +84,7 @@ def check_model_file(path: str | os.PathLike) -> pathlib.Path:
         raise ValueError(f"model file {final} is corrupt: member {bad!r} fails its CRC check")
     missing = {"data", "policy.pth"} - names
     if missing:
-        raise ValueError(f"model file {final} is not a Stable-Baselines3 model: it lacks {sorted(missing)}")
+        raise ValueError(f"model file {final} is truncated or not a Stable-Baselines3 model: it lacks {sorted(missing)}")
     return final
 
 
