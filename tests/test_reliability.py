@@ -155,7 +155,8 @@ def test_corrupt_truncated_and_foreign_files_name_the_file(tmp_path: Path) -> No
     model.save(tmp_path / "model.zip")
     data = (tmp_path / "model.zip").read_bytes()
     (tmp_path / "truncated.zip").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match=r"truncated.zip is (corrupt or truncated|truncated or not a Stable-Baselines3 model)"):
+    truncated = r"truncated\.zip is (corrupt or truncated|truncated or not a Stable-Baselines3 model)"
+    with pytest.raises(ValueError, match=truncated):
         ERPPO.load(tmp_path / "truncated.zip")
     (tmp_path / "noise.zip").write_bytes(os.urandom(2048))
     with pytest.raises(ValueError, match=r"noise.zip is corrupt or truncated"):
@@ -184,10 +185,10 @@ def test_corrupt_learner_and_dataset_files_name_the_file(tmp_path: Path) -> None
     from sb3_erppo.dsa import DetectionDataset, DSALearner
 
     (tmp_path / "learner.pt").write_bytes(b"garbage" * 10)
-    with pytest.raises(ValueError, match="learner.pt"):
+    with pytest.raises(ValueError, match=r"learner\.pt"):
         DSALearner.load(tmp_path / "learner.pt")
     (tmp_path / "data.npz").write_bytes(b"PK\x03\x04 truncated")
-    with pytest.raises(ValueError, match="data.npz"):
+    with pytest.raises(ValueError, match=r"data\.npz"):
         DetectionDataset.load(tmp_path / "data.npz")
 
 
