@@ -11,8 +11,9 @@ Frames per second of ``learn()`` (environment steps collected and trained on, pe
 The contestants run interleaved, in a rotating order, ``--repeats`` times each, so that drifts of the machine's
 speed hit all of them alike; the report gives the median frames/s and the median of the per-round ratios to PPO.
 
-The environment is ``maritime_env.make_vec_env`` (batched backend) wrapped with the DSA ambiguity observation
-when both are importable; ``--env dict`` uses a small synthetic Dict env instead (tests/dict_envs.py).
+The environment is ``maritime_env.make_vec_env`` (batched backend, paper preset) wrapped with the DSA ambiguity
+observation of a learner fitted on a small survey, for every contestant; ``--env dict`` uses a small synthetic
+Dict env instead (tests/dict_envs.py).
 
 Run: ``python benchmarks/train_throughput.py`` (writes ``benchmarks/results/train_throughput.json``).
 """
@@ -27,50 +28,43 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from stable_baselines3 import PPO  # noqa: E402
-from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
+from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv
 
-from benchmarks._machine import machine_info, write_json  # noqa: E402
-from sb3_erppo import ERPPO  # noqa: E402
+from benchmarks._machine import machine_info, write_json
+from sb3_erppo import ERPPO
 
 
-class _ConstantAmbiguity:
-    """Stand-in DSA learner: M̂ from a fixed smooth function of the features (no training needed)."""
+_LEARNER = None
 
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        features = np.asarray(features, dtype=np.float32)
-        return 1.0 / (1.0 + np.exp(-(features[:, 2] / 250.0 - 1.0)))
+
+def _fitted_learner():
+    """A DSA learner fitted once on a small survey (the same object for every contestant)."""
+    global _LEARNER
+    if _LEARNER is None:
+        from sb3_erppo.dsa import DSALearner, survey
+
+        _LEARNER = DSALearner()
+        _LEARNER.fit(survey(n_samples=4_000, seed=0), epochs=3)
+    return _LEARNER
 
 
 def make_env(kind: str, n_envs: int, seed: int) -> tuple[VecEnv, str]:
+    """The benchmark env: every contestant sees the same observations (with the key ``"ambiguity"``)."""
     if kind == "maritime":
         import maritime_env
 
-        venv = maritime_env.make_vec_env(n_envs, seed=seed, backend="batched")
-        description = f"maritime_env.make_vec_env({n_envs}, backend='batched') (paper preset, {venv.num_envs} sub-envs)"
-        try:
-            from sb3_erppo.dsa import DSALearner
-            from sb3_erppo.wrappers import AmbiguityObservation
+        from sb3_erppo.wrappers import AmbiguityObservation
 
-            learner = DSALearner()
-            rng = np.random.default_rng(0)
-            from sb3_erppo.dsa import DetectionDataset  # noqa: F401  (the wrapper needs a fitted learner)
-
-            features = rng.uniform(0, 1, (512, 8)).astype(np.float32) * np.array(
-                [500, 500, 500, 200, 1, 0.3, 6000, 80], np.float32
-            )
-            labels = (features[:, 2] > 250).astype(np.float32)
-            learner.fit_arrays(features, labels, epochs=1) if hasattr(learner, "fit_arrays") else None
-            venv = AmbiguityObservation(venv, learner)
-            description += " + AmbiguityObservation"
-        except Exception as error:  # the wrapper is optional here; the report says which env ran
-            description += f" (no ambiguity wrapper: {type(error).__name__}: {error})"
-        return venv, description
+        venv = AmbiguityObservation(maritime_env.make_vec_env(n_envs, seed=seed, backend="batched"), _fitted_learner())
+        return venv, (
+            f"AmbiguityObservation(maritime_env.make_vec_env({n_envs}, backend='batched')), paper preset, "
+            f"{venv.num_envs} sub-envs"
+        )
     from stable_baselines3.common.env_util import make_vec_env
 
     from tests.dict_envs import AmbiguityDictEnv
@@ -89,11 +83,12 @@ CONTESTANTS: dict[str, tuple[type, str, dict[str, Any]]] = {
 }
 
 
-def time_one(name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, seed: int) -> float:
+def time_one(name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, n_epochs: int, seed: int) -> float:
     cls, policy, extra = CONTESTANTS[name]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=4, seed=seed, device="cpu", **extra)
+        model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, seed=seed, device="cpu",
+                    **extra)
         model.learn(n_steps * venv.num_envs)  # warm-up: first rollout, allocations
         start = time.perf_counter()
         model.learn(timesteps, reset_num_timesteps=False)
@@ -105,8 +100,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", choices=["maritime", "dict"], default="maritime")
     parser.add_argument("--n-envs", type=int, default=8, help="vectorized environments (maritime: x n_uavs sub-envs)")
-    parser.add_argument("--n-steps", type=int, default=128)
-    parser.add_argument("--batch-size", type=int, default=256)
+    parser.add_argument("--n-steps", type=int, default=200, help="as in the packaged erppo.yml")
+    parser.add_argument("--batch-size", type=int, default=1000, help="as in the packaged erppo.yml")
+    parser.add_argument("--n-epochs", type=int, default=10, help="as in the packaged erppo.yml")
     parser.add_argument("--updates", type=int, default=4, help="timed PPO updates per contestant and round")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--contestants", nargs="+", default=list(CONTESTANTS), choices=list(CONTESTANTS))
@@ -124,7 +120,7 @@ def main() -> None:
         for name in order:
             venv, description = make_env(args.env, args.n_envs, seed=round_index)
             timesteps = args.updates * args.n_steps * venv.num_envs
-            this_round[name] = time_one(name, venv, timesteps, args.n_steps, args.batch_size, seed=round_index)
+            this_round[name] = time_one(name, venv, timesteps, args.n_steps, args.batch_size, args.n_epochs, seed=round_index)
             venv.close()
             print(f"round {round_index} {name:16s} {this_round[name]:10.0f} frames/s", flush=True)
         for name, value in this_round.items():
@@ -147,7 +143,7 @@ def main() -> None:
     payload = {
         "benchmark": "train_throughput",
         "env": description,
-        "settings": vars(args) | {"torch_threads": 1, "n_epochs": 4},
+        "settings": vars(args) | {"torch_threads": 1},
         "results": summary,
         "target": "erppo_policy median_ratio_to_ppo >= 0.95",
         "machine": machine_info(),
