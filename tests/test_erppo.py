@@ -315,3 +315,30 @@ def test_custom_rollout_buffer_without_entropy_raises() -> None:
 
     with pytest.raises(ValueError, match="rollout-time entropy"):
         ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, rollout_buffer_class=DictRolloutBuffer)
+
+
+# --- on the simulator ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("action_type", ["continuous", "discrete"])
+@pytest.mark.parametrize("backend", ["batched", "supersuit"])
+def test_erppo_centralized_critic_learns_on_the_simulator(action_type: str, backend: str) -> None:
+    import maritime_env
+    from sb3_erppo.dsa import DSALearner, survey
+    from sb3_erppo.wrappers import AmbiguityObservation
+
+    learner = DSALearner()
+    learner.fit(survey(n_samples=300, seed=0), epochs=1)
+    venv = AmbiguityObservation(
+        maritime_env.make_vec_env(1, seed=0, backend=backend, action_type=action_type, max_steps=30), learner
+    )
+    model = RecordingERPPO("CentralizedCriticPolicy", venv, n_steps=32, batch_size=80, n_epochs=2, seed=0,
+                           ambiguity_threshold=0.3, er_gating="sample")
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    model.learn(32 * 5 * 3)
+    assert model.policy.actor_keys == ("obs", "ambiguity") and model.policy.critic_keys == ("state",)
+    assert any(not th.equal(before[k], v) for k, v in model.policy.state_dict().items())
+    for record in model.records:
+        assert all(np.isfinite(record[k]) for k in ("train/loss", "train/er_loss", "train/value_loss"))
+        assert 0.0 <= record["train/er_l1_fraction"] <= 1.0 and 0.0 <= record["train/ambiguity_mean"] <= 1.0
+    venv.close()
