@@ -16,6 +16,7 @@ episode, not a replay); an env never seeded draws fresh OS entropy.
 
 from __future__ import annotations
 
+import gc
 import warnings
 from typing import Any
 
@@ -147,6 +148,8 @@ class SimulationCore:
         self.terminated = np.zeros(n_b, dtype=bool)
         self.truncated = np.zeros(n_b, dtype=bool)
         self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the image detector
+        self._weather_cache: list[dict[str, float]] = []
+        self._weather_cache_key: np.ndarray | None = None
 
         # --- random streams
         self._rngs: list[np.random.Generator | None] = [None] * n_b
@@ -460,21 +463,27 @@ class SimulationCore:
         obs[..., 3] = (1.0 - time_fraction)[:, None]
         obs[..., 4:6] = (self.ship_initial_position[:, None, :] - pos[..., :2]) / a
         o = 6
-        if n_u > 1:
-            rel = pos[:, self._other_index, :] - pos[:, :, None, :]  # (B, U, U-1, 3)
-            rel[..., :2] /= a
-            rel[..., 2] /= alt_span
-            obs[..., o:o + 3 * (n_u - 1)] = rel.reshape(n_b, n_u, -1)
+        if n_u > 1:  # other UAVs relative: Δx/A, Δy/A, Δz/(altitude span), written straight into obs
+            scaled = pos / np.array([a, a, alt_span])
+            rel_view = obs[..., o:o + 3 * (n_u - 1)].reshape(n_b, n_u, n_u - 1, 3)
+            np.subtract(scaled[:, self._other_index, :], scaled[:, :, None, :], out=rel_view, casting="same_kind")
             o += 3 * (n_u - 1)
-        det = self.detections
-        gsd = detection.ground_sampling_distance(pos[..., 2], cfg.camera_fov_deg, cfg.image_size[0])[..., None]
-        slots = np.empty((n_b, n_u, k, 5), dtype=np.float32)
-        filled = det[..., 1] > 0
-        slots[..., 0] = filled & (det[..., 0] == 0)
-        slots[..., 1] = filled & (det[..., 0] == 1)
-        slots[..., 2] = det[..., 1]
-        slots[..., 3] = np.where(filled, np.clip((det[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
-        slots[..., 4] = np.where(filled, np.clip((det[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
+        # detection slots: zeros for empty frames; computed only for frames with a detection (slot 0 filled)
+        det = self.detections.reshape(n_b * n_u, k, 7)
+        slots = np.zeros((n_b * n_u, k, 5), dtype=np.float32)
+        busy = np.flatnonzero(det[:, 0, 1] > 0)
+        if busy.size:
+            d = det[busy]
+            filled = d[..., 1] > 0
+            gsd = detection.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
+                                                     cfg.image_size[0])[:, None]
+            s = slots[busy]
+            s[..., 0] = filled & (d[..., 0] == 0)
+            s[..., 1] = filled & (d[..., 0] == 1)
+            s[..., 2] = d[..., 1]
+            s[..., 3] = np.where(filled, np.clip((d[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
+            s[..., 4] = np.where(filled, np.clip((d[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
+            slots[busy] = s
         obs[..., o:o + 5 * k] = slots.reshape(n_b, n_u, 5 * k)
         obs[..., -1] = vis[:, None]
 
@@ -497,7 +506,14 @@ class SimulationCore:
 
     # ================================================================== infos
     def weather_dicts(self, idx: np.ndarray | slice = slice(None)) -> list[dict[str, float]]:
-        return [dict(zip(WEATHER_KEYS, row)) for row in self.weather[idx].tolist()]
+        """The infos' weather dict of each env. Rebuilt only when the weather changed (reset or in-episode
+        change), otherwise the same dict objects are handed out again: treat infos as read-only."""
+        if self._weather_cache_key is None or not np.array_equal(self._weather_cache_key, self.weather):
+            self._weather_cache = [dict(zip(WEATHER_KEYS, row)) for row in self.weather.tolist()]
+            self._weather_cache_key = self.weather.copy()
+        if isinstance(idx, slice):
+            return self._weather_cache[idx]
+        return [self._weather_cache[b] for b in np.asarray(idx).tolist()]
 
     def agent_infos(self, env_indices: np.ndarray | None = None,
                     time_limit_truncated: np.ndarray | None = None) -> list[dict[str, Any]]:
@@ -509,24 +525,33 @@ class SimulationCore:
         n_u = self.n_uavs
         idx = slice(None) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
         weathers = self.weather_dicts(idx)
-        steps = self.steps[idx].tolist()
-        per_env = [(w, s) for w, s in zip(weathers, steps) for _ in range(n_u)]
+        per_env_weather = [w for w in weathers for _ in range(n_u)]
+        per_env_step = np.repeat(self.steps[idx], n_u).tolist()
         det = self.detections[idx]
         dets = det.reshape(-1, *det.shape[2:])
         poses = self.uav_positions[idx].reshape(-1, 3).copy()
         lps = self.locational_probabilities[idx].reshape(-1, self.n_objects)
         n_fp = self.n_false_positives[idx].reshape(-1).tolist()
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # thousands of short-lived dicts: a collection here would scan the whole heap for nothing
+        try:
+            return self._build_infos(dets, poses, per_env_weather, per_env_step, lps, n_fp, idx, time_limit_truncated)
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _build_infos(self, dets, poses, weathers, steps, lps, n_fp, idx, time_limit_truncated) -> list[dict[str, Any]]:
         if time_limit_truncated is None:
             return [
-                {"detections": d, "pose": p, "weather": ws[0], "step": ws[1], "locational_probabilities": lp,
+                {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
                  "n_false_positives": n}
-                for d, p, ws, lp, n in zip(dets, poses, per_env, lps, n_fp)
+                for d, p, w, s, lp, n in zip(dets, poses, weathers, steps, lps, n_fp)
             ]
-        truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], n_u).tolist()
+        truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], self.n_uavs).tolist()
         return [
-            {"detections": d, "pose": p, "weather": ws[0], "step": ws[1], "locational_probabilities": lp,
+            {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
              "n_false_positives": n, "TimeLimit.truncated": t}
-            for d, p, ws, lp, n, t in zip(dets, poses, per_env, lps, n_fp, truncated)
+            for d, p, w, s, lp, n, t in zip(dets, poses, weathers, steps, lps, n_fp, truncated)
         ]
 
     # ================================================================== camera scenes

@@ -160,79 +160,92 @@ def analytic_detect(
     n_fp_max = cfg.max_false_positives
     n_b, n_u = uav_positions.shape[:2]
     n_o = object_positions.shape[1]
+    n_cand = n_o + n_fp_max
 
     z = uav_positions[..., 2]  # (B, U)
     gsd = ground_sampling_distance(z, cfg.camera_fov_deg, width)  # (B, U)
-    gsd3 = gsd[..., None]
     dx = object_positions[:, None, :, 0] - uav_positions[..., 0:1]  # (B, U, O)
     dy = object_positions[:, None, :, 1] - uav_positions[..., 1:2]
-    u_px = width / 2.0 + dx / gsd3
-    v_px = height / 2.0 + dy / gsd3
-    in_view = (u_px >= 0.0) & (u_px < width) & (v_px >= 0.0) & (v_px < height)
-    slant_range = np.sqrt(dx * dx + dy * dy + (z * z)[..., None])
+    half_w = (0.5 * width) * gsd[..., None]
+    half_h = (0.5 * height) * gsd[..., None]
+    in_view = (dx >= -half_w) & (dx < half_w) & (dy >= -half_h) & (dy < half_h)
 
-    sizes = np.array([cfg.person_size, cfg.ship_size])[object_classes]  # (O, 2)
-    critical = np.sqrt(sizes[:, 0] * sizes[:, 1])  # (O,)
-    is_person = object_classes == 0
-    sea = np.where(is_person, ocean.person_sea_factor(wave_height)[:, None], ocean.ship_sea_factor(wave_height)[:, None])
-    n_eff = effective_pixels(
-        critical, visible_fraction[:, None, :], gsd3, slant_range, extinction[:, None, None],
-        INHERENT_CONTRAST[object_classes], sea[:, None, :], weather.rain_image_factor(rain)[:, None, None],
-        cfg.contrast_threshold,
-    )  # (B, U, O)
-
+    # Everything below runs on the (few) (env, UAV, object) triples in view: elementwise, so the result of a
+    # triple never depends on which other triples are in the batch.
+    bi, ui, oi = np.nonzero(in_view)
+    cls = object_classes[oi]
+    g = gsd[bi, ui]
+    ddx, ddy, zz = dx[bi, ui, oi], dy[bi, ui, oi], z[bi, ui]
+    u_px = width / 2.0 + ddx / g
+    v_px = height / 2.0 + ddy / g
+    slant_range = np.sqrt(ddx * ddx + ddy * ddy + zz * zz)
+    sizes = np.array([cfg.person_size, cfg.ship_size])  # (2, 2) by class
+    critical = np.sqrt(sizes[:, 0] * sizes[:, 1])[cls]
+    vis = visible_fraction[bi, oi]
+    height_b = wave_height[bi]
+    sea = np.where(cls == 0, ocean.person_sea_factor(height_b), ocean.ship_sea_factor(height_b))
+    n_eff = effective_pixels(critical, vis, g, slant_range, extinction[bi], INHERENT_CONTRAST[cls], sea,
+                             weather.rain_image_factor(rain[bi]), cfg.contrast_threshold)
     p_detect = ttp_probability(n_eff / cfg.detection_n50)
-    detected = in_view & (uniforms_objects < p_detect)
-    u_conditional = uniforms_objects / np.maximum(p_detect, 1e-12)
-    p_confuse = cfg.confusion_scale * (1.0 - ttp_probability(n_eff / cfg.recognition_n50))
-    confused = detected & (u_conditional < p_confuse)
-    c_max = np.asarray(cfg.max_confidence)[object_classes]
-    logit = cfg.confidence_slope * np.log(np.maximum(n_eff, 1e-9) / cfg.confidence_n50)
-    logit = logit + cfg.confidence_noise * normals_objects[..., 0]
-    confidence = c_max * _sigmoid(logit)
-    confidence = np.where(confused, CONFUSED_CONFIDENCE_FACTOR * confidence, confidence)
-    confidence = np.where(detected, confidence, 0.0)
-    reported_class = np.where(confused, 1 - object_classes, object_classes)
-    correct = detected & ~confused
+    u_detect = uniforms_objects[bi, ui, oi]
+    hit = u_detect < p_detect
 
+    # detected triples only
+    bi, ui, oi, cls = bi[hit], ui[hit], oi[hit], cls[hit]
+    n_eff, g, vis = n_eff[hit], g[hit], vis[hit]
+    u_px, v_px = u_px[hit], v_px[hit]
+    u_conditional = u_detect[hit] / p_detect[hit]  # uniform again given the detection: reused for the confusion
+    p_confuse = cfg.confusion_scale * (1.0 - ttp_probability(n_eff / cfg.recognition_n50))
+    confused = u_conditional < p_confuse
+    noise = normals_objects[bi, ui, oi]  # (n, 3)
+    logit = cfg.confidence_slope * np.log(np.maximum(n_eff, 1e-9) / cfg.confidence_n50) + cfg.confidence_noise * noise[:, 0]
+    confidence = np.asarray(cfg.max_confidence)[cls] * _sigmoid(logit)
+    confidence = np.where(confused, CONFUSED_CONFIDENCE_FACTOR * confidence, confidence)
+    reported_class = np.where(confused, 1 - cls, cls)
     # axis-aligned box of the rotated footprint, shrunk by trough hiding
-    cos_h, sin_h = np.abs(np.cos(object_headings)), np.abs(np.sin(object_headings))  # (B, O)
-    box_w_m = (sizes[:, 0] * cos_h + sizes[:, 1] * sin_h) * visible_fraction
-    box_h_m = (sizes[:, 0] * sin_h + sizes[:, 1] * cos_h) * visible_fraction
-    box_w = np.maximum(box_w_m[:, None, :] / gsd3, 1.0)
-    box_h = np.maximum(box_h_m[:, None, :] / gsd3, 1.0)
+    heading = object_headings[bi, oi]
+    cos_h, sin_h = np.abs(np.cos(heading)), np.abs(np.sin(heading))
+    length, breadth = sizes[cls, 0], sizes[cls, 1]
+    box_w = np.maximum((length * cos_h + breadth * sin_h) * vis / g, 1.0)
+    box_h = np.maximum((length * sin_h + breadth * cos_h) * vis / g, 1.0)
     centre_sigma = 0.25 + 0.05 * np.maximum(box_w, box_h)
-    box_u = np.clip(u_px + centre_sigma * normals_objects[..., 1], 0.0, width)
-    box_v = np.clip(v_px + centre_sigma * normals_objects[..., 2], 0.0, height)
+    box_u = np.clip(u_px + centre_sigma * noise[:, 1], 0.0, width)
+    box_v = np.clip(v_px + centre_sigma * noise[:, 2], 0.0, height)
+
+    object_rows = np.stack([reported_class, confidence, box_u, box_v, box_w, box_h, oi], axis=-1)
+    object_row_id = bi * n_u + ui
+    locational = np.zeros((n_b, n_u, n_o), dtype=np.float32)
+    correct = np.zeros((n_b, n_u, n_o), dtype=bool)
+    right = ~confused
+    locational[bi[right], ui[right], oi[right]] = confidence[right]
+    correct[bi[right], ui[right], oi[right]] = True
 
     # --- clutter false positives (B, U, F)
-    patch_px = CLUTTER_PATCH_M / gsd
-    resolvable = ttp_probability(patch_px / cfg.detection_n50) * (1.0 - ttp_probability(patch_px / cfg.recognition_n50))
-    rate = (
-        cfg.false_positive_rate
-        * (whitecap / 0.01 + GLINT_WEIGHT * glint)[:, None]
-        * (1.0 + 0.5 * rain)[:, None]
-        * np.exp(-extinction[:, None] * z)
-        * resolvable
-    )  # (B, U)
-    n_cand = n_o + n_fp_max
-    rows = np.empty((n_b, n_u, n_cand, 7), dtype=np.float32)
-    rows[..., :n_o, 0] = reported_class
-    rows[..., :n_o, 1] = confidence
-    rows[..., :n_o, 2] = box_u
-    rows[..., :n_o, 3] = box_v
-    rows[..., :n_o, 4] = box_w
-    rows[..., :n_o, 5] = box_h
-    rows[..., :n_o, 6] = np.arange(n_o)
-    rows[..., :n_o, :][~detected] = _EMPTY_ROW
+    fp_rows = np.zeros((0, 7))
+    fp_row_id = np.zeros(0, dtype=np.int64)
+    fp_slot = np.zeros(0, dtype=np.int64)
     if n_fp_max > 0:
+        patch_px = CLUTTER_PATCH_M / gsd
+        resolvable = ttp_probability(patch_px / cfg.detection_n50) * (
+            1.0 - ttp_probability(patch_px / cfg.recognition_n50))
+        rate = (
+            cfg.false_positive_rate
+            * ((whitecap / 0.01 + GLINT_WEIGHT * glint) * (1.0 + 0.5 * rain))[:, None]
+            * np.exp(-extinction[:, None] * z)
+            * resolvable
+        )  # (B, U)
+        # truncated Poisson count by inversion: count = #{k < F : u > P(count <= k)}
+        u_count = uniforms_clutter[..., 0]
+        term = np.exp(-rate)
+        cdf = term.copy()
+        n_fp = (u_count > cdf).astype(np.int64)
+        for k in range(1, n_fp_max):
+            term = term * rate / k
+            cdf = cdf + term
+            n_fp += u_count > cdf
         ks = np.arange(n_fp_max)
-        log_pmf = ks * np.log(np.maximum(rate, 1e-300))[..., None] - rate[..., None] - _LOG_FACTORIAL[:n_fp_max]
-        cdf = np.cumsum(np.exp(log_pmf), axis=-1)  # P(count <= k), k = 0 … F-1
-        n_fp = np.sum(uniforms_clutter[..., 0:1] > cdf, axis=-1)  # truncated at F
-        rows[..., n_o:, :] = _EMPTY_ROW
         active_b, active_u, active_f = np.nonzero(ks < n_fp[..., None])
-        if active_b.size:  # only the (few) active clutter candidates are computed
+        if active_b.size:  # only the active clutter candidates are computed
             cand = uniforms_clutter[..., 1:].reshape(n_b, n_u, n_fp_max, N_FP_UNIFORMS)[active_b, active_u, active_f]
             u_class = cand[:, 0].astype(np.float64)
             is_ship = u_class < FP_SHIP_PROBABILITY
@@ -242,22 +255,30 @@ def analytic_detect(
             fp_conf = np.maximum(beta_inverse_cdf(u_conf, *cfg.false_positive_beta), 1e-3)  # never reads as empty
             # a brighter clutter patch is a bigger one: 1-3 × the 2 m patch
             fp_size = np.clip((1.0 + 2.0 * u_conf) * CLUTTER_PATCH_M / gsd[active_b, active_u], 1.0, 0.25 * width)
-            rows[active_b, active_u, n_o + active_f] = np.stack(
-                [is_ship.astype(np.float64), fp_conf, cand[:, 1] * width, cand[:, 2] * height, fp_size, fp_size,
-                 np.full(fp_size.shape, -1.0)], axis=-1)
+            fp_rows = np.stack([is_ship.astype(np.float64), fp_conf, cand[:, 1] * width, cand[:, 2] * height,
+                                fp_size, fp_size, np.full(fp_size.shape, -1.0)], axis=-1)
+            fp_row_id = active_b * n_u + active_u
+            fp_slot = n_o + active_f
 
-    # --- keep the top-k candidates by confidence (stable: ties keep object order)
-    order = np.argsort(-rows[..., 1], axis=-1, kind="stable").reshape(n_b * n_u, n_cand)
+    # --- keep the top-k candidates by confidence (stable: ties keep object order), only for frames with any
     n_keep = min(n_slots, n_cand)
-    flat_index = order[:, :n_keep] + (np.arange(n_b * n_u) * n_cand)[:, None]
-    detections = np.empty((n_b, n_u, n_slots, 7), dtype=np.float32)
-    detections[:, :, :n_keep] = rows.reshape(-1, 7)[flat_index].reshape(n_b, n_u, n_keep, 7)
-    if n_slots > n_keep:
-        detections[:, :, n_keep:] = _EMPTY_ROW
-    locational = np.where(correct, confidence, 0.0).astype(np.float32)
-    # count the clutter rows actually reported (a clutter row cut from the top-k slots is not a false positive)
-    n_reported_fp = np.sum((detections[..., 6] == -1.0) & (detections[..., 1] > 0.0), axis=-1).astype(np.int64)
-    return DetectionResult(detections, locational, correct, n_reported_fp)
+    detections = np.zeros((n_b * n_u, n_slots, 7), dtype=np.float32)
+    detections[..., 6] = -1.0
+    n_reported_fp = np.zeros(n_b * n_u, dtype=np.int64)
+    busy = np.unique(np.concatenate([object_row_id, fp_row_id]))
+    if busy.size:
+        sub = np.empty((busy.size, n_cand, 7), dtype=np.float32)
+        sub[...] = _EMPTY_ROW
+        sub[np.searchsorted(busy, object_row_id), oi] = object_rows
+        if fp_row_id.size:
+            sub[np.searchsorted(busy, fp_row_id), fp_slot] = fp_rows
+        order = np.argsort(-sub[..., 1], axis=-1, kind="stable")[:, :n_keep]
+        top = np.take_along_axis(sub, order[..., None], axis=1)
+        detections[busy, :n_keep] = top
+        # count the clutter rows actually reported (one cut from the top-k slots is not a false positive)
+        n_reported_fp[busy] = np.sum((top[..., 6] == -1.0) & (top[..., 1] > 0.0), axis=-1)
+    return DetectionResult(detections.reshape(n_b, n_u, n_slots, 7), locational, correct,
+                           n_reported_fp.reshape(n_b, n_u))
 
 
 _EMPTY_ROW = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)

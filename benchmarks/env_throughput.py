@@ -1,0 +1,196 @@
+"""Environment throughput: agent-steps/s of the ParallelEnv, the SuperSuit VecEnv and the batched VecEnv.
+
+Measured side by side in one run, interleaved over several rounds (the machine is shared, so absolute numbers are
+noisy; ratios within a round are what to compare): n_envs 1, 64, 1024 with the analytic detector, and small
+n_envs with the image detector (render + OpenCV detection per UAV per step). Also the batched step's cost
+breakdown and, when ``benchmarks/render_throughput.py`` exists, render + image-detection frames/s.
+
+Run: ``python -m benchmarks.env_throughput [--duration 1.0] [--rounds 3]`` → ``benchmarks/results/env_throughput.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+import maritime_env
+from benchmarks._machine import machine_info, write_json
+
+TARGET_BATCHED_1024 = 1_000_000
+TARGET_RATIO_VS_SUPERSUIT = 20.0
+
+
+def _random_actions(space, n: int, rng: np.random.Generator, count: int) -> list[np.ndarray]:
+    if space.shape == (3,):
+        return [rng.uniform(-1, 1, (n, 3)).astype(np.float32) for _ in range(count)]
+    return [rng.integers(0, 7, n) for _ in range(count)]
+
+
+def _timed(step: Callable[[int], None], duration_s: float, min_steps: int, max_steps: int) -> tuple[int, float, float]:
+    """Run ``step(i)`` until ``duration_s`` has passed (at least ``min_steps``, at most ``max_steps``).
+
+    Returns (steps, wall seconds, CPU seconds of this process): on a shared machine the CPU time is the fairer
+    measure of the code's own cost, the wall time what a user would see on it.
+    """
+    start, start_cpu = time.perf_counter(), time.process_time()
+    n = 0
+    while n < max_steps and (n < min_steps or time.perf_counter() - start < duration_s):
+        step(n)
+        n += 1
+    return n, time.perf_counter() - start, time.process_time() - start_cpu
+
+
+class _Case:
+    def __init__(self, name: str, kind: str, n_envs: int, detector: str) -> None:
+        self.name, self.kind, self.n_envs, self.detector = name, kind, n_envs, detector
+        if kind == "parallel":
+            self.env = maritime_env.parallel_env(detector=detector)
+            self.env.reset(seed=0)
+            self.n_agents = self.env.config.n_uavs
+            rng = np.random.default_rng(0)
+            self.actions = [{a: rng.uniform(-1, 1, 3).astype(np.float32) for a in self.env.possible_agents}
+                            for _ in range(64)]
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.env = maritime_env.make_vec_env(n_envs, seed=0, backend=kind, detector=detector)
+            self.env.reset()
+            self.n_agents = self.env.num_envs
+            self.actions = _random_actions(self.env.action_space, self.env.num_envs, np.random.default_rng(0), 16)
+
+    def step(self, i: int) -> None:
+        if self.kind == "parallel":
+            if not self.env.agents:
+                self.env.reset()
+            self.env.step(self.actions[i % len(self.actions)])
+        else:
+            self.env.step(self.actions[i % len(self.actions)])
+
+    def measure(self, duration_s: float) -> tuple[float, float]:
+        """(agent-steps per wall second, agent-steps per CPU second)."""
+        heavy = self.detector == "image" or (self.kind == "supersuit" and self.n_envs >= 1024)
+        steps, wall, cpu = _timed(self.step, duration_s, min_steps=2 if heavy else 5, max_steps=100_000)
+        return steps * self.n_agents / wall, steps * self.n_agents / max(cpu, 1e-9)
+
+
+def _batched_breakdown(n_envs: int = 1024, steps: int = 30) -> dict[str, float]:
+    """CPU milliseconds per batched step in physics+sensing, observations, info dicts, whole VecEnv step (best of ``steps``)."""
+    venv = maritime_env.make_vec_env(n_envs, seed=0, backend="batched")
+    venv.reset()
+    core = venv.core
+    actions = np.random.default_rng(0).uniform(-1, 1, (n_envs, core.n_uavs, 3))
+    best = {"core_step": 1e9, "observe": 1e9, "infos": 1e9, "vec_env_step": 1e9}
+    flat = actions.reshape(-1, 3).astype(np.float32)
+    clock = time.process_time
+    for _ in range(steps):
+        t0 = clock()
+        core.step(actions)
+        t1 = clock()
+        core.observe()
+        t2 = clock()
+        core.agent_infos(time_limit_truncated=core.truncated)
+        t3 = clock()
+        venv.step(flat)
+        t4 = clock()
+        for key, dt in (("core_step", t1 - t0), ("observe", t2 - t1), ("infos", t3 - t2), ("vec_env_step", t4 - t3)):
+            best[key] = min(best[key], dt * 1e3)
+    return best
+
+
+def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] = (1, 64, 1024),
+        image_n_envs: tuple[int, ...] = (1, 4)) -> dict[str, Any]:
+    cases = [_Case("parallel_env[analytic]", "parallel", 1, "analytic")]
+    for n in n_envs_list:
+        cases.append(_Case(f"supersuit[analytic,n_envs={n}]", "supersuit", n, "analytic"))
+        cases.append(_Case(f"batched[analytic,n_envs={n}]", "batched", n, "analytic"))
+    cases.append(_Case("parallel_env[image]", "parallel", 1, "image"))
+    for n in image_n_envs:
+        cases.append(_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"))
+        cases.append(_Case(f"batched[image,n_envs={n}]", "batched", n, "image"))
+
+    per_round: dict[str, list[float]] = {c.name: [] for c in cases}
+    per_round_cpu: dict[str, list[float]] = {c.name: [] for c in cases}
+    ratios: dict[int, list[float]] = {n: [] for n in n_envs_list}
+    ratios_cpu: dict[int, list[float]] = {n: [] for n in n_envs_list}
+    for _ in range(rounds):
+        for case in cases:
+            wall_rate, cpu_rate = case.measure(duration_s)
+            per_round[case.name].append(wall_rate)
+            per_round_cpu[case.name].append(cpu_rate)
+        for n in n_envs_list:
+            b, ss = f"batched[analytic,n_envs={n}]", f"supersuit[analytic,n_envs={n}]"
+            ratios[n].append(per_round[b][-1] / per_round[ss][-1])
+            ratios_cpu[n].append(per_round_cpu[b][-1] / per_round_cpu[ss][-1])
+    for case in cases:
+        case.env.close()
+
+    results = {
+        name: {"agent_steps_per_s_median": statistics.median(v), "agent_steps_per_cpu_s_median":
+               statistics.median(per_round_cpu[name]), "per_round": v, "per_round_cpu": per_round_cpu[name]}
+        for name, v in per_round.items()
+    }
+    key = "batched[analytic,n_envs=1024]"
+    batched_1024 = results[key]["agent_steps_per_s_median"] if key in results else None
+    batched_1024_cpu = results[key]["agent_steps_per_cpu_s_median"] if key in results else None
+    ratio_1024 = statistics.median(ratios[1024]) if 1024 in ratios else None
+    ratio_1024_cpu = statistics.median(ratios_cpu[1024]) if 1024 in ratios_cpu else None
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    payload: dict[str, Any] = {
+        "benchmark": "env_throughput",
+        "note": ("agent-steps/s = env steps x UAVs per second, random actions, wall clock; cases interleaved over "
+                 f"{rounds} rounds of ~{duration_s}s each on a machine shared with other jobs: absolute numbers "
+                 "are noisy, ratios within a round are the comparison. Image cases render and detect one "
+                 "256x144 frame per UAV per step."),
+        "machine": machine_info(),
+        "config": {"preset": "paper", "n_uavs": 5, "duration_s": duration_s, "rounds": rounds},
+        "results": results,
+        "load_average_at_end": load,
+        "batched_over_supersuit_ratio_median": {str(n): statistics.median(r) for n, r in ratios.items()},
+        "batched_over_supersuit_ratio_median_cpu": {str(n): statistics.median(r) for n, r in ratios_cpu.items()},
+        "batched_step_breakdown_ms_n_envs_1024": _batched_breakdown(),
+        "targets": {
+            "batched_analytic_1024_agent_steps_per_s": {
+                "target": TARGET_BATCHED_1024, "measured_wall": batched_1024, "measured_cpu": batched_1024_cpu,
+                "met_wall": bool(batched_1024 is not None and batched_1024 >= TARGET_BATCHED_1024),
+                "met_cpu": bool(batched_1024_cpu is not None and batched_1024_cpu >= TARGET_BATCHED_1024)},
+            "batched_over_supersuit_at_1024": {
+                "target": TARGET_RATIO_VS_SUPERSUIT, "measured_wall": ratio_1024, "measured_cpu": ratio_1024_cpu,
+                "met_wall": bool(ratio_1024 is not None and ratio_1024 >= TARGET_RATIO_VS_SUPERSUIT),
+                "met_cpu": bool(ratio_1024_cpu is not None and ratio_1024_cpu >= TARGET_RATIO_VS_SUPERSUIT)},
+        },
+    }
+    try:
+        from benchmarks import render_throughput
+
+        payload["render_and_image_detection"] = render_throughput.run(duration_s=max(duration_s, 1.0))
+    except ImportError as exc:  # the rendering helper's benchmark is optional
+        payload["render_and_image_detection"] = {"skipped": str(exc)}
+    return payload
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=1.0, help="seconds per case per round")
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--output", default="env_throughput.json")
+    args = parser.parse_args()
+    payload = run(args.duration, args.rounds)
+    path = write_json(args.output, payload)
+    for name, r in payload["results"].items():
+        print(f"{name:36s} {r['agent_steps_per_s_median']:>14,.0f} agent-steps/s (wall) "
+              f"{r['agent_steps_per_cpu_s_median']:>14,.0f} agent-steps/CPU-s")
+    print("batched/supersuit:", payload["batched_over_supersuit_ratio_median"])
+    print("breakdown (ms/step, n_envs=1024):", payload["batched_step_breakdown_ms_n_envs_1024"])
+    print("targets:", payload["targets"])
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
