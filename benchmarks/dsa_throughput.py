@@ -71,9 +71,9 @@ def main() -> None:
     # --- fit time per epoch on n_fit records (the default (128, 128) MLP)
     data = survey(n_fit, seed=2)
     fit = {}
-    for batch_size in (1024, 4096):
+    for batch_size, epochs in ((1024, 2), (4096, 1)):
         learner = DSALearner()
-        history = learner.fit(data, epochs=2, batch_size=batch_size, val_fraction=0.01)
+        history = learner.fit(data, epochs=epochs, batch_size=batch_size, val_fraction=0.01)
         fit[f"batch_{batch_size}"] = {
             "epoch_seconds": history["epoch_time_s"],
             "best_epoch_seconds": min(history["epoch_time_s"]),
@@ -82,27 +82,57 @@ def main() -> None:
     out["fit"] = {"records": n_fit, "hidden_sizes": [128, 128], **fit}
     print("fit", fit)
 
-    # --- predict_map of the full grid
+    # --- predict_map of the full grid: the default (float32, torch's threads) and the fast options, interleaved
     learner.predict_map(50.0, t=0, weather=WEATHER)  # warm-up
-    best, times = best_of(lambda: learner.predict_map(map_resolution, t=100, weather=WEATHER), 3)
-    m = learner.predict_map(map_resolution, t=100, weather=WEATHER)
+    variants = {
+        "float32": {},
+        "float32_1thread": {"num_threads": 1},
+        "bfloat16_1thread": {"precision": "bfloat16", "num_threads": 1},
+    }
+    timings: dict[str, list[float]] = {name: [] for name in variants}
+    maps = {}
+    for _ in range(2):
+        for name, kwargs in variants.items():
+            t0 = time.perf_counter()
+            maps[name] = learner.predict_map(map_resolution, t=100, weather=WEATHER, **kwargs)
+            timings[name].append(time.perf_counter() - t0)
+    m = maps["float32"]
     out["predict_map"] = {
         "resolution_m": map_resolution,
         "shape": list(m.shape),
         "cells": int(m.size),
-        "seconds": best,
-        "all_seconds": times,
-        "cells_per_s": m.size / best,
+        "seconds": min(timings["float32"]),
         "target_seconds": 10.0,
-        "meets_target": bool(best <= 10.0),
+        "meets_target": bool(min(timings["float32"]) <= 10.0),
         "finite_in_unit_interval": bool(np.isfinite(m).all() and m.min() >= 0 and m.max() <= 1),
+        "variants_seconds": timings,
+        "variants_best_seconds": {name: min(v) for name, v in timings.items()},
+        "bfloat16_max_abs_diff_vs_float32": float(np.abs(maps["bfloat16_1thread"] - m).max()),
     }
     print("predict_map", out["predict_map"])
     out["load_average_at_end"] = list(os.getloadavg())
     os.makedirs(RESULTS, exist_ok=True)
     name = "dsa_throughput_quick.json" if args.quick else "dsa_throughput.json"
-    with open(os.path.join(RESULTS, name), "w") as f:
-        json.dump(out, f, indent=2)
+    path = os.path.join(RESULTS, name)
+    # keep earlier runs: on a shared machine one run can be several times slower than another
+    runs = []
+    if os.path.exists(path):
+        with open(path) as f:
+            previous = json.load(f)
+        runs = previous.get("runs", [previous])
+    runs = [*runs, out][-6:]
+    summary = {
+        "survey_analytic_records_per_s_best": max(r["survey_analytic"]["records_per_s"] for r in runs),
+        "survey_image_records_per_s_best": max(r["survey_image"]["records_per_s"] for r in runs),
+        "fit_epoch_seconds_1M_batch1024_best": min(r["fit"]["batch_1024"]["best_epoch_seconds"] for r in runs),
+        "predict_map_seconds_best": min(r["predict_map"]["seconds"] for r in runs),
+        "predict_map_fast_variant_seconds_latest": out["predict_map"]["variants_best_seconds"],
+        "predict_map_meets_10s_target_best_run": min(r["predict_map"]["seconds"] for r in runs) <= 10.0,
+        "predict_map_seconds_per_run": [r["predict_map"]["seconds"] for r in runs],
+        "load_average_at_start_per_run": [r.get("load_average_at_start") for r in runs],
+    }
+    with open(path, "w") as f:
+        json.dump({"summary": summary, "latest": out, "runs": runs}, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -426,18 +426,38 @@ class DetectionDataset:
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "silu": nn.SiLU}
 
 
-def _forward_inplace(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """``layers(x)`` with in-place activations and fused bias GEMMs (``x`` is a scratch tensor: overwritten)."""
+def _forward_inplace(
+    layers: Sequence[tuple[str, torch.Tensor | None, torch.Tensor | None]], x: torch.Tensor
+) -> torch.Tensor:
+    """Run prepared layers ``(kind, weight_t, bias)`` on ``x`` with fused bias GEMMs and in-place activations
+    (``x`` is scratch: overwritten). Weights are already in the compute dtype."""
+    for kind, weight_t, bias in layers:
+        if kind == "linear":
+            x = torch.addmm(bias, x, weight_t)  # type: ignore[arg-type]
+        elif kind == "relu":
+            x = torch.relu_(x)
+        elif kind == "sigmoid":
+            x = torch.sigmoid_(x.float())
+        elif kind == "tanh":
+            x = torch.tanh_(x)
+        elif kind == "elu":
+            x = torch.nn.functional.elu(x, inplace=True)
+        else:  # silu
+            x = torch.nn.functional.silu(x, inplace=True)
+    return x
+
+
+def _prepare_layers(
+    layers: nn.Sequential, dtype: torch.dtype
+) -> list[tuple[str, torch.Tensor | None, torch.Tensor | None]]:
+    kinds = {nn.ReLU: "relu", nn.Sigmoid: "sigmoid", nn.Tanh: "tanh", nn.ELU: "elu", nn.SiLU: "silu"}
+    prepared: list[tuple[str, torch.Tensor | None, torch.Tensor | None]] = []
     for layer in layers:
         if isinstance(layer, nn.Linear):
-            x = torch.addmm(layer.bias, x, layer.weight.t())
-        elif isinstance(layer, nn.ReLU):
-            x = torch.relu_(x)
-        elif isinstance(layer, nn.Sigmoid):
-            x = torch.sigmoid_(x)
+            prepared.append(("linear", layer.weight.detach().t().to(dtype), layer.bias.detach().to(dtype)))
         else:
-            x = layer(x)
-    return x
+            prepared.append((kinds[type(layer)], None, None))
+    return prepared
 
 
 class DSALearner:
@@ -683,6 +703,8 @@ class DSALearner:
         weather: Mapping[str, float] | None = None,
         bounds: Mapping[str, Sequence[float]] | None = None,
         chunk_points: int = 131_072,
+        precision: str = "float32",
+        num_threads: int | None = None,
     ) -> np.ndarray:
         """The dense ambiguity map M̂ over the area × altitude at time ``t`` under ``weather``, float32 array
         indexed ``[ix, iy, iz]`` at the cell centres of :meth:`map_axes` (paper: 200×200×200 at 2.5 m).
@@ -693,6 +715,11 @@ class DSALearner:
 
         :param t: step index (same unit as the training data)
         :param weather: ``{"fog", "rain", "wave_length", "wave_amplitude"}`` in the env's units
+        :param precision: ``"float32"`` (default, matches :meth:`predict` to ~1e-6) or ``"bfloat16"``: the hidden
+            layers' GEMMs in bfloat16 (the first layer's pre-activation and the sigmoid stay float32). On CPUs with
+            AMX/AVX512-BF16 that is several times faster; M̂ then differs from float32 by about 1e-2 at most.
+        :param num_threads: torch threads for this call only (restored afterwards); on a CPU shared with other
+            jobs, 1 thread can be faster than several (no waiting for descheduled OpenMP workers)
         :raises ValueError: on a resolution that does not divide the area, missing/invalid weather or t
         """
         if self.net is None:
@@ -710,7 +737,12 @@ class DSALearner:
         assert self.input_mean is not None and self.input_std is not None
         first = self.net[0]
         assert isinstance(first, nn.Linear)
-        rest = self.net[1:]
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
+        if num_threads is not None and int(num_threads) < 1:
+            raise ValueError(f"num_threads must be >= 1 or None, got {num_threads!r}")
+        dtype = torch.float32 if precision == "float32" else torch.bfloat16
+        rest = _prepare_layers(self.net[1:], dtype)
         # fold the normalization into the first layer: pre = W·((f − μ)/s) + b = (W/s)·f + (b − (W/s)·μ)
         w = first.weight.detach().double().cpu() / torch.as_tensor(self.input_std, dtype=torch.float64)[None, :]
         b = first.bias.detach().double().cpu() - w @ torch.as_tensor(self.input_mean, dtype=torch.float64)
@@ -723,12 +755,22 @@ class DSALearner:
         out = np.empty((nx, ny, nz), dtype=np.float32)
         rows_per_chunk = max(1, int(chunk_points) // nz)  # y rows of one x plane per chunk
         self.net.eval()
-        for ix in range(nx):
-            base = az + ax[ix][None, :]  # (nz, h)
-            for iy in range(0, ny, rows_per_chunk):
-                pre = ay[iy : iy + rows_per_chunk, None, :] + base[None, :, :]  # (rows, nz, h)
-                val = _forward_inplace(rest, pre.reshape(-1, pre.shape[-1])).reshape(pre.shape[0], nz)
-                out[ix, iy : iy + rows_per_chunk] = val.cpu().numpy()
+        threads_before = torch.get_num_threads()
+        if num_threads is not None:
+            torch.set_num_threads(int(num_threads))
+        try:
+            for ix in range(nx):
+                base = az + ax[ix][None, :]  # (nz, h)
+                for iy in range(0, ny, rows_per_chunk):
+                    pre = ay[iy : iy + rows_per_chunk, None, :] + base[None, :, :]  # (rows, nz, h)
+                    pre = pre.reshape(-1, pre.shape[-1])
+                    if dtype != torch.float32:
+                        pre = pre.to(dtype)
+                    val = _forward_inplace(rest, pre).reshape(-1, nz)
+                    out[ix, iy : iy + rows_per_chunk] = val.cpu().numpy()
+        finally:
+            if num_threads is not None:
+                torch.set_num_threads(threads_before)
         return out
 
     # -- persistence -----------------------------------------------------------------------------------------

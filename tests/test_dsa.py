@@ -222,6 +222,11 @@ def test_predict_map_matches_predict(fitted):
     np.testing.assert_allclose(learner.predict(feats).reshape(m.shape), m, atol=2e-6)
     # small chunks give the same map
     np.testing.assert_allclose(learner.predict_map(50.0, t=10, weather=WEATHER, chunk_points=7), m, atol=1e-6)
+    # the bfloat16 path is close, and num_threads is restored
+    threads = torch.get_num_threads()
+    fast = learner.predict_map(50.0, t=10, weather=WEATHER, precision="bfloat16", num_threads=1)
+    assert fast.dtype == np.float32 and np.abs(fast - m).max() < 0.05
+    assert torch.get_num_threads() == threads
 
 
 def test_predict_map_bad_input(fitted):
@@ -234,6 +239,8 @@ def test_predict_map_bad_input(fitted):
         learner.predict_map(50.0, t=0, weather={"fog": 0, "rain": 0, "wave_length": 600})
     with pytest.raises(ValueError, match="t "):
         learner.predict_map(50.0, t=float("nan"), weather=WEATHER)
+    with pytest.raises(ValueError, match="precision"):
+        learner.predict_map(50.0, t=0, weather=WEATHER, precision="float16")
 
 
 def test_fit_bad_input():
