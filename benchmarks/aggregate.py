@@ -43,6 +43,8 @@ from benchmarks.learning import CONTESTANTS, PROFILES, RESULTS_ROOT, write_json_
 METRICS = ("return", "confirmed", "confirmed_fraction", "time_to_confirm", "false_confirmations", "length")
 REFERENCE = "erppo"
 RANDOM_STATE = 0
+#: which code drew the bootstrap resamples (recorded in aggregate.json)
+BOOTSTRAP_IMPLEMENTATION = "rliable.library.get_interval_estimates (percentile, stratified over runs)"
 REPS = 2_000  # rliable's default for profiles; 10 000 took minutes on 2 shared cores
 
 
@@ -119,8 +121,13 @@ def _rliable_library() -> Any:
     """
     import inspect
 
-    import arch.bootstrap as arch_bs
-    from rliable import library as rly
+    try:
+        import arch.bootstrap as arch_bs
+        from rliable import library as rly
+    except (ImportError, TypeError) as exc:  # arch 7 under pandas 3 fails at import (TypeError in a decorator)
+        global BOOTSTRAP_IMPLEMENTATION
+        BOOTSTRAP_IMPLEMENTATION = f"numpy stratified bootstrap (rliable.library unavailable: {type(exc).__name__}: {exc})"
+        return None
 
     for cls in (arch_bs.IIDBootstrap, arch_bs.IndependentSamplesBootstrap):
         init = cls.__init__
@@ -137,17 +144,36 @@ def _rliable_library() -> Any:
     return rly
 
 
+def _interval_estimates(score_dict: dict[str, Any], func: Any) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """rliable's ``get_interval_estimates`` (percentile CIs, stratified bootstrap over runs); the same computation in
+    numpy when rliable.library cannot be imported. Values: one (runs × tasks) array, or a list of them (one per
+    argument of ``func``, each resampled independently, as rliable's StratifiedIndependentBootstrap does)."""
+    rly = _rliable_library()
+    if rly is not None:
+        return rly.get_interval_estimates(score_dict, func, reps=REPS, random_state=np.random.RandomState(RANDOM_STATE))
+    rng = np.random.RandomState(RANDOM_STATE)
+    point, interval = {}, {}
+    for key, value in score_dict.items():
+        arrays = value if isinstance(value, (list, tuple)) else [value]
+        point[key] = np.asarray(func(*arrays))
+        samples = []
+        for _ in range(REPS):
+            resampled = []
+            for array in arrays:  # resample runs within each task (the strata)
+                rows = rng.randint(0, array.shape[0], size=array.shape)
+                resampled.append(np.take_along_axis(array, rows, axis=0))
+            samples.append(func(*resampled))
+        interval[key] = np.percentile(np.asarray(samples), [2.5, 97.5], axis=0)
+    return point, interval
+
+
 def _iqm_with_ci(scores: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     from rliable import metrics
-
-    rly = _rliable_library()
 
     finite = {k: v for k, v in scores.items() if v.size and np.all(np.isfinite(v))}
     if not finite:
         return {}
-    point, interval = rly.get_interval_estimates(
-        finite, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=REPS,
-        random_state=np.random.RandomState(RANDOM_STATE))
+    point, interval = _interval_estimates(finite, lambda x: np.array([metrics.aggregate_iqm(x)]))
     return {k: {"iqm": float(point[k][0]), "ci_low": float(interval[k][0, 0]), "ci_high": float(interval[k][1, 0]),
                 "n_runs": int(finite[k].shape[0])} for k in finite}
 
@@ -155,17 +181,13 @@ def _iqm_with_ci(scores: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
 def _probability_of_improvement(scores: dict[str, np.ndarray], reference: str) -> dict[str, dict[str, float]]:
     from rliable import metrics
 
-    rly = _rliable_library()
-
     if reference not in scores or not np.all(np.isfinite(scores[reference])):
         return {}
     pairs = {name: [scores[reference], s] for name, s in scores.items()
              if name != reference and s.size and np.all(np.isfinite(s))}
     if not pairs:
         return {}
-    point, interval = rly.get_interval_estimates(
-        pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=REPS,
-        random_state=np.random.RandomState(RANDOM_STATE))
+    point, interval = _interval_estimates(pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]))
     return {k: {"probability": float(point[k][0]), "ci_low": float(interval[k][0, 0]),
                 "ci_high": float(interval[k][1, 0])} for k in pairs}
 
@@ -303,7 +325,13 @@ def _plot_profiles(rows: list[dict[str, Any]], action_type: str, path: Path) -> 
     if not scores:
         return
     taus = np.linspace(-0.5, 1.5, 81)
-    profiles, cis = rly.create_performance_profile(scores, taus, reps=2000)
+    if rly is not None:
+        profiles, cis = rly.create_performance_profile(scores, taus, reps=2000)
+    else:  # the score distribution (fraction of runs above tau) with bootstrap CIs, as rliable computes it
+        def profile_of(x: np.ndarray) -> np.ndarray:
+            return np.array([np.mean(x > tau) for tau in taus])
+
+        profiles, cis = _interval_estimates(scores, profile_of)
     fig, ax = plt.subplots(figsize=(7, 4))
     plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
                                          colors=dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores))))),
@@ -355,6 +383,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         writer.writerows(rows)
     result: dict[str, Any] = {"profile": profile, "settings": {
         "reference": REFERENCE, "bootstrap_reps": REPS, "random_state": RANDOM_STATE, "ci": 0.95,
+        "bootstrap_implementation": None,
         "normalization": "(R - R_random) / (R_oracle - R_random), references on the same seed's evaluation episodes"},
         "profile_settings": {k: v for k, v in vars(PROFILES[profile]).items()} if profile in PROFILES else {},
         "per_seed": rows, "action_types": {}}
@@ -362,6 +391,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         result["action_types"][action_type] = aggregate_action_type(rows, action_type)
         _plot_curves(runs, rows, action_type, out_dir / f"curves_{action_type}.png")
         _plot_profiles(rows, action_type, out_dir / f"profile_{action_type}.png")
+    result["settings"]["bootstrap_implementation"] = BOOTSTRAP_IMPLEMENTATION
     retrain = retrain_analysis(profile_dir)
     if retrain is not None:
         if retrain["_curves"]:

@@ -107,7 +107,8 @@ def readme_block(agg: dict[str, Any]) -> str:
         peak = max(v["max"] for v in gate.values())
         lines += ["", f"ERPPO's gate: the learned ambiguity M̂ reached σ on at most {_f(100 * top, 1)} % of evaluation "
                   f"steps (largest M̂ {_f(peak, 3)}, σ {_f(next(iter(gate.values()))['threshold'])})"
-                  + (": the ER term stayed on its L2 branch, so batch and sample gating coincide." if top == 0 else ".")]
+                  + (": the ER term stayed on its L2 branch (batch and sample gating then differ only in how the L2 "
+                     "penalty is averaged)." if top == 0 else ".")]
     retrain = agg.get("retrain")
     if retrain and retrain.get("contestants"):
         rc = retrain["contestants"]
@@ -209,8 +210,10 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     if gate:
         lines += ["## Did the ERPPO term ever see ambiguity?", "",
                   "M̂ (the DSA learner's ambiguity at the UAV's pose, obs key `ambiguity` element 0) on the evaluation "
-                  "episodes of the runs that have it. Where it never reaches σ, every sample is on the L2 branch, so "
-                  "`er_gating=\"batch\"` and `\"sample\"` are the same algorithm.", "",
+                  "episodes of the runs that have it. Where it never reaches σ, every sample is on the L2 branch: "
+                  "`er_gating=\"batch\"` then penalizes the change of the minibatch's mean entropy and "
+                  "`\"sample\"` the mean of the per-sample changes: the same when every sample has the same "
+                  "entropy (SB3's state-independent Gaussian, continuous actions), different otherwise.", "",
                   "| action type / contestant | mean M̂ | max M̂ | σ | fraction of steps with M̂ ≥ σ | runs |",
                   "| --- | --- | --- | --- | --- | --- |"]
         for key, v in gate.items():
