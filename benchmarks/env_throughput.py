@@ -33,7 +33,8 @@ def _random_actions(space, n: int, rng: np.random.Generator, count: int) -> list
     return [rng.integers(0, 7, n) for _ in range(count)]
 
 
-def _timed(step: Callable[[int], None], duration_s: float, min_steps: int, max_steps: int) -> tuple[int, float, float]:
+def _timed(step: Callable[[int], None], duration_s: float, min_steps: int,
+           max_steps: int) -> tuple[int, float, float]:
     """Run ``step(i)`` until ``duration_s`` has passed (at least ``min_steps``, at most ``max_steps``).
 
     Returns (steps, wall seconds, CPU seconds of this process): on a shared machine the CPU time is the fairer
@@ -81,7 +82,7 @@ class _Case:
 
 
 def _batched_breakdown(n_envs: int = 1024, steps: int = 30) -> dict[str, float]:
-    """CPU milliseconds per batched step in physics+sensing, observations, info dicts, whole VecEnv step (best of ``steps``)."""
+    """CPU ms per batched step in physics+sensing, observations, info dicts, the whole VecEnv step (best of ``steps``)."""
     venv = maritime_env.make_vec_env(n_envs, seed=0, backend="batched")
     venv.reset()
     core = venv.core

@@ -194,7 +194,7 @@ class SimulationCore:
         clean_options = [validate_reset_options(o, cfg) for o in options]  # fail before touching any state
         a = cfg.area_size
         n_o, n_u, n_s, n_p = self.n_objects, self.n_uavs, cfg.n_ships, cfg.n_persons
-        for b, seed, opts in zip(idx, seeds, clean_options):
+        for b, seed, opts in zip(idx, seeds, clean_options, strict=True):
             if seed is not None or self._rngs[b] is None:
                 self.seed_env(int(b), seed)
             rng = self._rngs[b]
@@ -509,7 +509,7 @@ class SimulationCore:
         """The infos' weather dict of each env. Rebuilt only when the weather changed (reset or in-episode
         change), otherwise the same dict objects are handed out again: treat infos as read-only."""
         if self._weather_cache_key is None or not np.array_equal(self._weather_cache_key, self.weather):
-            self._weather_cache = [dict(zip(WEATHER_KEYS, row)) for row in self.weather.tolist()]
+            self._weather_cache = [dict(zip(WEATHER_KEYS, row, strict=True)) for row in self.weather.tolist()]
             self._weather_cache_key = self.weather.copy()
         if isinstance(idx, slice):
             return self._weather_cache[idx]
@@ -545,13 +545,13 @@ class SimulationCore:
             return [
                 {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
                  "n_false_positives": n}
-                for d, p, w, s, lp, n in zip(dets, poses, weathers, steps, lps, n_fp)
+                for d, p, w, s, lp, n in zip(dets, poses, weathers, steps, lps, n_fp, strict=True)
             ]
         truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], self.n_uavs).tolist()
         return [
             {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
              "n_false_positives": n, "TimeLimit.truncated": t}
-            for d, p, w, s, lp, n, t in zip(dets, poses, weathers, steps, lps, n_fp, truncated)
+            for d, p, w, s, lp, n, t in zip(dets, poses, weathers, steps, lps, n_fp, truncated, strict=True)
         ]
 
     # ================================================================== camera scenes

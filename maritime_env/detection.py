@@ -265,21 +265,28 @@ def analytic_detect(
     detections = np.zeros((n_b * n_u, n_slots, 7), dtype=np.float32)
     detections[..., 6] = -1.0
     n_reported_fp = np.zeros(n_b * n_u, dtype=np.int64)
-    busy = np.unique(np.concatenate([object_row_id, fp_row_id]))
-    if busy.size:
-        sub = np.empty((busy.size, n_cand, 7), dtype=np.float32)
-        sub[...] = _EMPTY_ROW
-        sub[np.searchsorted(busy, object_row_id), oi] = object_rows
-        if fp_row_id.size:
-            sub[np.searchsorted(busy, fp_row_id), fp_slot] = fp_rows
-        order = np.argsort(-sub[..., 1], axis=-1, kind="stable")[:, :n_keep]
-        top = np.take_along_axis(sub, order[..., None], axis=1)
-        detections[busy, :n_keep] = top
-        # count the clutter rows actually reported (one cut from the top-k slots is not a false positive)
-        n_reported_fp[busy] = np.sum((top[..., 6] == -1.0) & (top[..., 1] > 0.0), axis=-1)
+    row_id = np.concatenate([object_row_id, fp_row_id])
+    if row_id.size:
+        all_rows = np.concatenate([object_rows, fp_rows]).astype(np.float32)
+        slot = np.concatenate([oi, fp_slot])
+        per_frame = np.bincount(row_id, minlength=n_b * n_u)
+        single = per_frame[row_id] == 1  # frames with one candidate need no sorting
+        detections[row_id[single], 0] = all_rows[single]
+        n_reported_fp[row_id[single]] = all_rows[single, 6] == -1.0
+        multi = ~single
+        if multi.any():
+            busy = np.flatnonzero(per_frame > 1)
+            sub = np.zeros((busy.size, n_cand, 7), dtype=np.float32)
+            sub[..., 6] = -1.0
+            sub[np.searchsorted(busy, row_id[multi]), slot[multi]] = all_rows[multi]
+            order = np.argsort(-sub[..., 1], axis=-1, kind="stable")[:, :n_keep]
+            top = np.take_along_axis(sub, order[..., None], axis=1)
+            detections[busy, :n_keep] = top
+            # count the clutter rows actually reported (one cut from the top-k slots is not a false positive)
+            n_reported_fp[busy] = np.sum((top[..., 6] == -1.0) & (top[..., 1] > 0.0), axis=-1)
     return DetectionResult(detections.reshape(n_b, n_u, n_slots, 7), locational, correct,
                            n_reported_fp.reshape(n_b, n_u))
 
 
 _EMPTY_ROW = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
-_LOG_FACTORIAL = np.cumsum(np.concatenate([[0.0], np.log(np.arange(1, 64))]))
+

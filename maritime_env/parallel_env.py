@@ -86,7 +86,7 @@ Version history
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -114,8 +114,9 @@ def build_spaces(cfg: MaritimeSearchConfig, core: SimulationCore) -> tuple[space
 class MaritimeSearchParallelEnv(ParallelEnv):
     """PettingZoo ParallelEnv over :class:`~maritime_env.core.SimulationCore` with a batch of one."""
 
-    metadata = {"name": "maritime_search_v0", "render_modes": ["rgb_array"], "is_parallelizable": True,
-                "render_fps": 10}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "maritime_search_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10,
+    }
 
     def __init__(self, config: MaritimeSearchConfig, render_mode: str | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -128,11 +129,11 @@ class MaritimeSearchParallelEnv(ParallelEnv):
         self._observation_space, self._action_space = build_spaces(config, self.core)
         self._has_reset = False
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019 (spaces are cached per agent name, PettingZoo convention)
+    @functools.cache  # noqa: B019 (spaces are cached per agent name, PettingZoo convention)
     def observation_space(self, agent: str) -> spaces.Space:
         return self._observation_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Space:
         return self._action_space
 
@@ -154,14 +155,14 @@ class MaritimeSearchParallelEnv(ParallelEnv):
             batch = np.stack([np.asarray(actions[a], dtype=np.float64).reshape(-1) for a in self.agents])[None]
         else:
             values = [np.asarray(actions[a]) for a in self.agents]
-            bad = [a for a, v in zip(self.agents, values) if v.size != 1]
+            bad = [a for a, v in zip(self.agents, values, strict=True) if v.size != 1]
             if bad:
                 raise ValueError(f"discrete actions of {bad} are not single integers in [0, 6]")
             batch = np.array([v.reshape(()) for v in values])[None]
         self.core.step(batch)
         core = self.core
         observations = self._observations()
-        rewards = {a: float(r) for a, r in zip(self.agents, core.rewards[0].tolist())}
+        rewards = {a: float(r) for a, r in zip(self.agents, core.rewards[0].tolist(), strict=True)}
         term, trunc = bool(core.terminated[0]), bool(core.truncated[0])
         terminations = {a: term for a in self.agents}
         truncations = {a: trunc for a in self.agents}
@@ -191,7 +192,7 @@ class MaritimeSearchParallelEnv(ParallelEnv):
         return {a: {"obs": obs[0, i], "state": state[0].copy()} for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        return dict(zip(self.possible_agents, self.core.agent_infos()))
+        return dict(zip(self.possible_agents, self.core.agent_infos(), strict=True))
 
 
 def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:

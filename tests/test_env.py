@@ -78,7 +78,7 @@ def _assert_same(a, b):
             _assert_same(a[k], b[k])
     elif isinstance(a, (tuple, list)):
         assert len(a) == len(b)
-        for x, y in zip(a, b):
+        for x, y in zip(a, b, strict=True):
             _assert_same(x, y)
     else:
         np.testing.assert_array_equal(a, b)
@@ -129,7 +129,7 @@ def test_observations_infos_and_state():
             assert np.all(det[empty, 6] == -1) and np.all(det[empty, :6] == 0)
             assert np.all(np.diff(det[:, 1]) <= 0)  # sorted by confidence
             assert info["n_false_positives"] == int(np.sum((det[:, 6] == -1) & (det[:, 1] > 0)))
-        obs, rewards, terms, truncs, infos = env.step(_random_actions(env, rng))
+        obs, rewards, _terms, _truncs, infos = env.step(_random_actions(env, rng))
         assert all(isinstance(r, float) and np.isfinite(r) for r in rewards.values())
 
 
@@ -217,7 +217,7 @@ def test_individual_and_information_rewards():
 def test_truncation_at_max_steps():
     env = maritime_env.parallel_env("easy", max_steps=7)
     env.reset(seed=0)
-    for t in range(7):
+    for _t in range(7):
         _, _, terms, truncs, infos = env.step({a: np.zeros(3, np.float32) for a in env.agents})
     assert infos["uav_0"]["step"] == 7
     assert truncs["uav_0"] or terms["uav_0"]
@@ -269,7 +269,7 @@ def test_camera_scene_helper():
         ({"max_steps": 0}, "max_steps=0"),
         ({"max_speed": float("nan")}, "max_speed"),
         ({"fog_range": (0.3, 0.1)}, "fog_range.*low must be <= high"),
-        ({"rain_range": (0.0, 1.5)}, "rain_range.*rain scale"),
+        ({"rain_range": (0.0, 1.5)}, r"rain_range.*rain scale"),
         ({"fog_range": (-0.1, 0.2)}, "fog_range"),
         ({"wave_amplitude_range": (4.0, 1000.0)}, "wave_amplitude_range"),
         ({"action_type": "teleport"}, "action_type='teleport'.*'continuous', 'discrete'"),
@@ -287,7 +287,7 @@ def test_bad_config_raises(overrides, match):
 
 
 def test_bad_preset_raises():
-    with pytest.raises(ValueError, match="preset='hurricane'.*allowed"):
+    with pytest.raises(ValueError, match=r"preset='hurricane'.*allowed"):
         maritime_env.parallel_env("hurricane")
     with pytest.raises(ValueError, match="n_persons"):
         MaritimeSearchConfig(n_persons=-1)
@@ -350,3 +350,29 @@ def test_bad_actions_raise():
 def test_step_before_reset_raises():
     with pytest.raises(RuntimeError, match="before reset"):
         maritime_env.parallel_env().step({})
+
+
+def test_observation_layout_matches_the_card():
+    env = maritime_env.parallel_env("easy")
+    obs, infos = _calm_scene(env, altitude=15.0)
+    cfg, core = env.config, env.core
+    a, span, k = cfg.area_size, cfg.max_altitude - cfg.min_altitude, cfg.max_detections
+    pos = core.uav_positions[0]
+    o = obs["uav_0"]["obs"]
+    np.testing.assert_allclose(o[0:3], [2 * pos[0, 0] / a - 1, 2 * pos[0, 1] / a - 1,
+                                        2 * (pos[0, 2] - cfg.min_altitude) / span - 1], rtol=1e-5)
+    assert o[3] == 1.0  # all the time is left at reset
+    others = (pos[1:] - pos[0]) / np.array([a, a, span])
+    np.testing.assert_allclose(o[6:6 + 3 * (cfg.n_uavs - 1)], others.reshape(-1), rtol=1e-5, atol=1e-7)
+    slots = o[6 + 3 * (cfg.n_uavs - 1):-1].reshape(k, 5)
+    det = infos["uav_0"]["detections"]
+    assert np.any(det[:, 1] > 0)
+    gsd = 2 * pos[0, 2] * np.tan(np.deg2rad(cfg.camera_fov_deg) / 2) / cfg.image_size[0]
+    for slot, row in zip(slots, det, strict=True):
+        if row[1] == 0:
+            assert np.all(slot == 0)
+            continue
+        assert slot[0] == (row[0] == 0) and slot[1] == (row[0] == 1) and slot[2] == row[1]
+        np.testing.assert_allclose(slot[3], (row[2] - cfg.image_size[0] / 2) * gsd / a, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(slot[4], (row[3] - cfg.image_size[1] / 2) * gsd / a, rtol=1e-4, atol=1e-6)
+    assert 0.0 < o[-1] <= 1.0  # sensed visibility

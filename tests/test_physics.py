@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -29,7 +31,7 @@ def _mean_conf(**kw):
 
 
 def _strictly_decreasing(values):
-    return all(a > b for a, b in zip(values, values[1:]))
+    return all(a > b for a, b in itertools.pairwise(values))
 
 
 def test_person_confidence_falls_with_altitude():

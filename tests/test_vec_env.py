@@ -36,7 +36,7 @@ def test_vec_env_contract(backend, action_type):
     assert len(venv.reset_infos) == venv.num_envs and set(venv.reset_infos[0]) == INFO_KEYS - {"TimeLimit.truncated"}
     rng = np.random.default_rng(0)
     saw_time_limit = False
-    for t in range(30):
+    for _t in range(30):
         obs, rewards, dones, infos = venv.step(_actions(venv, rng))
         assert rewards.dtype == np.float32 and rewards.shape == (venv.num_envs,) and np.all(np.isfinite(rewards))
         assert dones.dtype == bool and dones.shape == (venv.num_envs,)
@@ -100,7 +100,7 @@ def _assert_same(a, b, path="root"):
             _assert_same(a[k], b[k], f"{path}.{k}")
     elif isinstance(a, (tuple, list)):
         assert len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _assert_same(x, y, f"{path}[{i}]")
     else:
         assert type(a) is type(b) or isinstance(a, np.ndarray), (path, type(a), type(b))
@@ -127,7 +127,7 @@ def test_supersuit_and_batched_identical_with_terminations():
         n_term = 0
         for _ in range(60):
             step = venv.step(rng.integers(0, 7, venv.num_envs))
-            n_term += sum(d and not i["TimeLimit.truncated"] for d, i in zip(step[2], step[3]))
+            n_term += sum(d and not i["TimeLimit.truncated"] for d, i in zip(step[2], step[3], strict=True))
             out.append(step)
         return out, n_term
 
@@ -180,7 +180,7 @@ def test_vec_monitor_records_episodes():
     venv.reset()
     episodes = []
     for _ in range(5):
-        _, _, dones, infos = venv.step(np.zeros((venv.num_envs, 3), np.float32))
+        _, _, _dones, infos = venv.step(np.zeros((venv.num_envs, 3), np.float32))
         episodes += [i["episode"] for i in infos if "episode" in i]
     assert len(episodes) == venv.num_envs and episodes[0]["l"] == 5
 
