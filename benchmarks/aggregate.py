@@ -126,7 +126,8 @@ def _rliable_library() -> Any:
         from rliable import library as rly
     except (ImportError, TypeError) as exc:  # arch 7 under pandas 3 fails at import (TypeError in a decorator)
         global BOOTSTRAP_IMPLEMENTATION
-        BOOTSTRAP_IMPLEMENTATION = f"numpy stratified bootstrap (rliable.library unavailable: {type(exc).__name__}: {exc})"
+        BOOTSTRAP_IMPLEMENTATION = (f"numpy percentile stratified bootstrap; rliable.library did not import "
+                                    f"({type(exc).__name__} inside arch: arch < 8 with pandas >= 3)")
         return None
 
     for cls in (arch_bs.IIDBootstrap, arch_bs.IndependentSamplesBootstrap):
@@ -332,11 +333,13 @@ def _plot_profiles(rows: list[dict[str, Any]], action_type: str, path: Path) -> 
             return np.array([np.mean(x > tau) for tau in taus])
 
         profiles, cis = _interval_estimates(scores, profile_of)
+    from matplotlib.lines import Line2D
+
     fig, ax = plt.subplots(figsize=(7, 4))
-    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
-                                         colors=dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores))))),
+    colors = dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores)))))
+    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax, colors=colors,
                                          xlabel="normalized return (τ)")
-    ax.legend(list(scores), fontsize=7, ncol=2)
+    ax.legend([Line2D([0], [0], color=colors[k], linewidth=2) for k in scores], list(scores), fontsize=7, ncol=2)
     ax.set_title(f"Performance profiles, {action_type} actions")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -424,6 +427,17 @@ def aggregate(profile: str) -> dict[str, Any]:
               "threshold": v[0]["threshold"],
               "fraction_at_or_above_threshold": float(np.mean([s["fraction_at_or_above_threshold"] for s in v])),
               "n_runs": len(v)} for key, v in sorted(gate.items())}
+    # references-only checks on other presets (e.g. the paper's): mean metrics per reference
+    for ref_dir in sorted(profile_dir.glob("references_*")):
+        table: dict[str, Any] = {}
+        for run in _load_runs(ref_dir):
+            if run["status"] != "ok":
+                continue
+            table.setdefault(f"{run['action_type']}/{run['contestant']}", []).append(run["result"]["summary"])
+        result.setdefault("reference_presets", {})[ref_dir.name.split("_", 1)[1]] = {
+            key: {m: float(np.nanmean([v[m] for v in summaries])) if any(np.isfinite(v[m]) for v in summaries)
+                  else math.nan for m in METRICS} | {"n_runs": len(summaries)}
+            for key, summaries in sorted(table.items())}
     runs_log = profile_dir / "runs.json"
     if runs_log.exists():
         sessions = json.loads(runs_log.read_text())["sessions"]

@@ -28,7 +28,8 @@ Profiles
 --------
 ``smoke``   the pipeline end to end in a minute or two (1 seed, tiny budgets); results are not meaningful.
 ``quick``   every contestant, 3 seeds, both action types, the ``easy`` preset, small budgets, plus the retraining
-            scenario (ERPPO vs MAPPO); sized to finish in under 30 minutes on a 2-core machine.
+            scenario (ERPPO vs MAPPO) and the references on the ``paper`` preset; sized to finish in under 30 minutes
+            on a 2-core machine (measured: 9 min at half these budgets; the wall time is in ``runs.json``).
 ``full``    ≥ 5 seeds, the ``paper`` preset, the YAMLs' own budgets (2e6 PPO-family, 1e6 off-policy steps). It does
             not finish on a laptop: it is resumable (finished runs are skipped) and runs on a cluster with
             ``--ray-address``.
@@ -38,6 +39,9 @@ locational probability). The paper's detection-count reward is kept for the refe
 (``--profile ... --reward-check``): with termination once every object is confirmed, a per-step detection count
 pays for *not* finishing, so an oracle scores below random on it (measured, see ``references_detection_reward``
 in the aggregate), which would make the normalized return meaningless.
+
+A run is skipped on restart when its ``result.json`` carries the fingerprint of the same task and profile settings;
+a result from other settings is stale and is redone.
 
 Layout: ``benchmarks/results/learning/<profile>/<action_type>/<contestant>/seed_<n>/`` with ``result.json``
 (hyperparameters, budgets, wall time, evaluation episodes and their mean), ``curve.csv`` (evaluation during
@@ -112,6 +116,8 @@ class Profile:
     curve_episodes: int
     retrain: dict[str, Any] | None = None
     action_types: tuple[str, ...] = ("continuous", "discrete")
+    #: presets on which only the references (random, lawnmower, oracle) are also evaluated
+    reference_presets: tuple[str, ...] = ()
     notes: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -132,13 +138,14 @@ PROFILES: dict[str, Profile] = {
     ),
     "quick": Profile(
         name="quick", seeds=(0, 1, 2), preset="easy", env_config={"reward": "information"},
-        ppo_timesteps=36_000, off_policy_timesteps=18_000, n_envs=4,
+        ppo_timesteps=72_000, off_policy_timesteps=36_000, n_envs=4,
         off_policy_overrides={"learning_starts": 1_000, "buffer_size": 50_000, "gradient_steps": 1},
-        dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 12_000, "min_records": 500},
-        eval_episodes=16, eval_envs=8, curve_points=6, curve_episodes=4,
-        retrain={"pretrain_timesteps": 36_000, "retrain_timesteps": 36_000, "contestants": ("erppo", "mappo"),
+        dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 24_000, "min_records": 500},
+        eval_episodes=16, eval_envs=8, curve_points=8, curve_episodes=4,
+        retrain={"pretrain_timesteps": 72_000, "retrain_timesteps": 72_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": ROUGH_OCEAN},
         notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence",
+        reference_presets=("paper",),
     ),
     "full": Profile(
         name="full", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "information"},
@@ -343,11 +350,13 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     try:
         result = _run(task, out, start)
         result["wall_s"] = time.perf_counter() - start
+        result["fingerprint"] = fingerprint(task)
         result["niceness"] = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None
         write_json_atomic(out / "result.json", result)
         (out / "error.txt").unlink(missing_ok=True)
         return {"dir": str(out), "status": "ok", "wall_s": result["wall_s"]}
     except Exception as exc:  # a failed run is reported, the others go on
+        (out / "result.json").unlink(missing_ok=True)  # never leave a stale result next to the error
         (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
         return {"dir": str(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
@@ -361,6 +370,8 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     contestant, action_type, seed = task["contestant"], task["action_type"], int(task["seed"])
     spec = CONTESTANTS[contestant]
     config = env_config(profile, action_type, task.get("ocean"))
+    if task.get("preset"):  # the references-only check on another preset
+        config["preset"] = task["preset"]
     base = {"profile": profile.name, "contestant": contestant, "action_type": action_type, "seed": seed,
             "scenario": task.get("scenario", "main"), "env_config": config,
             "eval_seed": seed + EVAL_SEED_OFFSET, "eval_episodes": profile.eval_episodes}
@@ -616,6 +627,16 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool) -> tuple[l
                 tasks.append({"profile": profile.name, "contestant": contestant, "action_type": action_type,
                               "seed": seed, "scenario": "main", "reward_check": reward_check,
                               "dir": str(run_dir(profile.name, action_type, contestant, seed))})
+    for preset in profile.reference_presets:
+        for action_type in profile.action_types:
+            for contestant in ("random", "lawnmower", "oracle"):
+                if only and contestant not in only:
+                    continue
+                for seed in profile.seeds:
+                    tasks.append({"profile": profile.name, "contestant": contestant, "action_type": action_type,
+                                  "seed": seed, "scenario": f"references_{preset}", "preset": preset,
+                                  "dir": str(RESULTS_ROOT / profile.name / f"references_{preset}" / action_type
+                                             / contestant / f"seed_{seed}")})
     chains: list[list[dict[str, Any]]] = []
     if profile.retrain:
         # the pretraining run of the retraining scenario is the contestant's main run (same ocean, same budget,
@@ -642,8 +663,24 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool) -> tuple[l
     return tasks, chains
 
 
+def fingerprint(task: dict[str, Any]) -> str:
+    """What a run's result depends on: the task and its profile's settings (not where the files go)."""
+    import hashlib
+
+    spec = {k: v for k, v in task.items() if k not in ("dir", "dsa_learner", "load_from")}
+    payload = json.dumps({"task": spec, "profile": vars(PROFILES[task["profile"]])}, sort_keys=True, default=_json_default)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
 def is_done(task: dict[str, Any]) -> bool:
-    return (Path(task["dir"]) / "result.json").exists()
+    """A finished run of the same task and settings (a result from other settings is stale and is redone)."""
+    path = Path(task["dir"]) / "result.json"
+    if not path.exists():
+        return False
+    try:
+        return json.loads(path.read_text()).get("fingerprint") == fingerprint(task)
+    except (OSError, json.JSONDecodeError):
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -669,7 +706,8 @@ def main(argv: list[str] | None = None) -> int:
     tasks, chains = plan(profile, only, not args.no_reward_check)
     if args.list:
         for t in tasks + [t for c in chains for t in c]:
-            state = "done" if is_done(t) else ("failed" if (Path(t["dir"]) / "error.txt").exists() else "todo")
+            state = "done" if is_done(t) else ("failed" if (Path(t["dir"]) / "error.txt").exists() else
+                                               "stale" if (Path(t["dir"]) / "result.json").exists() else "todo")
             print(f"{state:6s} {t['dir']}")
         return 0
 

@@ -94,7 +94,8 @@ def readme_block(agg: dict[str, Any]) -> str:
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time on "
         f"{machine.get('cpu_count')} CPU cores ({sessions[-1]['max_concurrent'] if sessions else '?'} Ray tasks at once), "
         f"commit `{str(machine.get('git_commit', '?'))[:12]}`. Normalized return = (R − R_random)/(R_oracle − R_random) "
-        f"on the same evaluation episodes; IQM and stratified-bootstrap CIs with rliable.")
+        f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
+        f"95 % CIs ({agg['settings'].get('bootstrap_implementation') or 'rliable'}).")
     for action_type, table in agg["action_types"].items():
         lines += ["", f"**{action_type.capitalize()} actions**", ""]
         lines += results_table(table)
@@ -219,6 +220,16 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         for key, v in gate.items():
             lines.append(f"| {key} | {_f(v['mean'], 3)} | {_f(v['max'], 3)} | {_f(v['threshold'])} | "
                          f"{_f(v['fraction_at_or_above_threshold'], 4)} | {v['n_runs']} |")
+        lines.append("")
+    for preset, table in agg.get("reference_presets", {}).items():
+        lines += [f"## References on the `{preset}` preset", "",
+                  "The non-learning references only (same reward, same evaluation protocol), for scale: what a search "
+                  "pattern and an oracle achieve where the learners were not trained.", "",
+                  "| action type / reference | return | objects confirmed / episode | time to confirm | false confirmations "
+                  "| episode length | runs |", "| --- | --- | --- | --- | --- | --- | --- |"]
+        for key, v in table.items():
+            lines.append(f"| {key} | {_f(v['return'], 3)} | {_f(v['confirmed'])} | {_f(v['time_to_confirm'], 1)} | "
+                         f"{_f(v['false_confirmations'])} | {_f(v['length'], 1)} | {v['n_runs']} |")
         lines.append("")
     refs = agg.get("reference_settings", {})
     if refs:
