@@ -134,7 +134,7 @@ PROFILES: dict[str, Profile] = {
         eval_episodes=2, eval_envs=2, curve_points=2, curve_episodes=2,
         retrain={"pretrain_timesteps": 2_400, "retrain_timesteps": 2_400, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": ROUGH_OCEAN},
-        notes="pipeline check only",
+        notes="pipeline check only", reference_presets=("paper",),
     ),
     "quick": Profile(
         name="quick", seeds=(0, 1, 2), preset="easy", env_config={"reward": "information"},
