@@ -85,9 +85,9 @@ def main() -> None:
     # --- predict_map of the full grid: the default (float32, torch's threads) and the fast options, interleaved
     learner.predict_map(50.0, t=0, weather=WEATHER)  # warm-up
     variants = {
-        "float32": {},
-        "float32_1thread": {"num_threads": 1},
-        "bfloat16_1thread": {"precision": "bfloat16", "num_threads": 1},
+        "float32": {},  # the default: float32, 1 thread
+        "float32_torch_threads": {"num_threads": None},
+        "bfloat16": {"precision": "bfloat16"},
     }
     timings: dict[str, list[float]] = {name: [] for name in variants}
     maps = {}
@@ -107,7 +107,7 @@ def main() -> None:
         "finite_in_unit_interval": bool(np.isfinite(m).all() and m.min() >= 0 and m.max() <= 1),
         "variants_seconds": timings,
         "variants_best_seconds": {name: min(v) for name, v in timings.items()},
-        "bfloat16_max_abs_diff_vs_float32": float(np.abs(maps["bfloat16_1thread"] - m).max()),
+        "bfloat16_max_abs_diff_vs_float32": float(np.abs(maps["bfloat16"] - m).max()),
     }
     print("predict_map", out["predict_map"])
     out["load_average_at_end"] = list(os.getloadavg())

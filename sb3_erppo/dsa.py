@@ -704,7 +704,7 @@ class DSALearner:
         bounds: Mapping[str, Sequence[float]] | None = None,
         chunk_points: int = 131_072,
         precision: str = "float32",
-        num_threads: int | None = None,
+        num_threads: int | None = 1,
     ) -> np.ndarray:
         """The dense ambiguity map M̂ over the area × altitude at time ``t`` under ``weather``, float32 array
         indexed ``[ix, iy, iz]`` at the cell centres of :meth:`map_axes` (paper: 200×200×200 at 2.5 m).
@@ -718,8 +718,9 @@ class DSALearner:
         :param precision: ``"float32"`` (default, matches :meth:`predict` to ~1e-6) or ``"bfloat16"``: the hidden
             layers' GEMMs in bfloat16 (the first layer's pre-activation and the sigmoid stay float32). On CPUs with
             AMX/AVX512-BF16 that is several times faster; M̂ then differs from float32 by about 1e-2 at most.
-        :param num_threads: torch threads for this call only (restored afterwards); on a CPU shared with other
-            jobs, 1 thread can be faster than several (no waiting for descheduled OpenMP workers)
+        :param num_threads: torch threads for this call only (restored afterwards); None keeps torch's setting.
+            Default 1: the map is many small GEMMs, and on a CPU shared with other jobs OpenMP workers that get
+            descheduled made 2 threads 4× slower than 1 in ``benchmarks/dsa_throughput.py`` (20.6 s vs 4.9 s)
         :raises ValueError: on a resolution that does not divide the area, missing/invalid weather or t
         """
         if self.net is None:
