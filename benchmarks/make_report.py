@@ -86,6 +86,7 @@ def readme_block(agg: dict[str, Any]) -> str:
     machine = agg.get("machine", {})
     sessions = agg.get("sessions", [])
     wall = sum(s["wall_s"] for s in sessions) / 60 if sessions else math.nan
+    run_commits = ", ".join(sorted({"`" + str(x.get("git_commit"))[:12] + "`" for x in sessions})) or "?"
     lines = [START_TEXT, ""]
     lines.append(
         f"Learning benchmark, profile **`{agg['profile']}`** ({settings.get('notes', '')}): preset "
@@ -93,7 +94,7 @@ def readme_block(agg: dict[str, Any]) -> str:
         f"{list(settings.get('seeds', []))}, {settings.get('ppo_timesteps')} agent-steps for the PPO family and "
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time on "
         f"{machine.get('cpu_count')} CPU cores ({sessions[-1]['max_concurrent'] if sessions else '?'} Ray tasks at once), "
-        f"commit `{str(machine.get('git_commit', '?'))[:12]}`. Normalized return = (R − R_random)/(R_oracle − R_random) "
+        f"runs at commit {run_commits}, aggregated at `{str(machine.get('git_commit', '?'))[:12]}`. Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
         f"95 % CIs ({agg['settings'].get('bootstrap_implementation') or 'rliable'}).")
     for action_type, table in agg["action_types"].items():
