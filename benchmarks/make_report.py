@@ -251,6 +251,17 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
             seeds = [g["seed"] for b, g in failed if b == a and g["contestant"] == f["contestant"] and g["error"] == f["error"]]
             lines.append(f"- `{f['contestant']}` ({a}, seeds {seeds}): {f['error']}")
         lines.append("")
+    from benchmarks.learning import PROFILES, is_done, plan
+
+    lines += ["## Profiles and their state", ""]
+    for name, prof in PROFILES.items():
+        tasks, chains = plan(prof, None, reward_check=True)
+        every = tasks + [t for c in chains for t in c]
+        done = sum(is_done(t) for t in every)
+        lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
+                     f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
+                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).")
+    lines.append("")
     lines += ["## Per-seed numbers", "",
               f"[`{rel}/aggregate/per_seed.csv`](../{rel}/aggregate/per_seed.csv) and "
               f"[`aggregate.json`](../{rel}/aggregate/aggregate.json) (with the machine and the commit).", ""]
