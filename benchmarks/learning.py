@@ -141,7 +141,7 @@ PROFILES: dict[str, Profile] = {
         ppo_timesteps=72_000, off_policy_timesteps=36_000, n_envs=4,
         off_policy_overrides={"learning_starts": 1_000, "buffer_size": 50_000, "gradient_steps": 1},
         dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 24_000, "min_records": 500},
-        eval_episodes=16, eval_envs=8, curve_points=8, curve_episodes=4,
+        eval_episodes=16, eval_envs=8, curve_points=8, curve_episodes=8,
         retrain={"pretrain_timesteps": 72_000, "retrain_timesteps": 72_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": ROUGH_OCEAN},
         notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence",
