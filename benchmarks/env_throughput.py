@@ -11,6 +11,7 @@ Run: ``python -m benchmarks.env_throughput [--duration 1.0] [--rounds 3]`` → `
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import statistics
 import time
@@ -116,6 +117,10 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         cases.append(_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"))
         cases.append(_Case(f"batched[image,n_envs={n}]", "batched", n, "image"))
 
+    # the SuperSuit cases hold thousands of Python objects: freeze them out of the cyclic GC so that collections
+    # triggered in one case do not bill another case for scanning them (a user's process holds one env, not all)
+    gc.collect()
+    gc.freeze()
     per_round: dict[str, list[float]] = {c.name: [] for c in cases}
     per_round_cpu: dict[str, list[float]] = {c.name: [] for c in cases}
     ratios: dict[int, list[float]] = {n: [] for n in n_envs_list}
@@ -131,6 +136,7 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
             ratios_cpu[n].append(per_round_cpu[b][-1] / per_round_cpu[ss][-1])
     for case in cases:
         case.env.close()
+    gc.unfreeze()
 
     results = {
         name: {"agent_steps_per_s_median": statistics.median(v), "agent_steps_per_cpu_s_median":
@@ -148,7 +154,7 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         "note": ("agent-steps/s = env steps x UAVs per second, random actions, wall clock; cases interleaved over "
                  f"{rounds} rounds of ~{duration_s}s each on a machine shared with other jobs: absolute numbers "
                  "are noisy, ratios within a round are the comparison. Image cases render and detect one "
-                 "256x144 frame per UAV per step."),
+                 "256x144 frame per UAV per step. Objects alive before the measurement are gc.freeze()d (see run())."),
         "machine": machine_info(),
         "config": {"preset": "paper", "n_uavs": 5, "duration_s": duration_s, "rounds": rounds},
         "results": results,

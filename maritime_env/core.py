@@ -28,6 +28,8 @@ from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 __all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "SimulationCore", "validate_reset_options"]
 
 RNG_CHUNK = 32
+N_CLUTTER_MODES = 3
+CLUTTER_PATCHINESS = 1.0  # log-amplitude of the clutter field: the clutter rate varies ≈ ×0.3 … ×3 over the sea
 WEATHER_KEYS = ("fog", "rain", "wave_length", "wave_amplitude")
 #: Discrete(7) actions → unit displacement: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y, 5 +z (climb), 6 -z (descend).
 DISCRETE_MOVES = np.array(
@@ -159,7 +161,9 @@ class SimulationCore:
         self._n_normals = 3 * n_u * n_o + 2 * n_o + 4
         self._uniforms = np.zeros((n_b, RNG_CHUNK, self._n_uniforms), dtype=np.float32)
         self._normals = np.zeros((n_b, RNG_CHUNK, self._n_normals), dtype=np.float32)
-        self._n_reset_uniforms = 7 + 2 * cfg.n_ships + 2 * cfg.n_persons + 3 * n_o + 3 * n_u
+        self._n_reset_uniforms = 7 + 2 * cfg.n_ships + 2 * cfg.n_persons + 3 * n_o + 3 * n_u + 3 * N_CLUTTER_MODES
+        self.clutter_wavevectors = np.zeros((n_b, N_CLUTTER_MODES, 2))
+        self.clutter_phases = np.zeros((n_b, N_CLUTTER_MODES))
 
         # --- constants for observations
         self._other_index = np.array([[j for j in range(n_u) if j != i] for i in range(n_u)], dtype=np.int64)
@@ -221,6 +225,13 @@ class SimulationCore:
             uav_xy = a * u[o:o + 2 * n_u].reshape(n_u, 2)
             low, high = cfg.initial_altitude_range
             uav_z = low + (high - low) * u[o + 2 * n_u:o + 3 * n_u]
+            o += 3 * n_u
+            # whitecap/clutter patchiness: a few plane waves of 60-200 m wavelength (wind rows, breaking patches)
+            modes = u[o:o + 3 * N_CLUTTER_MODES].reshape(3, N_CLUTTER_MODES)
+            k = 2.0 * np.pi / (60.0 + 140.0 * modes[0])
+            angle = 2.0 * np.pi * modes[1]
+            self.clutter_wavevectors[b] = np.stack([k * np.cos(angle), k * np.sin(angle)], axis=-1)
+            self.clutter_phases[b] = 2.0 * np.pi * modes[2]
             self.leeway_offsets[b] = normals.reshape(n_o, 2)
             uavs = np.concatenate([uav_xy, uav_z[:, None]], axis=1)
             # reset options override the draws (drawn anyway, so the stream does not depend on the options)
@@ -362,6 +373,18 @@ class SimulationCore:
             "glint": ocean.glint_strength(self.sun_elevation[idx], wind),
         }
 
+    def clutter_field(self, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Spatial multiplier (B, U) of the clutter (false-positive) rate at each UAV's ground position.
+
+        Whitecaps and breaking patches are not uniform: they line up in wind rows and patches tens to hundreds of
+        metres across. Modelled as exp(κ·Σ cos(k_i·x + φ_i)/√N)/E[…] with a few random modes per episode, so a
+        survey sees where the sea is cluttered, and ambiguity from false positives has a spatial structure.
+        """
+        xy = self.uav_positions[idx][..., :2]  # (B, U, 2)
+        arg = np.einsum("bui,bmi->bum", xy, self.clutter_wavevectors[idx]) + self.clutter_phases[idx][:, None, :]
+        c = np.cos(arg).sum(axis=-1) / np.sqrt(N_CLUTTER_MODES)
+        return np.exp(CLUTTER_PATCHINESS * c - CLUTTER_PATCHINESS ** 2 / 4.0)
+
     def _visible_fraction(self, idx: np.ndarray | slice) -> np.ndarray:
         cfg = self.config
         phase = ocean.wave_phase(self.object_positions[idx], self.wind_direction[idx], self.weather[idx, 2],
@@ -394,7 +417,7 @@ class SimulationCore:
             result = detection.analytic_detect(
                 cfg, self.uav_positions[idx], self.object_positions[idx], self.object_classes,
                 self.object_headings[idx], visible, d["extinction"], d["rain"], d["wave_height"], d["whitecap"],
-                d["glint"],
+                d["glint"], self.clutter_field(idx),
                 uniforms[:, :n_u * n_o].reshape(n_b, n_u, n_o),
                 normals[:, :3 * n_u * n_o].reshape(n_b, n_u, n_o, 3),
                 uniforms[:, n_u * n_o:].reshape(n_b, n_u, -1),

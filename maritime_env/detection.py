@@ -26,10 +26,11 @@ The chain, per (env, UAV, object)
 False positives (clutter), per (env, UAV)
 -----------------------------------------
 A Poisson count (truncated at ``max_false_positives``) with mean
-λ = rate · (W/1 % + 2·glint) · (1 + rain/2) · exp(-β z) · P_resolved · (1 - P_recognized),
+λ = rate · (W/1 % + 2·glint) · (1 + rain/2) · exp(-β z) · P_resolved · (1 - P_recognized) · m(x, y),
 where W is the whitecap cover, glint the Cox-Munk glint strength, and the last two factors are the TTP curves of
 a 2 m clutter patch at the detection and recognition criteria: clutter fools the detector when it is resolved but
-not recognizable (at intermediate altitudes). Confidences follow a Beta(a, b) law (inverse-CDF table), class
+not recognizable (at intermediate altitudes); m(x, y) is the episode's spatial clutter field (patchy whitecaps,
+:meth:`maritime_env.core.SimulationCore.clutter_field`), mean 1. Confidences follow a Beta(a, b) law (inverse-CDF table), class
 person with probability 0.75 (whitecaps look like a head), uniform position in the image, box 1-3 × the 2 m
 patch (brighter = bigger), object_id = -1. Only the active candidates are computed.
 
@@ -137,6 +138,7 @@ def analytic_detect(
     wave_height: np.ndarray,
     whitecap: np.ndarray,
     glint: np.ndarray,
+    clutter_field: np.ndarray,
     uniforms_objects: np.ndarray,
     normals_objects: np.ndarray,
     uniforms_clutter: np.ndarray,
@@ -150,7 +152,8 @@ def analytic_detect(
     :param object_headings: (B, O) radians.
     :param visible_fraction: (B, O) in [0, 1] (trough hiding).
     :param extinction: (B,) total β [1/m]; ``rain`` (B,) slider; ``wave_height`` (B,) metres;
-        ``whitecap`` (B,) fraction; ``glint`` (B,) in [0, 1].
+        ``whitecap`` (B,) fraction; ``glint`` (B,) in [0, 1]; ``clutter_field`` (B, U) spatial multiplier of the
+        clutter rate at each UAV's ground position (1 on average).
     :param uniforms_objects: (B, U, O) uniforms (detection draw; reused for the confusion draw).
     :param normals_objects: (B, U, O, 3) standard normals (confidence noise, box-centre noise u, v).
     :param uniforms_clutter: (B, U, 1 + 3F) uniforms (count, then class/u/v per candidate).
@@ -233,6 +236,7 @@ def analytic_detect(
             * ((whitecap / 0.01 + GLINT_WEIGHT * glint) * (1.0 + 0.5 * rain))[:, None]
             * np.exp(-extinction[:, None] * z)
             * resolvable
+            * clutter_field
         )  # (B, U)
         # truncated Poisson count by inversion: count = #{k < F : u > P(count <= k)}
         u_count = uniforms_clutter[..., 0]
