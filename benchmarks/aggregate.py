@@ -414,6 +414,8 @@ def aggregate(profile: str) -> dict[str, Any]:
     for run in runs:
         if run["status"] == "ok" and run["contestant"] == "lawnmower":
             extras.setdefault(f"lawnmower_altitude_m/{run['action_type']}", run["result"].get("altitude_m"))
+        if run["status"] == "ok" and run["contestant"] == "lawnmower" and "altitude_derivation" in run["result"]:
+            extras.setdefault(f"lawnmower_derivation/{run['action_type']}", run["result"]["altitude_derivation"])
         if run["status"] == "ok" and run["contestant"] == "oracle":
             extras.setdefault(f"oracle_altitudes_m/{run['action_type']}", run["result"].get("altitudes_m"))
     result["reference_settings"] = extras

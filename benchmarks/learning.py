@@ -384,7 +384,11 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         episodes = _evaluate_policy(policy, venv, profile.eval_episodes)
         extra = {}
         if contestant == "lawnmower":
+            from sb3_erppo.search_policies import lawnmower_altitude, vec_env_config
+
             extra["altitude_m"] = policy.altitude
+            derivation = lawnmower_altitude(vec_env_config(venv))
+            extra["altitude_derivation"] = {k: np.asarray(v).tolist() for k, v in derivation.items() if k != "altitude"}
         if contestant == "oracle":
             extra["altitudes_m"] = policy.altitudes
         if task.get("reward_check"):

@@ -237,8 +237,26 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         lines += ["## Reference settings", "",
                   "Lawnmower altitude (argmax of coverage × POD, derived from the simulator's detection profile: "
                   "`sb3_erppo.search_policies.lawnmower_altitude`) and oracle altitudes:", ""]
-        lines += [f"- `{k}`: {v}" for k, v in refs.items()]
+        lines += [f"- `{k}`: {v}" for k, v in refs.items() if not k.startswith("lawnmower_derivation/")]
         lines.append("")
+        for key, d in refs.items():
+            if not key.startswith("lawnmower_derivation/"):
+                continue
+            z = d["altitudes"]
+            best = max(range(len(z)), key=lambda i: d["objective"][i])
+            shown = sorted({i for i in range(0, len(z), 5)} | {best} | {i for i in range(len(z)) if d["p_confirm"][i] > 0
+                                                                       and i % 2 == 0})
+            lines += [f"Derivation ({key.split('/')[1]} actions): per-frame confirmation probability p of a person in "
+                      "view, frames per pass n, sweep width W = w·(1 − (1 − p)^n), POD = 1 − exp(−W/S) with S = w, "
+                      "coverage within the step budget, objective = coverage × POD.", "",
+                      "| altitude (m) | footprint w (m) | p | n | W (m) | POD | coverage | objective |",
+                      "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+            for i in shown:
+                mark = " **(chosen)**" if i == best else ""
+                lines.append(f"| {_f(z[i], 1)}{mark} | {_f(d['footprint_width'][i], 1)} | {_f(d['p_confirm'][i], 3)} | "
+                             f"{_f(d['frames_per_pass'][i], 0)} | {_f(d['sweep_width'][i], 1)} | {_f(d['pod'][i], 3)} | "
+                             f"{_f(d['coverage'][i], 3)} | {_f(d['objective'][i], 3)} |")
+            lines.append("")
     failed = [(a, f) for a, t in agg["action_types"].items() for f in t["failed"]]
     if failed:
         lines += ["## Runs that failed or could not run", ""]
