@@ -104,11 +104,30 @@ def register_envs() -> None:
             gym.register(env_id, entry_point="sb3_erppo.zoo:_not_single_agent")
 
 
+def sample_erppo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """rl_zoo3's PPO search space plus ERPPO's coefficient, threshold and gating (for ``-optimize``)."""
+    from rl_zoo3.hyperparams_opt import sample_ppo_params
+
+    params = sample_ppo_params(trial, n_actions, n_envs, additional_args)
+    params["er_coef"] = trial.suggest_float("er_coef", 1e-3, 10.0, log=True)
+    params["ambiguity_threshold"] = trial.suggest_float("ambiguity_threshold", 0.1, 0.9)
+    params["er_gating"] = trial.suggest_categorical("er_gating", ["batch", "sample"])
+    return params
+
+
 def register_algos() -> None:
-    """Add ERPPO, MAPPO and Double DQN to rl_zoo3's algorithm table (the object the zoo reads)."""
+    """Add ERPPO, MAPPO and Double DQN to rl_zoo3's algorithm table (the object the zoo reads), and their
+    hyperparameter samplers to the optimizer's tables (``-optimize``)."""
+    from rl_zoo3 import hyperparams_opt
+
     zoo_utils.ALGOS["erppo"] = ERPPO
     zoo_utils.ALGOS["mappo"] = ERPPO
     zoo_utils.ALGOS["ddqn"] = DoubleDQN
+    hyperparams_opt.HYPERPARAMS_SAMPLER["erppo"] = sample_erppo_params
+    hyperparams_opt.HYPERPARAMS_SAMPLER["mappo"] = hyperparams_opt.HYPERPARAMS_SAMPLER["ppo"]  # term stays off
+    hyperparams_opt.HYPERPARAMS_SAMPLER["ddqn"] = hyperparams_opt.HYPERPARAMS_SAMPLER["dqn"]
+    for algo, like in (("erppo", "ppo"), ("mappo", "ppo"), ("ddqn", "dqn")):
+        hyperparams_opt.HYPERPARAMS_CONVERTER[algo] = hyperparams_opt.HYPERPARAMS_CONVERTER[like]
 
 
 def is_maritime(env_id: str) -> bool:
@@ -337,6 +356,18 @@ class MaritimeExperimentManager(ExperimentManager):
                     verbose=callback.verbose,
                 )
         return None
+
+    def objective(self, trial: Any) -> float:
+        if not self._maritime:
+            return super().objective(trial)
+        # The zoo derives the evaluation interval as n_timesteps / n_evaluations / n_envs VecEnv steps; scaling
+        # n_evaluations by the UAVs per env makes it count env steps as SB3 does (see create_callbacks).
+        n_evaluations = self.n_evaluations
+        self.n_evaluations = int(n_evaluations) * n_uavs_of(self.env_kwargs)
+        try:
+            return super().objective(trial)
+        finally:
+            self.n_evaluations = n_evaluations
 
     def run_config(self, save_freq: int) -> dict[str, Any]:
         """What ``--resume`` needs to rebuild the run (JSON-serializable)."""

@@ -161,3 +161,31 @@ def test_enjoy_missing_or_corrupt_model(tmp_path: Path) -> None:
     corrupt.write_bytes(b"not a zip at all")
     result = run_cli("-m", "sb3_erppo.enjoy", "--model", str(corrupt))
     assert result.returncode == 2 and f"cannot load model {corrupt}" in result.stderr
+
+
+def test_optimize_samplers_are_registered() -> None:
+    import optuna
+    from rl_zoo3 import hyperparams_opt
+
+    from sb3_erppo.zoo import sample_erppo_params
+
+    install()
+    assert {"erppo", "mappo", "ddqn"} <= set(hyperparams_opt.HYPERPARAMS_SAMPLER)
+    fixed = {"batch_size_pow": 6, "n_steps_pow": 7, "one_minus_gamma": 0.01, "one_minus_gae_lambda": 0.05,
+             "learning_rate": 3e-4, "ent_coef": 1e-3, "clip_range": 0.2, "n_epochs": 5, "max_grad_norm": 0.5,
+             "net_arch": "small", "activation_fn": "tanh", "er_coef": 0.5, "ambiguity_threshold": 0.4,
+             "er_gating": "sample"}
+    params = sample_erppo_params(optuna.trial.FixedTrial(fixed), 3, 1, {})
+    assert (params["er_coef"], params["ambiguity_threshold"], params["er_gating"]) == (0.5, 0.4, "sample")
+    assert (params["n_steps"], params["batch_size"]) == (128, 64)
+    validate_hyperparameters(ERPPO, params, "sampled")
+
+
+@pytest.mark.slow
+def test_optimize_runs_a_trial(tmp_path: Path) -> None:
+    result = run_cli("-m", "sb3_erppo.train", "--algo", "erppo", "--env", "MaritimeSearch-v0", "-n", "400", "-optimize",
+                     "--n-trials", "1", "--n-jobs", "1", "--n-evaluations", "1", "--eval-episodes", "5", "-f",
+                     str(tmp_path), "--env-kwargs", "max_steps:20", "-params", "n_envs:1",
+                     "dsa:dict(survey_samples=300,fit_epochs=1)", timeout=3000)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Number of finished trials: 1" in result.stdout
