@@ -259,8 +259,9 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
     if "erppo" in out["contestants"] and "mappo" in out["contestants"]:
         e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
         out["reward_gap_late_return"] = e["late_return"] - m["late_return"]
-        out["slope_ratio"] = (e["slope_per_1e4_steps"] / m["slope_per_1e4_steps"]
-                              if m["slope_per_1e4_steps"] not in (0.0,) and np.isfinite(m["slope_per_1e4_steps"]) else math.nan)
+        mappo_slope = m["slope_per_1e4_steps"]
+        out["slope_ratio"] = (e["slope_per_1e4_steps"] / mappo_slope
+                              if mappo_slope != 0.0 and np.isfinite(mappo_slope) else math.nan)
     out["_curves"] = curves
     return out
 
@@ -336,7 +337,7 @@ def _plot_profiles(rows: list[dict[str, Any]], action_type: str, path: Path) -> 
     from matplotlib.lines import Line2D
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    colors = dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores)))))
+    colors = dict(zip(scores, plt.cm.tab20(np.linspace(0, 1, len(scores))), strict=True))
     plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax, colors=colors,
                                          xlabel="normalized return (τ)")
     ax.legend([Line2D([0], [0], color=colors[k], linewidth=2) for k in scores], list(scores), fontsize=7, ncol=2)
@@ -460,8 +461,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {action_type}")
         for c, entry in table["contestants"].items():
             nr = entry["normalized_return"] or {}
+            confirmed = entry["confirmed"]["iqm"] if entry["confirmed"] else math.nan
             print(f"  {c:16s} norm. return IQM {nr.get('iqm', math.nan):6.3f} [{nr.get('ci_low', math.nan):6.3f}, "
-                  f"{nr.get('ci_high', math.nan):6.3f}]  confirmed {entry['confirmed']['iqm'] if entry['confirmed'] else math.nan:.2f}")
+                  f"{nr.get('ci_high', math.nan):6.3f}]  confirmed {confirmed:.2f}")
     return 0
 
 

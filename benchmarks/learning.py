@@ -618,7 +618,8 @@ def qmix_unavailable_reason() -> str:
 
 
 # ====================================================================== the plan
-def plan(profile: Profile, only: set[str] | None, reward_check: bool) -> tuple[list[dict[str, Any]], list[list[dict[str, Any]]]]:
+def plan(profile: Profile, only: set[str] | None, reward_check: bool
+         ) -> tuple[list[dict[str, Any]], list[list[dict[str, Any]]]]:
     """(independent tasks, chains of dependent tasks (pretrain -> retrain))."""
     tasks: list[dict[str, Any]] = []
     for action_type in profile.action_types:

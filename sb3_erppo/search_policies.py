@@ -335,7 +335,8 @@ def oracle_policy(venv: Any) -> Policy:
             xy = (objects[:, :2] + 1.0) * a / 2.0
             unconfirmed = np.flatnonzero(objects[:, 4] < 0.5)
             # columns: every object once (strong bonus, so each gets a UAV), then extra copies of unconfirmed ones
-            extra = np.resize(unconfirmed, max(n_u - n_o, 0)) if unconfirmed.size else np.resize(np.arange(n_o), max(n_u - n_o, 0))
+            pool = unconfirmed if unconfirmed.size else np.arange(n_o)
+            extra = np.resize(pool, max(n_u - n_o, 0))
             columns = np.concatenate([np.arange(n_o), extra]).astype(np.int64)
             cost = _transit_cost(cfg, pose[rows, :2], xy[columns])
             bonus = np.where(np.arange(len(columns)) < n_o, -1e6, 0.0)

@@ -95,7 +95,7 @@ def _fake_run(root, action_type, contestant, seed, ret, confirmed):
     summary = {"return": ret, "confirmed": confirmed, "confirmed_fraction": confirmed / 2, "time_to_confirm": 10.0,
                "false_confirmations": 0.0, "length": 50.0}
     (folder / "result.json").write_text(json.dumps({"seed": seed, "summary": summary, "timesteps": 100, "wall_s": 1.0}))
-    (folder / "curve.csv").write_text("timesteps,return\n50,%f\n100,%f\n" % (ret / 2, ret))
+    (folder / "curve.csv").write_text(f"timesteps,return\n50,{ret / 2:f}\n100,{ret:f}\n")
 
 
 def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
