@@ -17,6 +17,7 @@ import statistics
 import time
 import warnings
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -106,8 +107,38 @@ def _batched_breakdown(n_envs: int = 1024, steps: int = 30) -> dict[str, float]:
     return best
 
 
+_STANDALONE = """
+import json, sys, time
+import numpy as np
+import maritime_env
+venv = maritime_env.make_vec_env({n_envs}, seed=0, backend="batched")
+venv.reset()
+actions = [np.random.default_rng(i).uniform(-1, 1, (venv.num_envs, 3)).astype(np.float32) for i in range(16)]
+for i in range(5):
+    venv.step(actions[i])
+t, c, n = time.perf_counter(), time.process_time(), 0
+while n < 20 or time.perf_counter() - t < {duration}:
+    venv.step(actions[n % 16]); n += 1
+wall, cpu = time.perf_counter() - t, time.process_time() - c
+print(json.dumps({{"steps": n, "agent_steps_per_s": n * venv.num_envs / wall,
+                   "agent_steps_per_cpu_s": n * venv.num_envs / cpu}}))
+"""
+
+
+def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0) -> dict[str, Any]:
+    """The batched VecEnv measured alone in a fresh process (no other env's objects in the heap)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", _STANDALONE.format(n_envs=n_envs, duration=duration_s)],
+                         capture_output=True, text=True, check=True, cwd=str(Path(__file__).resolve().parent.parent))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] = (1, 64, 1024),
         image_n_envs: tuple[int, ...] = (1, 4)) -> dict[str, Any]:
+    standalone = [_standalone_batched(1024, 2.0 * duration_s) for _ in range(rounds)]
     cases = [_Case("parallel_env[analytic]", "parallel", 1, "analytic")]
     for n in n_envs_list:
         cases.append(_Case(f"supersuit[analytic,n_envs={n}]", "supersuit", n, "analytic"))
@@ -162,6 +193,12 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         "batched_over_supersuit_ratio_median": {str(n): statistics.median(r) for n, r in ratios.items()},
         "batched_over_supersuit_ratio_median_cpu": {str(n): statistics.median(r) for n, r in ratios_cpu.items()},
         "batched_step_breakdown_ms_n_envs_1024": _batched_breakdown(),
+        "batched_n_envs_1024_standalone_process": {
+            "note": "measured alone in a fresh process, before the side-by-side cases; one entry per round",
+            "agent_steps_per_s_median": statistics.median(r["agent_steps_per_s"] for r in standalone),
+            "agent_steps_per_cpu_s_median": statistics.median(r["agent_steps_per_cpu_s"] for r in standalone),
+            "per_round": standalone,
+        },
         "targets": {
             "batched_analytic_1024_agent_steps_per_s": {
                 "target": TARGET_BATCHED_1024, "measured_wall": batched_1024, "measured_cpu": batched_1024_cpu,
@@ -195,6 +232,7 @@ def main() -> None:
               f"{r['agent_steps_per_cpu_s_median']:>14,.0f} agent-steps/CPU-s")
     print("batched/supersuit:", payload["batched_over_supersuit_ratio_median"])
     print("breakdown (ms/step, n_envs=1024):", payload["batched_step_breakdown_ms_n_envs_1024"])
+    print("standalone batched n_envs=1024:", payload["batched_n_envs_1024_standalone_process"])
     print("targets:", payload["targets"])
     print("wrote", path)
 

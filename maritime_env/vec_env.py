@@ -31,6 +31,7 @@ the same seed and actions (tested).
 from __future__ import annotations
 
 import functools
+import gc
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -143,6 +144,17 @@ class BatchedMaritimeVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
+        # the step allocates thousands of short-lived, acyclic objects (info dicts, views): keep the cyclic GC from
+        # scanning the whole heap (torch, SB3 …) in the middle of it; reference counting frees them as usual
+        gc_was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._step_wait()
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+
+    def _step_wait(self) -> VecEnvStepReturn:
         core, n_u = self.core, self.n_uavs
         if self.config.action_type == "continuous":
             actions = np.asarray(self._actions, dtype=np.float64).reshape(self.n_copies, n_u, 3)
