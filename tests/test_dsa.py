@@ -75,6 +75,9 @@ def test_dataset_save_load_roundtrip(tmp_path):
     np.testing.assert_array_equal(back.labels, ds.labels)
     assert back.metadata == ds.metadata and back.metadata["time_unit"] == "step"
     assert [p for p in os.listdir(tmp_path) if p.endswith(".tmp")] == []
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
 
 
 def _write_npz(path, header, **arrays):
