@@ -13,7 +13,7 @@ so ERPPO with the term off draws exactly the same minibatches as PPO.
 from __future__ import annotations
 
 from collections.abc import Generator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -43,17 +43,19 @@ class ERDictRolloutBufferSamples(NamedTuple):
 
 
 class _OldEntropyMixin:
-    """The shared part: one extra ``(buffer_size, n_envs)`` field, ``old_entropy``."""
+    """The shared part: one extra ``(buffer_size, n_envs)`` field, ``old_entropy``, flattened and sampled with
+    SB3's own fields. ``_samples_class`` is the NamedTuple the subclass returns."""
 
     buffer_size: int
     n_envs: int
-    generator_ready: bool
     old_entropy: np.ndarray
     _old_entropy_flat: bool
+    _samples_class: type
 
-    def _reset_old_entropy(self) -> None:
+    def reset(self) -> None:
         self.old_entropy = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
         self._old_entropy_flat = False
+        super().reset()  # type: ignore[misc]
 
     def set_old_entropy(self, entropy: np.ndarray) -> None:
         """Store the rollout-time entropy, shaped ``(buffer_size, n_envs)`` like the other fields."""
@@ -64,44 +66,28 @@ class _OldEntropyMixin:
             raise ValueError(f"old entropy has shape {entropy.shape}, the buffer needs {self.old_entropy.shape}")
         self.old_entropy[...] = entropy
 
-    def _flatten_old_entropy(self) -> None:
-        if not self._old_entropy_flat:
+    def get(self, batch_size: int | None = None) -> Generator[Any, None, None]:
+        if not self._old_entropy_flat:  # flattened once, like SB3's fields (its shuffling is untouched)
             self.old_entropy = self.swap_and_flatten(self.old_entropy)  # type: ignore[attr-defined]
             self._old_entropy_flat = True
+        return super().get(batch_size)  # type: ignore[misc]
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> Any:
+        samples = super()._get_samples(batch_inds, env)  # type: ignore[misc]
+        old_entropy = self.to_torch(self.old_entropy[batch_inds].flatten())  # type: ignore[attr-defined]
+        return self._samples_class(*samples, old_entropy=old_entropy)
 
 
 class ERRolloutBuffer(_OldEntropyMixin, RolloutBuffer):
     """SB3's ``RolloutBuffer`` plus the rollout-time entropy ``old_entropy``."""
 
-    def reset(self) -> None:
-        self._reset_old_entropy()
-        super().reset()
-
-    def get(self, batch_size: int | None = None) -> Generator[ERRolloutBufferSamples, None, None]:  # type: ignore[override]
-        self._flatten_old_entropy()
-        return super().get(batch_size)  # type: ignore[return-value]
-
-    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> ERRolloutBufferSamples:  # type: ignore[override]
-        samples = super()._get_samples(batch_inds, env)
-        return ERRolloutBufferSamples(*samples, old_entropy=self.to_torch(self.old_entropy[batch_inds].flatten()))
+    _samples_class = ERRolloutBufferSamples
 
 
 class ERDictRolloutBuffer(_OldEntropyMixin, DictRolloutBuffer):
     """SB3's ``DictRolloutBuffer`` plus the rollout-time entropy ``old_entropy``."""
 
-    def reset(self) -> None:
-        self._reset_old_entropy()
-        super().reset()
-
-    def get(self, batch_size: int | None = None) -> Generator[ERDictRolloutBufferSamples, None, None]:  # type: ignore[override]
-        self._flatten_old_entropy()
-        return super().get(batch_size)  # type: ignore[return-value]
-
-    def _get_samples(  # type: ignore[override]
-        self, batch_inds: np.ndarray, env: VecNormalize | None = None
-    ) -> ERDictRolloutBufferSamples:
-        samples = super()._get_samples(batch_inds, env)
-        return ERDictRolloutBufferSamples(*samples, old_entropy=self.to_torch(self.old_entropy[batch_inds].flatten()))
+    _samples_class = ERDictRolloutBufferSamples
 
 
 __all__ = ["ERDictRolloutBuffer", "ERDictRolloutBufferSamples", "ERRolloutBuffer", "ERRolloutBufferSamples"]
