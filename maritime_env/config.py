@@ -128,6 +128,9 @@ class MaritimeSearchConfig:
     more contrast than the human eye's 2 % (Koschmieder's threshold); 10 % makes fog matter for persons too."""
     false_positive_rate: float = 0.6
     """Mean clutter false positives per frame at 1 % whitecap cover (≈ 9 m/s wind) in clear air."""
+    clutter_patchiness: float = 1.0
+    """Log-amplitude κ of the per-episode spatial clutter field (whitecaps in wind rows and patches): the clutter
+    rate is multiplied by exp(κ·c)/E[·], c a sum of three 60-200 m plane waves; 1.0 ≈ ×0.3 … ×3, 0 = uniform."""
     max_false_positives: int = 3
     """Cap on clutter detections per frame (Poisson count, truncated)."""
     false_positive_beta: tuple[float, float] = (2.0, 6.0)
@@ -168,7 +171,7 @@ class MaritimeSearchConfig:
                      "recognition_n50", "confidence_n50", "confidence_slope", "contrast_threshold"):
             _check_positive(self, name)
         for name in ("confidence_noise", "false_positive_rate", "weather_change_std", "drift_diffusivity",
-                     "person_spread", "confusion_scale"):
+                     "person_spread", "confusion_scale", "clutter_patchiness"):
             _check_nonnegative(self, name)
         if self.confusion_scale > 1.0:
             raise ValueError(f"confusion_scale={self.confusion_scale!r} is a probability: allowed [0, 1]")

@@ -29,7 +29,6 @@ __all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "SimulationCore", "val
 
 RNG_CHUNK = 32
 N_CLUTTER_MODES = 3
-CLUTTER_PATCHINESS = 1.0  # log-amplitude of the clutter field: the clutter rate varies ≈ ×0.3 … ×3 over the sea
 WEATHER_KEYS = ("fog", "rain", "wave_length", "wave_amplitude")
 #: Discrete(7) actions → unit displacement: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y, 5 +z (climb), 6 -z (descend).
 DISCRETE_MOVES = np.array(
@@ -377,13 +376,15 @@ class SimulationCore:
         """Spatial multiplier (B, U) of the clutter (false-positive) rate at each UAV's ground position.
 
         Whitecaps and breaking patches are not uniform: they line up in wind rows and patches tens to hundreds of
-        metres across. Modelled as exp(κ·Σ cos(k_i·x + φ_i)/√N)/E[…] with a few random modes per episode, so a
+        metres across. Modelled as exp(κ·Σ cos(k_i·x + φ_i)/√N)/E[…] (κ = ``clutter_patchiness``) with a few
+        random modes per episode, so a
         survey sees where the sea is cluttered, and ambiguity from false positives has a spatial structure.
         """
         xy = self.uav_positions[idx][..., :2]  # (B, U, 2)
         arg = np.einsum("bui,bmi->bum", xy, self.clutter_wavevectors[idx]) + self.clutter_phases[idx][:, None, :]
         c = np.cos(arg).sum(axis=-1) / np.sqrt(N_CLUTTER_MODES)
-        return np.exp(CLUTTER_PATCHINESS * c - CLUTTER_PATCHINESS ** 2 / 4.0)
+        kappa = self.config.clutter_patchiness
+        return np.exp(kappa * c - kappa * kappa / 4.0)
 
     def _visible_fraction(self, idx: np.ndarray | slice) -> np.ndarray:
         cfg = self.config
