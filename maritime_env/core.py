@@ -150,6 +150,10 @@ class SimulationCore:
         self.truncated = np.zeros(n_b, dtype=bool)
         self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the image detector
         self._weather_cache: list[dict[str, float]] = []
+        # weather-derived quantities are cached until the weather (or an episode) changes
+        self._weather_version = 0
+        self._drift_cache: tuple[int, np.ndarray | None] = (-1, None)
+        self._derived_cache: tuple[int, dict[str, np.ndarray] | None] = (-1, None)
         self._weather_cache_key: np.ndarray | None = None
 
         # --- random streams
@@ -248,6 +252,7 @@ class SimulationCore:
             self.uav_positions[b] = uavs
             self.ship_initial_position[b] = objects[n_p]
             self.episodes[b] += 1
+        self._weather_version += 1  # new episodes: new weather, wind, sun, leeway draws
         self.steps[idx] = 0
         self.best_probability[idx] = 0.0
         self.confirmed[idx] = False
@@ -340,12 +345,14 @@ class SimulationCore:
 
     def _drift(self, normals: np.ndarray) -> None:
         cfg = self.config
-        wl, wa = self.weather[:, 2], self.weather[:, 3]
-        wind = ocean.wind_speed_from_waves(wa)
-        leeway = ocean.leeway_velocity(wind, self.wind_direction, self.leeway_offsets, self.crosswind_sign,
-                                       self.object_classes)
-        stokes = (ocean.stokes_drift_speed(wl, wa)[:, None] * ocean.stokes_depth_factor(wl, self.object_classes))
-        velocity = leeway + stokes[..., None] * self.wind_direction[:, None, :]
+        if self._drift_cache[0] != self._weather_version:  # the drift velocity changes only with the weather
+            wl, wa = self.weather[:, 2], self.weather[:, 3]
+            wind = ocean.wind_speed_from_waves(wa)
+            leeway = ocean.leeway_velocity(wind, self.wind_direction, self.leeway_offsets, self.crosswind_sign,
+                                           self.object_classes)
+            stokes = ocean.stokes_drift_speed(wl, wa)[:, None] * ocean.stokes_depth_factor(wl, self.object_classes)
+            self._drift_cache = (self._weather_version, leeway + stokes[..., None] * self.wind_direction[:, None, :])
+        velocity = self._drift_cache[1]
         walk = np.sqrt(2.0 * cfg.drift_diffusivity * cfg.step_duration_s) * normals
         pos = self.object_positions + velocity * cfg.step_duration_s + walk
         self.object_positions = np.clip(pos, 0.0, cfg.area_size)
@@ -356,9 +363,19 @@ class SimulationCore:
         y = np.mod(w - self.weather_low, np.where(width > 0, 2.0 * width, 1.0))
         y = np.where(y > width, 2.0 * width - y, y)
         self.weather = np.where(width > 0, self.weather_low + y, self.weather)
+        self._weather_version += 1
 
     def derived_weather(self, idx: np.ndarray | slice = slice(None)) -> dict[str, np.ndarray]:
         """Physical quantities of the current weather: extinction [1/m], wave height [m], wind [m/s], …"""
+        full = isinstance(idx, slice) and idx == slice(None)
+        if full and self._derived_cache[0] == self._weather_version:
+            return self._derived_cache[1]
+        derived = self._derived_weather(idx)
+        if full:
+            self._derived_cache = (self._weather_version, derived)
+        return derived
+
+    def _derived_weather(self, idx: np.ndarray | slice) -> dict[str, np.ndarray]:
         w = self.weather[idx]
         fog, rain, wl, wa = w[:, 0], w[:, 1], w[:, 2], w[:, 3]
         wind = ocean.wind_speed_from_waves(wa)
