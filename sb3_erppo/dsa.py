@@ -728,7 +728,8 @@ class DSALearner:
             AMX/AVX512-BF16 that is several times faster; M̂ then differs from float32 by about 1e-2 at most.
         :param num_threads: torch threads for this call only (restored afterwards); None keeps torch's setting.
             Default 1: the map is many small GEMMs, and on a CPU shared with other jobs OpenMP workers that get
-            descheduled made 2 threads 4× slower than 1 in ``benchmarks/dsa_throughput.py`` (20.6 s vs 4.9 s)
+            descheduled made 2 threads 4× slower than 1 in ``benchmarks/dsa_throughput.py`` (20.6 s vs 4.9 s); on a
+            quiet machine 2 threads were 2× faster (3.1 s vs 6.2 s)
         :raises ValueError: on a resolution that does not divide the area, missing/invalid weather or t
         """
         if self.net is None:

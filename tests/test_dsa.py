@@ -437,3 +437,18 @@ def test_learner_on_small_survey_beats_constant():
     constant = float(train.labels.mean())
     assert roc_auc(test.labels, pred) > 0.8
     assert np.mean((pred - test.labels) ** 2) < np.mean((constant - test.labels) ** 2)
+
+
+def test_plots_write_png(tmp_path, fitted):
+    from sb3_erppo.plotting import ambiguity_slices, plot_ambiguity_map, plot_training_history
+
+    _, learner, history = fitted
+    values, xs, _ = ambiguity_slices(learner, [20.0, 200.0], WEATHER, resolution=50.0)
+    assert xs[0] == 25.0
+    assert values.shape == (2, 10, 10) and values.min() >= 0 and values.max() <= 1
+    path = plot_ambiguity_map(learner, tmp_path / "map.png", altitudes=(20.0, 200.0), resolution=50.0,
+                              object_positions=np.array([[100.0, 100.0]]))
+    assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+    assert open(plot_training_history(history, tmp_path / "fit.png"), "rb").read(4) == b"\x89PNG"
+    with pytest.raises(ValueError, match="fog"):
+        ambiguity_slices(learner, [20.0], {"rain": 0.0, "wave_length": 600.0, "wave_amplitude": 4.0})
