@@ -83,17 +83,20 @@ CONTESTANTS: dict[str, tuple[type, str, dict[str, Any]]] = {
 }
 
 
-def time_one(name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, n_epochs: int, seed: int) -> float:
+def time_one(
+    name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, n_epochs: int, seed: int
+) -> tuple[float, float]:
+    """(frames per wall-clock second, frames per CPU second of this process)."""
     cls, policy, extra = CONTESTANTS[name]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, seed=seed, device="cpu",
                     **extra)
         model.learn(n_steps * venv.num_envs)  # warm-up: first rollout, allocations
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         model.learn(timesteps, reset_num_timesteps=False)
-        elapsed = time.perf_counter() - start
-    return timesteps / elapsed
+        elapsed, elapsed_cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    return timesteps / elapsed, timesteps / elapsed_cpu
 
 
 def main() -> None:
@@ -111,7 +114,9 @@ def main() -> None:
 
     th.set_num_threads(1)  # the same for every contestant; the env and torch share the machine's cores
     fps: dict[str, list[float]] = {name: [] for name in args.contestants}
+    cpu_fps: dict[str, list[float]] = {name: [] for name in args.contestants}
     ratios: dict[str, list[float]] = {name: [] for name in args.contestants if name != "ppo"}
+    cpu_ratios: dict[str, list[float]] = {name: [] for name in args.contestants if name != "ppo"}
     description = ""
     for round_index in range(args.repeats):
         shift = round_index % len(args.contestants)
@@ -122,36 +127,48 @@ def main() -> None:
             timesteps = args.updates * args.n_steps * venv.num_envs
             this_round[name] = time_one(name, venv, timesteps, args.n_steps, args.batch_size, args.n_epochs, seed=round_index)
             venv.close()
-            print(f"round {round_index} {name:16s} {this_round[name]:10.0f} frames/s", flush=True)
-        for name, value in this_round.items():
-            fps[name].append(value)
+            wall, cpu = this_round[name]
+            print(f"round {round_index} {name:16s} {wall:10.0f} frames/s wall {cpu:10.0f} frames/CPU-s", flush=True)
+        for name, (wall, cpu) in this_round.items():
+            fps[name].append(wall)
+            cpu_fps[name].append(cpu)
             if name != "ppo" and "ppo" in this_round:
-                ratios[name].append(value / this_round["ppo"])
+                ratios[name].append(wall / this_round["ppo"][0])
+                cpu_ratios[name].append(cpu / this_round["ppo"][1])
 
-    summary = {
-        name: {
+    summary = {}
+    for name, values in fps.items():
+        entry: dict[str, Any] = {
             "median_fps": statistics.median(values),
             "all_fps": values,
-            **(
-                {"median_ratio_to_ppo": statistics.median(ratios[name]), "all_ratios_to_ppo": ratios[name]}
-                if ratios.get(name)
-                else {}
-            ),
+            "median_cpu_fps": statistics.median(cpu_fps[name]),
+            "all_cpu_fps": cpu_fps[name],
         }
-        for name, values in fps.items()
-    }
+        if ratios.get(name):
+            entry |= {
+                "median_ratio_to_ppo": statistics.median(ratios[name]),
+                "all_ratios_to_ppo": ratios[name],
+                "median_cpu_ratio_to_ppo": statistics.median(cpu_ratios[name]),
+                "all_cpu_ratios_to_ppo": cpu_ratios[name],
+            }
+        summary[name] = entry
     payload = {
         "benchmark": "train_throughput",
         "env": description,
         "settings": vars(args) | {"torch_threads": 1},
         "results": summary,
-        "target": "erppo_policy median_ratio_to_ppo >= 0.95",
+        "target": "erppo_policy median ratio to PPO >= 0.95",
+        "note": (
+            "fps = frames per wall-clock second; cpu_fps = frames per CPU second of the (single-threaded) process, "
+            "which other processes on a shared machine disturb much less. Ratios are per round, contestants interleaved."
+        ),
         "machine": machine_info(),
     }
     path = write_json(args.output, payload)
     for name, entry in summary.items():
-        ratio = entry.get("median_ratio_to_ppo")
-        print(f"{name:16s} median {entry['median_fps']:10.0f} frames/s" + (f"   ratio to PPO {ratio:.3f}" if ratio else ""))
+        ratio, cpu_ratio = entry.get("median_ratio_to_ppo"), entry.get("median_cpu_ratio_to_ppo")
+        print(f"{name:16s} median {entry['median_fps']:8.0f} frames/s, {entry['median_cpu_fps']:8.0f} frames/CPU-s"
+              + (f"   ratio to PPO {ratio:.3f} (wall) {cpu_ratio:.3f} (CPU)" if ratio else ""))
     print(f"wrote {path}")
 
 
