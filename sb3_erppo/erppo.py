@@ -38,6 +38,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.distributions import DiagGaussianDistribution
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
@@ -270,22 +271,30 @@ class ERPPO(PPO):
         buffer = self.rollout_buffer
         assert isinstance(buffer, _OldEntropyMixin)
         n_total = buffer.buffer_size * buffer.n_envs
-        observations = buffer.observations
-        if isinstance(observations, dict):
-            flat_obs: Any = {key: obs.reshape((n_total, *obs.shape[2:])) for key, obs in observations.items()}
-        else:
-            flat_obs = observations.reshape((n_total, *observations.shape[2:]))
-        old_log_prob = buffer.log_probs.reshape(n_total)
-        entropy = np.empty(n_total, dtype=np.float32)
         with th.no_grad():
+            action_dist = getattr(self.policy, "action_dist", None)
+            if isinstance(action_dist, DiagGaussianDistribution) and hasattr(self.policy, "log_std"):
+                # State-independent std (SB3's Gaussian policy without gSDE): the entropy is the same for every
+                # state. Computed through the same distribution code as in evaluate_actions, so it is exact.
+                log_std = self.policy.log_std
+                distribution = action_dist.proba_distribution(th.zeros_like(log_std).unsqueeze(0), log_std)
+                constant = float(distribution.entropy().item())
+                buffer.set_old_entropy(np.full((buffer.buffer_size, buffer.n_envs), constant, dtype=np.float32))
+                return
+            observations = buffer.observations
+            if isinstance(observations, dict):
+                flat_obs: Any = {key: obs.reshape((n_total, *obs.shape[2:])) for key, obs in observations.items()}
+            else:
+                flat_obs = observations.reshape((n_total, *observations.shape[2:]))
+            old_log_prob = buffer.log_probs.reshape(n_total)
+            entropy = np.empty(n_total, dtype=np.float32)
             for start in range(0, n_total, _ENTROPY_CHUNK):
                 chunk = slice(start, min(start + _ENTROPY_CHUNK, n_total))
                 if isinstance(flat_obs, dict):
                     obs_chunk: Any = {key: obs[chunk] for key, obs in flat_obs.items()}
                 else:
                     obs_chunk = flat_obs[chunk]
-                distribution = self.policy.get_distribution(obs_as_tensor(obs_chunk, self.device))
-                chunk_entropy = distribution.entropy()
+                chunk_entropy = self.policy.get_distribution(obs_as_tensor(obs_chunk, self.device)).entropy()
                 if chunk_entropy is None:  # no analytic form: the same estimate PPO's entropy bonus uses
                     entropy[chunk] = -old_log_prob[chunk]
                 else:
@@ -299,8 +308,12 @@ class ERPPO(PPO):
         log_prob: th.Tensor,
         entropy: th.Tensor | None,
         threshold: float,
-    ) -> tuple[th.Tensor, float, float, float]:
-        """The paper's entropy-change penalty for one minibatch: (loss, l1 fraction, entropy change, mean M̂)."""
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """The paper's entropy-change penalty for one minibatch.
+
+        Returns 0-d tensors (loss, L1 fraction, mean entropy change, mean M̂); the gate is computed with tensor
+        ops, so nothing waits on a ``.item()`` inside the minibatch loop.
+        """
         ambiguity = self._first_element(rollout_data.observations, self.ambiguity_key)
         if self.er_entropy == "policy":
             new_entropy = -log_prob if entropy is None else entropy
@@ -311,19 +324,21 @@ class ERPPO(PPO):
             assert detection_entropy is not None
             new_entropy = ratio * detection_entropy  # importance-weighted E_{x~π_θ}[H_det] (paper Eq. (exp_entropy))
             old_entropy = detection_entropy
-        ambiguity_mean = 0.0 if ambiguity is None else ambiguity.mean().item()
         if self.er_gating == "batch":
-            entropy_change = new_entropy.mean() - old_entropy.mean()
-            ambiguous = ambiguity is not None and ambiguity_mean >= threshold
-            er_loss = th.abs(entropy_change) if ambiguous else 0.5 * entropy_change.pow(2)
-            return er_loss, float(ambiguous), entropy_change.item(), ambiguity_mean
+            change = new_entropy.mean() - old_entropy.mean()
+            ambiguity_mean = change.new_zeros(()) if ambiguity is None else ambiguity.mean()
+            ambiguous = ambiguity_mean >= threshold if ambiguity is not None else change.new_zeros((), dtype=th.bool)
+            er_loss = th.where(ambiguous, th.abs(change), 0.5 * change.pow(2))
+            return er_loss, ambiguous.float(), change.detach(), ambiguity_mean.detach()
         change = new_entropy - old_entropy
         if ambiguity is None:
             mask = th.zeros_like(change, dtype=th.bool)
+            ambiguity_mean = change.new_zeros(())
         else:
             mask = ambiguity >= threshold
+            ambiguity_mean = ambiguity.mean()
         er_loss = th.where(mask, th.abs(change), 0.5 * change.pow(2)).mean()
-        return er_loss, mask.float().mean().item(), change.mean().item(), ambiguity_mean
+        return er_loss, mask.float().mean(), change.detach().mean(), ambiguity_mean.detach()
 
     # --- the update (PPO.train() with the ER term; keep the rest identical to SB3) ---------------------------
     def train(self) -> None:
@@ -416,7 +431,7 @@ class ERPPO(PPO):
                 er_loss, l1_fraction, entropy_change, ambiguity_mean = self._er_term(
                     rollout_data, ratio, log_prob, entropy, threshold
                 )
-                er_losses.append(er_loss.item())
+                er_losses.append(er_loss.detach())
                 er_l1_fractions.append(l1_fraction)
                 entropy_changes.append(entropy_change)
                 ambiguity_means.append(ambiguity_mean)
@@ -467,10 +482,13 @@ class ERPPO(PPO):
         if self.clip_range_vf is not None:
             self.logger.record("train/clip_range_vf", clip_range_vf)
         # ERPPO's own metrics (docs/erppo.md explains each)
-        self.logger.record("train/er_loss", np.mean(er_losses))
-        self.logger.record("train/er_l1_fraction", np.mean(er_l1_fractions))
-        self.logger.record("train/entropy_change", np.mean(entropy_changes))
-        self.logger.record("train/ambiguity_mean", np.mean(ambiguity_means))
+        # one synchronisation for all of ERPPO's per-minibatch metrics
+        er_metrics = th.stack([th.stack(v).float().mean() for v in (er_losses, er_l1_fractions, entropy_changes,
+                                                                     ambiguity_means)]).tolist()
+        self.logger.record("train/er_loss", er_metrics[0])
+        self.logger.record("train/er_l1_fraction", er_metrics[1])
+        self.logger.record("train/entropy_change", er_metrics[2])
+        self.logger.record("train/ambiguity_mean", er_metrics[3])
         self.logger.record("train/er_coef", er_coef)
         self.logger.record("train/ambiguity_threshold", threshold)
 

@@ -214,14 +214,14 @@ def test_er_term_values_by_hand() -> None:
     new_entropy = th.tensor([1.5, 0.5, 1.0, 3.0])
     ratio = th.ones(4)
     model.er_gating = "sample"
-    loss, l1_fraction, change, amb_mean = model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5)
-    assert loss.item() == pytest.approx((0.5 + 0.5 * 0.25 + 0.0 + 0.5 * 4.0) / 4)
+    loss, l1_fraction, change, amb_mean = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5))
+    assert loss == pytest.approx((0.5 + 0.5 * 0.25 + 0.0 + 0.5 * 4.0) / 4)
     assert l1_fraction == 0.5 and change == pytest.approx(0.5) and amb_mean == pytest.approx(0.45)
     model.er_gating = "batch"  # E[M̂] = 0.45 < 0.5: L2 on the mean change
-    loss, l1_fraction, change, _ = model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5)
-    assert loss.item() == pytest.approx(0.5 * 0.5**2) and l1_fraction == 0.0
-    loss, l1_fraction, _, _ = model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.4)  # now ambiguous: L1
-    assert loss.item() == pytest.approx(0.5) and l1_fraction == 1.0
+    loss, l1_fraction, change, _ = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5))
+    assert loss == pytest.approx(0.5 * 0.5**2) and l1_fraction == 0.0
+    loss, l1_fraction, _, _ = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.4))  # now L1
+    assert loss == pytest.approx(0.5) and l1_fraction == 1.0
 
 
 def test_detection_entropy_variant_uses_importance_ratio() -> None:
@@ -234,10 +234,10 @@ def test_detection_entropy_variant_uses_importance_ratio() -> None:
         old_entropy = th.zeros(2)
 
     ratio = th.tensor([1.2, 0.5])
-    loss, _, change, _ = model._er_term(Data, ratio, th.zeros(2), None, 0.5)
+    loss, _, change, _ = map(float, model._er_term(Data, ratio, th.zeros(2), None, 0.5))
     # ΔH_i = (ratio_i - 1) · H_det_i ; sample 0 ambiguous (L1), sample 1 clear (L2)
     assert change == pytest.approx(((0.2 * 0.9) + (-0.5 * 0.2)) / 2)
-    assert loss.item() == pytest.approx((0.18 + 0.5 * 0.1**2) / 2)
+    assert loss == pytest.approx((0.18 + 0.5 * 0.1**2) / 2)
     model.learn(16)  # and it trains
     assert model._n_updates > 0
 
