@@ -215,6 +215,7 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
     mission = rendering.render_mission_map(
         cfg.area_size, core.uav_positions[b], footprints, core.object_positions[b], core.object_classes,
         core.confirmed[b], [core.detections[b, u] for u in range(core.n_uavs)], 2 * height * 2,
+        fov_deg=cfg.camera_fov_deg, image_size=cfg.image_size, threshold=cfg.confirm_threshold,
     )
     return rendering.compose_render(mission, annotated)
 
