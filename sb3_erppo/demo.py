@@ -12,7 +12,7 @@ into the output folder:
   same evaluation seeds;
 - ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
 
-The default budget (``--timesteps 300000``) takes a few minutes on a 2-core machine.
+The default budget (``--timesteps 1500000``) is sized to finish within 10 minutes on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int) -> str:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", default="results/demo")
-    parser.add_argument("--timesteps", type=int, default=300_000)
+    parser.add_argument("--timesteps", type=int, default=1_500_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=8, help="oceans trained in parallel (x 5 UAVs)")
     parser.add_argument("--survey-samples", type=int, default=20_000)
