@@ -261,7 +261,8 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
         out["reward_gap_late_return"] = e["late_return"] - m["late_return"]
         mappo_slope = m["slope_per_1e4_steps"]
         out["slope_ratio"] = (e["slope_per_1e4_steps"] / mappo_slope
-                              if mappo_slope != 0.0 and np.isfinite(mappo_slope) else math.nan)
+                              if mappo_slope > 0.0 and np.isfinite(mappo_slope) else math.nan)  # a ratio of a
+        # negative or zero slope says nothing about "how many times faster"
     out["_curves"] = curves
     return out
 

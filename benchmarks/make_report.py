@@ -119,7 +119,9 @@ def readme_block(agg: dict[str, Any]) -> str:
                  f" ({v['n_runs']} seeds)" for c, v in rc.items()]
         lines += ["", "Retraining in an unseen rougher, foggier ocean from the pretrained checkpoint: " + "; ".join(parts)
                   + (f"; reward gap (ERPPO − MAPPO, late return) {_f(retrain.get('reward_gap_late_return'), 3)}, slope ratio "
-                     f"{_f(retrain.get('slope_ratio'))}." if "reward_gap_late_return" in retrain else ".")]
+                     f"{_f(retrain.get('slope_ratio'))}" if "reward_gap_late_return" in retrain else "")
+                  + (" (undefined: MAPPO's slope is not positive)." if "reward_gap_late_return" in retrain
+                     and not math.isfinite(retrain.get("slope_ratio", math.nan)) else ".")]
     failed = [(a, f) for a, t in agg["action_types"].items() for f in t["failed"]]
     if failed:
         names = sorted({f"`{f['contestant']}` ({a})" for a, f in failed})
