@@ -728,6 +728,7 @@ def main(argv: list[str] | None = None) -> int:
     dsa_path = profile_dir / "dsa_learner.pt"
     needs_dsa = any(CONTESTANTS[t["contestant"]].get("dsa") for t in tasks + [t for c in chains for t in c] if pending(t))
     wall = time.perf_counter()
+    machine_at_start = machine_info()  # the code the tasks import is the tree at this moment
     if needs_dsa and not dsa_path.exists():
         hp_dsa = {**load_hyperparameters("erppo", "continuous").get("dsa", {}), **profile.dsa_overrides}
         t0 = time.perf_counter()
@@ -774,7 +775,7 @@ def main(argv: list[str] | None = None) -> int:
     total = time.perf_counter() - wall
     log = profile_dir / "runs.json"
     previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
-    previous["sessions"].append({"machine": machine_info(), "wall_s": total, "max_concurrent": args.max_concurrent,
+    previous["sessions"].append({"machine": machine_at_start, "machine_at_end": machine_info(), "wall_s": total, "max_concurrent": args.max_concurrent,
                                  "ray_address": args.ray_address, "outcomes": outcomes,
                                  "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     write_json_atomic(log, previous)
