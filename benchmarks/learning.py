@@ -775,7 +775,8 @@ def main(argv: list[str] | None = None) -> int:
     total = time.perf_counter() - wall
     log = profile_dir / "runs.json"
     previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
-    previous["sessions"].append({"machine": machine_at_start, "machine_at_end": machine_info(), "wall_s": total, "max_concurrent": args.max_concurrent,
+    previous["sessions"].append({"machine": machine_at_start, "machine_at_end": machine_info(), "wall_s": total,
+                                 "max_concurrent": args.max_concurrent,
                                  "ray_address": args.ray_address, "outcomes": outcomes,
                                  "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     write_json_atomic(log, previous)
