@@ -1,0 +1,141 @@
+"""All throughput benchmarks side by side in one session, gathered into one report.
+
+Runs, one after the other on the same machine and commit, ``env_throughput.py`` (simulator: ParallelEnv, SuperSuit,
+batched; analytic and image detector; render + image detection), ``train_throughput.py`` (ERPPO against PPO) and
+``dsa_throughput.py`` (survey, fit, predict_map); each writes its own JSON in ``benchmarks/results/`` as usual.
+Then it writes ``throughput_report.json`` and ``throughput_report.md`` with the headline numbers against the
+issues' targets, the load average around each run, and the machine.
+
+Run: ``python benchmarks/throughput_report.py`` (about 10 minutes on 2 cores; ``--quick`` for a short smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from benchmarks._machine import RESULTS_DIR, machine_info, write_json  # noqa: E402
+
+
+def run(command: list[str]) -> dict[str, Any]:
+    load_before = list(os.getloadavg())
+    start = time.time()
+    result = subprocess.run([sys.executable, *command], cwd=ROOT, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed:\n{result.stderr[-3000:]}")
+    return {"command": "python " + " ".join(command), "seconds": time.time() - start, "load_before": load_before,
+            "load_after": list(os.getloadavg())}
+
+
+def load(name: str) -> dict[str, Any]:
+    return json.loads((RESULTS_DIR / name).read_text())
+
+
+def headline(env: dict[str, Any], train: dict[str, Any], dsa: dict[str, Any]) -> list[dict[str, Any]]:
+    rows = []
+    targets = env.get("targets", {})
+    standalone = env.get("batched_n_envs_1024_standalone_process", {})
+    side_by_side = targets.get("batched_analytic_1024_agent_steps_per_s", {}).get("measured_wall")
+    rows.append({
+        "what": "batched VecEnv, n_envs=1024, analytic detector (agent-steps/s)",
+        "measured": standalone.get("agent_steps_per_s_median", side_by_side),
+        "side_by_side": side_by_side,
+        "target": 1_000_000,
+    })
+    rows.append({
+        "what": "batched / SuperSuit at n_envs=1024",
+        "measured": targets.get("batched_over_supersuit_at_1024", {}).get("measured_wall"),
+        "target": 20.0,
+    })
+    render = env.get("render_and_image_detection", {}).get("results", {}).get("256x144", {}).get("render_detect", {})
+    rows.append({"what": "render + image detection at 256x144 (frames/s, CPU time)", "measured": render.get("fps_cpu"),
+                 "target": 1_000.0})
+    costs = train.get("update_costs", {})
+    results = train.get("results", {})
+    for name in ("erppo_policy", "erppo_detection"):
+        rows.append({
+            "what": f"{name} frames/s relative to PPO (end to end, median of rounds)",
+            "measured": results.get(name, {}).get("median_ratio_to_ppo"),
+            "update_on_fixed_rollout": costs.get(name, {}).get("update_ratio_to_ppo"),
+            "target": 0.95 if name == "erppo_policy" else None,
+        })
+    latest = dsa.get("latest", dsa)
+    rows.append({"what": "DSA predict_map of the 200^3 grid (s)",
+                 "measured": latest.get("predict_map", {}).get("seconds"), "target": 10.0, "lower_is_better": True})
+    rows.append({"what": "DSA survey, analytic detector (records/s)",
+                 "measured": latest.get("survey_analytic", {}).get("records_per_s"), "target": None})
+    rows.append({"what": "DSA fit, 1M records, batch 1024 (s/epoch)",
+                 "measured": latest.get("fit", {}).get("batch_1024", {}).get("best_epoch_seconds"), "target": None,
+                 "lower_is_better": True})
+    for row in rows:
+        value, target = row.get("measured"), row.get("target")
+        if value is None or target is None:
+            row["met"] = None
+        else:
+            row["met"] = bool(value <= target) if row.get("lower_is_better") else bool(value >= target)
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]], runs: list[dict[str, Any]], machine: dict[str, Any]) -> str:
+    lines = [
+        "# Throughput report (all benchmarks side by side in one session)",
+        "",
+        f"Machine: {machine['cpu_model']}, {machine['cpu_count']} cores; commit `{machine['git_commit']}`.",
+        "",
+        "| what | measured | target | met |",
+        "| --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        value = row.get("measured")
+        shown = "n/a" if value is None else (f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3f}")
+        extra = row.get("update_on_fixed_rollout")
+        if extra is not None:
+            shown += f" (update on a fixed rollout: {extra:.3f})"
+        target = row.get("target")
+        met = {True: "yes", False: "**no**", None: ""}[row["met"]]
+        lines.append(f"| {row['what']} | {shown} | {'' if target is None else target} | {met} |")
+    lines += ["", "Runs (load average 1/5/15 min before → after):", ""]
+    for entry in runs:
+        before = "/".join(f"{x:.1f}" for x in entry["load_before"])
+        after = "/".join(f"{x:.1f}" for x in entry["load_after"])
+        lines.append(f"- `{entry['command']}`: {entry['seconds']:.0f} s, load {before} → {after}")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="short runs (smoke test), written under *_quick names")
+    args = parser.parse_args()
+    suffix = "_quick" if args.quick else ""
+    commands = [
+        ["-m", "benchmarks.env_throughput", "--duration", "0.3" if args.quick else "1.5",
+         "--rounds", "1" if args.quick else "3", "--output", f"env_throughput{suffix}.json"],
+        ["-m", "benchmarks.train_throughput", "--repeats", "1" if args.quick else "5",
+         "--updates", "1" if args.quick else "10", "--train-repeats", "2" if args.quick else "12",
+         "--output", f"train_throughput{suffix}.json"],
+    ]
+    if not args.quick:
+        commands.append(["-m", "benchmarks.dsa_throughput"])
+    runs = [run(command) for command in commands]
+    env = load(f"env_throughput{suffix}.json")
+    train = load(f"train_throughput{suffix}.json")
+    dsa = load("dsa_throughput.json")
+    rows = headline(env, train, dsa)
+    machine = machine_info()
+    write_json(f"throughput_report{suffix}.json", {"benchmark": "throughput_report", "rows": rows, "runs": runs,
+                                                   "machine": machine})
+    (RESULTS_DIR / f"throughput_report{suffix}.md").write_text(markdown(rows, runs, machine))
+    print(markdown(rows, runs, machine))
+
+
+if __name__ == "__main__":
+    main()
