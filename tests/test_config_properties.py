@@ -77,7 +77,7 @@ def test_valid_configs_run_without_nan(config: dict, seed: int) -> None:
             actions = {a: rng.uniform(-1.5, 1.5, 3).astype(np.float32) for a in env.agents}
         else:
             actions = {a: int(rng.integers(7)) for a in env.agents}
-        observations, rewards, terminations, truncations, infos = env.step(actions)
+        observations, rewards, _, _, infos = env.step(actions)
         _assert_finite_in_space(env, observations)
         assert all(math.isfinite(r) for r in rewards.values())
         for info in infos.values():
