@@ -213,6 +213,29 @@ def validate_hyperparameters(algo_class: type, hyperparams: dict[str, Any], sour
             raise ValueError(f"{source}: unknown key(s) {unknown} in 'dsa'; allowed keys are {sorted(DSA_DEFAULTS)}")
 
 
+#: for an env id our YAMLs do not cover, ERPPO/MAPPO start from rl_zoo3's PPO entry and DDQN from its DQN entry
+ZOO_FALLBACK = {"erppo": "ppo", "mappo": "ppo", "ddqn": "dqn"}
+
+
+def default_config(algo: str, env_id: str) -> str | None:
+    """The packaged YAML of ``algo`` if it has an entry for ``env_id``, else rl_zoo3's YAML of the algorithm ERPPO,
+    MAPPO or DDQN extends (so ``--algo erppo --env CartPole-v1`` trains with the zoo's tuned PPO settings and the
+    ER term on), else None (rl_zoo3's own default)."""
+    import yaml
+    from rl_zoo3 import exp_manager
+
+    packaged = os.path.join(HYPERPARAMS_DIR, f"{algo}.yml")
+    if os.path.exists(packaged):
+        with open(packaged) as handle:
+            if env_id in (yaml.safe_load(handle) or {}):
+                return packaged
+    if algo in ZOO_FALLBACK:
+        zoo_file = os.path.join(os.path.dirname(exp_manager.__file__), "hyperparams", f"{ZOO_FALLBACK[algo]}.yml")
+        if os.path.exists(zoo_file):
+            return zoo_file
+    return packaged if os.path.exists(packaged) else None
+
+
 def _chain(first: Callable[[VecEnv], VecEnv] | None, second: Callable[[VecEnv], VecEnv]) -> Callable[[VecEnv], VecEnv]:
     if first is None:
         return second
@@ -223,8 +246,8 @@ class MaritimeExperimentManager(ExperimentManager):
     """rl_zoo3's ExperimentManager, taught about the parameter-sharing maritime VecEnv and the DSA learner."""
 
     def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, **kwargs: Any) -> None:
-        if kwargs.get("config") is None and os.path.exists(os.path.join(HYPERPARAMS_DIR, f"{algo}.yml")):
-            kwargs["config"] = os.path.join(HYPERPARAMS_DIR, f"{algo}.yml")
+        if kwargs.get("config") is None:
+            kwargs["config"] = default_config(algo, env_id)
         super().__init__(args, algo, env_id, *positional, **kwargs)
         self.dsa_settings: dict[str, Any] | None = None
         self.dsa_learner: Any = None

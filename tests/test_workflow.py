@@ -189,3 +189,14 @@ def test_optimize_runs_a_trial(tmp_path: Path) -> None:
                      "dsa:dict(survey_samples=300,fit_epochs=1)", timeout=3000)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Number of finished trials: 1" in result.stdout
+
+
+def test_erppo_on_a_zoo_env_uses_the_zoo_ppo_settings(tmp_path: Path) -> None:
+    from sb3_erppo.zoo import default_config
+
+    assert default_config("erppo", "MaritimeSearch-v0").endswith("sb3_erppo/hyperparams/erppo.yml")
+    assert default_config("erppo", "CartPole-v1").endswith("rl_zoo3/hyperparams/ppo.yml")
+    assert default_config("ddqn", "CartPole-v1").endswith("rl_zoo3/hyperparams/dqn.yml")
+    run = train_in_process(tmp_path, "erppo", "CartPole-v1", "n_envs:2", "n_steps:16", "batch_size:32", n=64)
+    model = ERPPO.load(run / "CartPole-v1.zip", device="cpu")
+    assert model.num_timesteps >= 64 and model.er_coef == 1.0
