@@ -1,10 +1,11 @@
-"""Crash-safe persistence: atomic file writes, checkpoints with a manifest, clear errors for bad files, resume.
+"""Crash-safe persistence: atomic file writes, checkpoints with a manifest, clear errors for bad files.
 
-Every file is written to a temporary file in the destination folder, flushed to disk (``fsync``) and renamed over
-the destination (``os.replace``, atomic on POSIX): a process killed at any moment leaves either the old file or the
-new one, never half a file. A checkpoint is a set of files (model, VecNormalize statistics, DSA learner and its
-record buffer, the run's configuration); its manifest ``checkpoint_latest.json`` is written *last*, so the files
-it names are always complete, and it is what :func:`load_checkpoint` / :func:`resume_training` read.
+Every file is written with :func:`sb3_erppo.dsa.atomic_write`: to a temporary file in the destination folder,
+flushed to disk (``fsync``) and renamed over the destination (``os.replace``, atomic on POSIX), so a process
+killed at any moment leaves either the old file or the new one, never half a file. A checkpoint is a set of files
+(model, VecNormalize statistics, DSA learner and its record buffer, the run's configuration); its manifest
+``checkpoint_latest.json`` is written *last*, so the files it names are always complete. :func:`read_manifest`
+reads it; :func:`sb3_erppo.resume.resume_training` continues a run from it.
 """
 
 from __future__ import annotations
@@ -14,36 +15,17 @@ import os
 import pathlib
 import pickle
 import shutil
-import tempfile
 import zipfile
-from collections.abc import Callable
 from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from sb3_erppo.dsa import atomic_write  # temp file + fsync + rename (+ directory fsync), one implementation
+
 MANIFEST = "checkpoint_latest.json"
 MANIFEST_VERSION = 1
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[str], None]) -> None:
-    """Call ``write(tmp_path)`` then move ``tmp_path`` over ``path`` atomically; on failure ``path`` is untouched."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    os.close(handle)
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as written:
-            os.fsync(written.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def model_path_with_suffix(path: str | os.PathLike) -> pathlib.Path:
@@ -56,11 +38,8 @@ def atomic_save_model(model: BaseAlgorithm, path: str | os.PathLike, **kwargs: A
     """``model.save`` through a temporary file (for any SB3 algorithm, ERPPO's own ``save`` does this already)."""
     final = model_path_with_suffix(path)
 
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as handle:
-            BaseAlgorithm.save(model, handle, **kwargs)  # a file object: SB3 adds no suffix
-
-    atomic_write(final, write)
+    # a file object: SB3 adds no suffix
+    atomic_write(final, lambda handle: BaseAlgorithm.save(model, handle, **kwargs))
     return final
 
 
@@ -89,11 +68,7 @@ def check_model_file(path: str | os.PathLike) -> pathlib.Path:
 
 
 def atomic_save_vecnormalize(venv: VecNormalize, path: str | os.PathLike) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as handle:
-            pickle.dump(venv, handle)
-
-    atomic_write(path, write)
+    atomic_write(path, lambda handle: pickle.dump(venv, handle))
 
 
 def load_vecnormalize(path: str | os.PathLike, venv: VecEnv) -> VecNormalize:
@@ -108,11 +83,7 @@ def load_vecnormalize(path: str | os.PathLike, venv: VecEnv) -> VecNormalize:
 
 
 def atomic_write_json(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    def write(tmp: str) -> None:
-        with open(tmp, "w") as handle:
-            json.dump(payload, handle, indent=2, default=str)
-
-    atomic_write(path, write)
+    atomic_write(path, lambda handle: handle.write(json.dumps(payload, indent=2, default=str).encode()))
 
 
 class AtomicCheckpointCallback(BaseCallback):

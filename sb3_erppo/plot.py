@@ -103,12 +103,10 @@ def plot(log_dirs: Sequence[str], output: str, labels: Sequence[str] | None = No
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    directory = os.path.dirname(os.path.abspath(output))
-    os.makedirs(directory, exist_ok=True)
-    tmp = os.path.join(directory, f".{os.path.basename(output)}.tmp.png")
-    fig.savefig(tmp)
+    from sb3_erppo.dsa import atomic_write
+
+    atomic_write(output, lambda handle: fig.savefig(handle, format="png"))
     plt.close(fig)
-    os.replace(tmp, output)
     return output
 
 

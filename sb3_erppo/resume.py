@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_erppo.checkpoints import AtomicCheckpointCallback, atomic_write, check_model_file, load_vecnormalize, read_manifest
+from sb3_erppo.checkpoints import AtomicCheckpointCallback, check_model_file, load_vecnormalize, read_manifest
+from sb3_erppo.dsa import atomic_write
 
 
 def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
@@ -38,12 +39,8 @@ def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
         if len(keep) == len(frame):
             continue
 
-        def write(tmp: str, keep: pd.DataFrame = keep, header: str = header) -> None:
-            with open(tmp, "w") as out:
-                out.write(header)
-                keep.to_csv(out, index=False)
-
-        atomic_write(path, write)
+        text = header + keep.to_csv(index=False)
+        atomic_write(path, lambda handle, text=text: handle.write(text.encode()))
 
 
 def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = None, verbose: int = 1) -> Any:
