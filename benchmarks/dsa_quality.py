@@ -17,23 +17,16 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
 
+from benchmarks._machine import git_commit
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
 from sb3_erppo.plotting import plot_ambiguity_map
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 CALM = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0}
-
-
-def commit() -> str:
-    try:
-        return subprocess.check_output(["git", "rev-parse", "HEAD"], text=True).strip()
-    except Exception:
-        return "unknown"
 
 
 def evaluate(train: DetectionDataset, test: DetectionDataset, epochs: int, seed: int = 0) -> tuple[dict, DSALearner]:
@@ -66,6 +59,15 @@ def evaluate(train: DetectionDataset, test: DetectionDataset, epochs: int, seed:
 def direction(learner: DSALearner, scene: np.ndarray, sigma: float, missed_in_view: bool, n_repeats: int) -> dict:
     """M̂ and the surveyed label rate at poses directly over person 0 (t = 0) while one factor varies."""
     person = scene[0]
+
+    def probe(z: float, weather: dict) -> tuple[float, float]:
+        """(M̂, surveyed ambiguous-label rate) over the person at altitude z in this weather."""
+        features = np.array([[person[0], person[1], z, 0.0, weather["rain"], weather["fog"], weather["wave_length"],
+                              weather["wave_amplitude"]]])
+        ds = survey(n_repeats, seed=11, poses=np.tile([person[0], person[1], z], (n_repeats, 1)), weather=weather,
+                    object_positions=scene, max_steps=1, sigma=sigma, missed_in_view=missed_in_view, n_envs=n_repeats)
+        return float(learner.predict(features)[0]), float(ds.labels.mean())
+
     sweeps = {
         "fog": [dict(CALM, fog=v) for v in (0.0, 0.1, 0.2, 0.3)],
         "rain": [dict(CALM, rain=v) for v in (0.0, 0.33, 0.67, 1.0)],
@@ -74,22 +76,7 @@ def direction(learner: DSALearner, scene: np.ndarray, sigma: float, missed_in_vi
     out: dict = {}
     for z in (15.0, 40.0):
         for factor, weathers in sweeps.items():
-            mhat, rate = [], []
-            for w in weathers:
-                feats = np.array([[person[0], person[1], z, 0.0, w["rain"], w["fog"], w["wave_length"], w["wave_amplitude"]]])
-                mhat.append(float(learner.predict(feats)[0]))
-                ds = survey(
-                    n_repeats,
-                    seed=11,
-                    poses=np.tile([person[0], person[1], z], (n_repeats, 1)),
-                    weather=w,
-                    object_positions=scene,
-                    max_steps=1,
-                    sigma=sigma,
-                    missed_in_view=missed_in_view,
-                    n_envs=n_repeats,
-                )
-                rate.append(float(ds.labels.mean()))
+            mhat, rate = (list(v) for v in zip(*(probe(z, w) for w in weathers), strict=True))
             out[f"{factor}@z={z:g}"] = {
                 "values": [w[factor] for w in weathers],
                 "mhat": mhat,
@@ -97,24 +84,7 @@ def direction(learner: DSALearner, scene: np.ndarray, sigma: float, missed_in_vi
                 "mhat_increasing": bool(np.all(np.diff(mhat) > 0)),
             }
     alts = [10.0, 15.0, 25.0, 40.0, 60.0, 90.0, 150.0]
-    mhat, rate = [], []
-    for z in alts:
-        feats = np.array(
-            [[person[0], person[1], z, 0.0, CALM["rain"], CALM["fog"], CALM["wave_length"], CALM["wave_amplitude"]]]
-        )
-        mhat.append(float(learner.predict(feats)[0]))
-        ds = survey(
-            n_repeats,
-            seed=11,
-            poses=np.tile([person[0], person[1], z], (n_repeats, 1)),
-            weather=CALM,
-            object_positions=scene,
-            max_steps=1,
-            sigma=sigma,
-            missed_in_view=missed_in_view,
-            n_envs=n_repeats,
-        )
-        rate.append(float(ds.labels.mean()))
+    mhat, rate = (list(v) for v in zip(*(probe(z, CALM) for z in alts), strict=True))
     out["altitude (calm)"] = {"values": alts, "mhat": mhat, "label_rate": rate}
     return out
 
@@ -202,7 +172,7 @@ def main() -> None:
     result = {
         "command": "python benchmarks/dsa_quality.py" + (" --quick" if args.quick else ""),
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared)",
-        "commit": commit(),
+        "commit": git_commit(),
         "preset": "paper",
         "scene_object_positions": scene.tolist(),
         "sigma": sigma,

@@ -15,23 +15,16 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import time
 
 import numpy as np
 import torch
 
+from benchmarks._machine import git_commit
 from sb3_erppo.dsa import DSALearner, survey
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 WEATHER = {"fog": 0.15, "rain": 0.5, "wave_length": 3000.0, "wave_amplitude": 40.0}
-
-
-def commit() -> str:
-    try:
-        return subprocess.check_output(["git", "rev-parse", "HEAD"], text=True).strip()
-    except Exception:
-        return "unknown"
 
 
 def best_of(fn, repeats: int) -> tuple[float, list[float]]:
@@ -54,7 +47,7 @@ def main() -> None:
         "command": "python benchmarks/dsa_throughput.py" + (" --quick" if args.quick else ""),
         "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared)",
         "torch_threads": torch.get_num_threads(),
-        "commit": commit(),
+        "commit": git_commit(),
         "note": "one run on a shared machine: compare ratios within this file, not across machines",
         "load_average_at_start": list(os.getloadavg()),
     }
