@@ -64,7 +64,7 @@ import sys
 import tempfile
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -703,7 +703,8 @@ def main(argv: list[str] | None = None) -> int:
 
     profile = PROFILES[args.profile]
     if args.no_retrain:
-        profile.retrain = None
+        # a copy: the fingerprint of every run hashes the profile as defined, not as this command trimmed it
+        profile = replace(profile, retrain=None)
     only = set(args.only.split(",")) if args.only else None
     unknown = (only or set()) - set(CONTESTANTS)
     if unknown:
@@ -758,9 +759,11 @@ def main(argv: list[str] | None = None) -> int:
                 break
         return outcomes
 
-    # longest first: the chains and the learners, then the references
-    todo_chains = [c for c in chains if any(pending(t) for t in c)]
-    todo = sorted([t for t in tasks if pending(t)], key=lambda t: CONTESTANTS[t["contestant"]]["algo"] == "reference")
+    # longest first: the chains and the learners, then the references; seed-major within each group, so that a
+    # profile stopped part-way has every contestant on its first seeds rather than all seeds of a few contestants
+    todo_chains = sorted([c for c in chains if any(pending(t) for t in c)], key=lambda c: c[0]["seed"])
+    todo = sorted([t for t in tasks if pending(t)],
+                  key=lambda t: (CONTESTANTS[t["contestant"]]["algo"] == "reference", t["seed"]))
     print(f"profile {profile.name}: {len(todo)} runs + {len(todo_chains)} retraining chains to do "
           f"({sum(not pending(t) for t in tasks)} done or failed before)", flush=True)
     refs = [run_chain.remote(c) for c in todo_chains] + [remote_run.remote(t) for t in todo]
