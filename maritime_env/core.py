@@ -103,8 +103,8 @@ class SimulationCore:
     ``object_classes`` (O,), ``weather`` (B, 4) in :data:`WEATHER_KEYS` order, ``steps`` (B,), ``best_probability``
     (B, O), ``confirmed`` (B, O), and after every sensing pass ``detections`` (B, U, k, 7) float32,
     ``locational_probabilities`` (B, U, O) float32, ``n_false_positives`` (B, U), ``rewards`` (B, U) float32,
-    ``terminated``/``truncated`` (B,) bool. Result arrays are replaced (not overwritten) each step, so views handed
-    out in infos stay valid.
+    ``terminated``/``truncated`` (B,) bool. Result arrays and ``uav_positions`` are replaced (not overwritten) by
+    each step and reset, so views handed out in infos stay valid.
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int) -> None:
@@ -201,57 +201,64 @@ class SimulationCore:
         clean_options = [validate_reset_options(o, cfg) for o in options]  # fail before touching any state
         a = cfg.area_size
         n_o, n_u, n_s, n_p = self.n_objects, self.n_uavs, cfg.n_ships, cfg.n_persons
-        for b, seed, opts in zip(idx, seeds, clean_options, strict=True):
+        n = len(idx)
+        u = np.empty((n, self._n_reset_uniforms))
+        normals = np.empty((n, 2 * n_o))
+        for j, (b, seed) in enumerate(zip(idx.tolist(), seeds, strict=True)):  # the draws, per env's own stream
             if seed is not None or self._rngs[b] is None:
-                self.seed_env(int(b), seed)
+                self.seed_env(b, seed)
             rng = self._rngs[b]
-            u = rng.random(self._n_reset_uniforms)
-            normals = rng.standard_normal(2 * n_o)
-            w = self._range_low + u[0:4] * (self._range_high - self._range_low)
-            wind_angle = 2.0 * np.pi * u[4]
-            self.wind_direction[b] = (np.cos(wind_angle), np.sin(wind_angle))
-            self.sun_elevation[b] = np.deg2rad(cfg.sun_elevation_range[0] + u[5] * (cfg.sun_elevation_range[1]
-                                                                                   - cfg.sun_elevation_range[0]))
-            self.sun_azimuth[b] = 2.0 * np.pi * u[6]
-            o = 7
-            ships = 0.1 * a + 0.8 * a * u[o:o + 2 * n_s].reshape(n_s, 2)
-            o += 2 * n_s
-            radius = cfg.person_spread * np.sqrt(u[o:o + n_p])
-            angle = 2.0 * np.pi * u[o + n_p:o + 2 * n_p]
-            o += 2 * n_p
-            persons = ships[0] + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
-            objects = np.clip(np.concatenate([persons, ships], axis=0), 0.0, a)
-            self.object_headings[b] = 2.0 * np.pi * u[o:o + n_o]
-            self.wave_phase_offsets[b] = 2.0 * np.pi * u[o + n_o:o + 2 * n_o]
-            self.crosswind_sign[b] = np.where(u[o + 2 * n_o:o + 3 * n_o] < 0.5, -1.0, 1.0)
-            o += 3 * n_o
-            uav_xy = a * u[o:o + 2 * n_u].reshape(n_u, 2)
-            low, high = cfg.initial_altitude_range
-            uav_z = low + (high - low) * u[o + 2 * n_u:o + 3 * n_u]
-            o += 3 * n_u
-            # whitecap/clutter patchiness: a few plane waves of 60-200 m wavelength (wind rows, breaking patches)
-            modes = u[o:o + 3 * N_CLUTTER_MODES].reshape(3, N_CLUTTER_MODES)
-            k = 2.0 * np.pi / (60.0 + 140.0 * modes[0])
-            angle = 2.0 * np.pi * modes[1]
-            self.clutter_wavevectors[b] = np.stack([k * np.cos(angle), k * np.sin(angle)], axis=-1)
-            self.clutter_phases[b] = 2.0 * np.pi * modes[2]
-            self.leeway_offsets[b] = normals.reshape(n_o, 2)
-            uavs = np.concatenate([uav_xy, uav_z[:, None]], axis=1)
-            # reset options override the draws (drawn anyway, so the stream does not depend on the options)
-            if "weather" in opts:
-                for key, value in opts["weather"].items():
-                    w[WEATHER_KEYS.index(key)] = value
+            u[j] = rng.random(self._n_reset_uniforms)
+            normals[j] = rng.standard_normal(2 * n_o)
+        # the episode from the draws, vectorized over the envs being reset
+        w = self._range_low + u[:, 0:4] * (self._range_high - self._range_low)
+        wind_angle = 2.0 * np.pi * u[:, 4]
+        self.wind_direction[idx] = np.stack([np.cos(wind_angle), np.sin(wind_angle)], axis=-1)
+        self.sun_elevation[idx] = np.deg2rad(cfg.sun_elevation_range[0] + u[:, 5] * (cfg.sun_elevation_range[1]
+                                                                                    - cfg.sun_elevation_range[0]))
+        self.sun_azimuth[idx] = 2.0 * np.pi * u[:, 6]
+        o = 7
+        ships = 0.1 * a + 0.8 * a * u[:, o:o + 2 * n_s].reshape(n, n_s, 2)
+        o += 2 * n_s
+        radius = cfg.person_spread * np.sqrt(u[:, o:o + n_p])
+        angle = 2.0 * np.pi * u[:, o + n_p:o + 2 * n_p]
+        o += 2 * n_p
+        persons = ships[:, 0:1] + np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
+        objects = np.clip(np.concatenate([persons, ships], axis=1), 0.0, a)
+        self.object_headings[idx] = 2.0 * np.pi * u[:, o:o + n_o]
+        self.wave_phase_offsets[idx] = 2.0 * np.pi * u[:, o + n_o:o + 2 * n_o]
+        self.crosswind_sign[idx] = np.where(u[:, o + 2 * n_o:o + 3 * n_o] < 0.5, -1.0, 1.0)
+        o += 3 * n_o
+        uav_xy = a * u[:, o:o + 2 * n_u].reshape(n, n_u, 2)
+        low, high = cfg.initial_altitude_range
+        uav_z = low + (high - low) * u[:, o + 2 * n_u:o + 3 * n_u]
+        o += 3 * n_u
+        # whitecap/clutter patchiness: a few plane waves of 60-200 m wavelength (wind rows, breaking patches)
+        modes = u[:, o:o + 3 * N_CLUTTER_MODES].reshape(n, 3, N_CLUTTER_MODES)
+        k = 2.0 * np.pi / (60.0 + 140.0 * modes[:, 0])
+        angle = 2.0 * np.pi * modes[:, 1]
+        self.clutter_wavevectors[idx] = np.stack([k * np.cos(angle), k * np.sin(angle)], axis=-1)
+        self.clutter_phases[idx] = 2.0 * np.pi * modes[:, 2]
+        self.leeway_offsets[idx] = normals.reshape(n, n_o, 2)
+        uavs = np.concatenate([uav_xy, uav_z[..., None]], axis=-1)
+        # reset options override the draws (drawn anyway, so the stream does not depend on the options)
+        for j, opts in enumerate(clean_options):
+            for key, value in opts.get("weather", {}).items():
+                w[j, WEATHER_KEYS.index(key)] = value
             if "object_positions" in opts:
-                objects = opts["object_positions"]
+                objects[j] = opts["object_positions"]
             if "uav_positions" in opts:
-                uavs = opts["uav_positions"]
-            self.weather[b] = w
-            self.weather_low[b] = np.minimum(self._range_low, w)
-            self.weather_high[b] = np.maximum(self._range_high, w)
-            self.object_positions[b] = objects
-            self.uav_positions[b] = uavs
-            self.ship_initial_position[b] = objects[n_p]
-            self.episodes[b] += 1
+                uavs[j] = opts["uav_positions"]
+        self.weather[idx] = w
+        self.weather_low[idx] = np.minimum(self._range_low, w)
+        self.weather_high[idx] = np.maximum(self._range_high, w)
+        # the pose and object arrays are replaced, not written: views handed out earlier keep their values
+        self.object_positions = self.object_positions.copy()
+        self.object_positions[idx] = objects
+        self.uav_positions = self.uav_positions.copy()
+        self.uav_positions[idx] = uavs
+        self.ship_initial_position[idx] = objects[:, n_p]
+        self.episodes[idx] += 1
         self._weather_version += 1  # new episodes: new weather, wind, sun, leeway draws
         self.steps[idx] = 0
         self.best_probability[idx] = 0.0
@@ -398,7 +405,8 @@ class SimulationCore:
         survey sees where the sea is cluttered, and ambiguity from false positives has a spatial structure.
         """
         xy = self.uav_positions[idx][..., :2]  # (B, U, 2)
-        arg = np.einsum("bui,bmi->bum", xy, self.clutter_wavevectors[idx]) + self.clutter_phases[idx][:, None, :]
+        kv = self.clutter_wavevectors[idx]  # (B, M, 2)
+        arg = xy[..., 0:1] * kv[:, None, :, 0] + xy[..., 1:2] * kv[:, None, :, 1] + self.clutter_phases[idx][:, None, :]
         c = np.cos(arg).sum(axis=-1) / np.sqrt(N_CLUTTER_MODES)
         kappa = self.config.clutter_patchiness
         return np.exp(kappa * c - kappa * kappa / 4.0)
@@ -499,34 +507,21 @@ class SimulationCore:
         extinction = weather.total_extinction(self.weather[:, 0], self.weather[:, 1])
         vis = weather.sensed_visibility(extinction)
 
-        obs = np.empty((n_b, n_u, self.obs_dim), dtype=np.float32)
-        obs[..., 0:3] = pose_norm
-        obs[..., 3] = (1.0 - time_fraction)[:, None]
-        obs[..., 4:6] = (self.ship_initial_position[:, None, :] - pos[..., :2]) / a
-        o = 6
-        if n_u > 1:  # other UAVs relative: Δx/A, Δy/A, Δz/(altitude span), written straight into obs
-            scaled = pos / np.array([a, a, alt_span])
-            rel_view = obs[..., o:o + 3 * (n_u - 1)].reshape(n_b, n_u, n_u - 1, 3)
-            np.subtract(scaled[:, self._other_index, :], scaled[:, :, None, :], out=rel_view, casting="same_kind")
-            o += 3 * (n_u - 1)
-        # detection slots: zeros for empty frames; computed only for frames with a detection (slot 0 filled)
-        det = self.detections.reshape(n_b * n_u, k, 7)
-        slots = np.zeros((n_b * n_u, k, 5), dtype=np.float32)
-        busy = np.flatnonzero(det[:, 0, 1] > 0)
-        if busy.size:
-            d = det[busy]
-            filled = d[..., 1] > 0
-            gsd = detection.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
-                                                     cfg.image_size[0])[:, None]
-            s = slots[busy]
-            s[..., 0] = filled & (d[..., 0] == 0)
-            s[..., 1] = filled & (d[..., 0] == 1)
-            s[..., 2] = d[..., 1]
-            s[..., 3] = np.where(filled, np.clip((d[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
-            s[..., 4] = np.where(filled, np.clip((d[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
-            slots[busy] = s
-        obs[..., o:o + 5 * k] = slots.reshape(n_b, n_u, 5 * k)
-        obs[..., -1] = vis[:, None]
+        # the pieces are computed in float64 and written once, cast to float32, by one concatenate
+        pieces = [pose_norm,
+                  np.broadcast_to((1.0 - time_fraction)[:, None, None], (n_b, n_u, 1)),
+                  (self.ship_initial_position[:, None, :] - pos[..., :2]) / a]
+        if n_u > 1:  # other UAVs relative: Δx/A, Δy/A, Δz/(altitude span), in ascending UAV order
+            # with the env axis innermost (U, 3, B) the broadcast difference runs on long contiguous rows
+            scaled = np.ascontiguousarray((pos / np.array([a, a, alt_span])).transpose(1, 2, 0))
+            diff = scaled[None] - scaled[:, None]  # (i, j, 3, B): UAV j relative to UAV i
+            # drop the diagonal j == i: the (U·U) flat matrix without its first entry, as (U-1, U+1), lacks the
+            # diagonal in its last column
+            off = diff.reshape(n_u * n_u, 3, n_b)[1:].reshape(n_u - 1, n_u + 1, 3, n_b)[:, :n_u]
+            pieces.append(off.reshape(n_u, n_u - 1, 3, n_b).transpose(3, 0, 1, 2).reshape(n_b, n_u, 3 * (n_u - 1)))
+        pieces.append(self._detection_slots(pos).reshape(n_b, n_u, 5 * k))
+        pieces.append(np.broadcast_to(vis[:, None, None], (n_b, n_u, 1)))
+        obs = np.concatenate(pieces, axis=-1, dtype=np.float32)
 
         state = np.empty((n_b, self.state_dim), dtype=np.float32)
         state[:, :3 * n_u] = pose_norm.reshape(n_b, -1)
@@ -544,6 +539,29 @@ class SimulationCore:
         state[:, o + 6] = vis
         state[:, o + 7] = time_fraction
         return obs, state
+
+    def _detection_slots(self, pos: np.ndarray) -> np.ndarray:
+        """The observation's detection slots (B·U, k, 5) float32: is-person, is-ship, confidence, ground offset
+        Δx/A and Δy/A of the box centre; zeros for empty slots, computed only for frames with a detection."""
+        cfg = self.config
+        n_bu, k = self.n_envs * self.n_uavs, cfg.max_detections
+        det = self.detections.reshape(n_bu, k, 7)
+        slots = np.zeros((n_bu, k, 5), dtype=np.float32)
+        busy = np.flatnonzero(det[:, 0, 1] > 0)
+        if busy.size:
+            d = det[busy]
+            filled = d[..., 1] > 0
+            gsd = detection.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
+                                                     cfg.image_size[0])[:, None]
+            s = np.empty((busy.size, k, 5), dtype=np.float32)
+            s[..., 0] = filled & (d[..., 0] == 0)
+            s[..., 1] = filled & (d[..., 0] == 1)
+            s[..., 2] = d[..., 1]
+            a = cfg.area_size
+            s[..., 3] = np.where(filled, np.clip((d[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
+            s[..., 4] = np.where(filled, np.clip((d[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
+            slots[busy] = s
+        return slots
 
     # ================================================================== infos
     def weather_dicts(self, idx: np.ndarray | slice = slice(None)) -> list[dict[str, float]]:
@@ -566,34 +584,35 @@ class SimulationCore:
         n_u = self.n_uavs
         idx = slice(None) if env_indices is None else np.asarray(env_indices, dtype=np.int64)
         weathers = self.weather_dicts(idx)
-        per_env_weather = [w for w in weathers for _ in range(n_u)]
-        per_env_step = np.repeat(self.steps[idx], n_u).tolist()
+        per_agent_weather: list[Any] = [None] * (len(weathers) * n_u)
+        for u in range(n_u):  # env b's dict at b·U + u, by C-level slice assignment
+            per_agent_weather[u::n_u] = weathers
+        steps = np.repeat(self.steps[idx], n_u).tolist()
         det = self.detections[idx]
-        dets = det.reshape(-1, *det.shape[2:])
-        poses = self.uav_positions[idx].reshape(-1, 3).copy()
-        lps = self.locational_probabilities[idx].reshape(-1, self.n_objects)
+        # list(array) makes the per-agent views in C; the result arrays are fresh every step, so they stay valid
+        dets = list(det.reshape(-1, *det.shape[2:]))
+        poses = list(self.uav_positions[idx].reshape(-1, 3))
+        lps = list(self.locational_probabilities[idx].reshape(-1, self.n_objects))
         n_fp = self.n_false_positives[idx].reshape(-1).tolist()
         gc_was_enabled = gc.isenabled()
         gc.disable()  # thousands of short-lived dicts: a collection here would scan the whole heap for nothing
         try:
-            return self._build_infos(dets, poses, per_env_weather, per_env_step, lps, n_fp, idx, time_limit_truncated)
+            if time_limit_truncated is None:
+                return [
+                    {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
+                     "n_false_positives": n}
+                    for d, p, w, s, lp, n in zip(dets, poses, per_agent_weather, steps, lps, n_fp, strict=True)
+                ]
+            truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], n_u).tolist()
+            return [
+                {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
+                 "n_false_positives": n, "TimeLimit.truncated": t}
+                for d, p, w, s, lp, n, t in zip(dets, poses, per_agent_weather, steps, lps, n_fp, truncated,
+                                                strict=True)
+            ]
         finally:
             if gc_was_enabled:
                 gc.enable()
-
-    def _build_infos(self, dets, poses, weathers, steps, lps, n_fp, idx, time_limit_truncated) -> list[dict[str, Any]]:
-        if time_limit_truncated is None:
-            return [
-                {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
-                 "n_false_positives": n}
-                for d, p, w, s, lp, n in zip(dets, poses, weathers, steps, lps, n_fp, strict=True)
-            ]
-        truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], self.n_uavs).tolist()
-        return [
-            {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
-             "n_false_positives": n, "TimeLimit.truncated": t}
-            for d, p, w, s, lp, n, t in zip(dets, poses, weathers, steps, lps, n_fp, truncated, strict=True)
-        ]
 
     # ================================================================== camera scenes
     def camera_scene(self, env_index: int, uav_index: int):

@@ -80,6 +80,15 @@ def ground_sampling_distance(altitude: np.ndarray | float, fov_deg: float, width
     return 2.0 * np.asarray(altitude) * np.tan(np.deg2rad(fov_deg) / 2.0) / width_px
 
 
+@lru_cache(maxsize=8)
+def _empty_detections(n_frames: int, n_slots: int) -> np.ndarray:
+    """Read-only (n_frames, n_slots, 7) float32 of empty slots (confidence 0, object_id -1): a copy is one memcpy."""
+    empty = np.zeros((n_frames, n_slots, 7), dtype=np.float32)
+    empty[..., 6] = -1.0
+    empty.flags.writeable = False
+    return empty
+
+
 def ttp_probability(ratio: np.ndarray) -> np.ndarray:
     """P = r^E/(1+r^E), E = 2.7 + 0.7 r (NVESD TTP), computed as a logistic of E ln r (no overflow)."""
     r = np.maximum(ratio, 1e-9)
@@ -266,8 +275,7 @@ def analytic_detect(
 
     # --- keep the top-k candidates by confidence (stable: ties keep object order), only for frames with any
     n_keep = min(n_slots, n_cand)
-    detections = np.zeros((n_b * n_u, n_slots, 7), dtype=np.float32)
-    detections[..., 6] = -1.0
+    detections = _empty_detections(n_b * n_u, n_slots).copy()
     n_reported_fp = np.zeros(n_b * n_u, dtype=np.int64)
     row_id = np.concatenate([object_row_id, fp_row_id])
     if row_id.size:

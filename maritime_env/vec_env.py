@@ -26,6 +26,15 @@ the same seed and actions (tested).
     :class:`BatchedMaritimeVecEnv`: a real SB3 ``VecEnv`` that drives one
     :class:`~maritime_env.core.SimulationCore` with B = n_envs (auto-reset, ``terminal_observation``,
     ``TimeLimit.truncated``, ``reset_infos``, ``seed()``). No per-env Python objects in the step; much faster.
+
+``infos="full" | "minimal"``
+    ``"full"`` (default): every sub-env's info carries the simulator's keys (``detections``, ``pose``, ``weather``,
+    ``step``, ``locational_probabilities``, ``n_false_positives``) plus SB3's. ``"minimal"``: only what SB3 reads,
+    ``TimeLimit.truncated`` (and ``terminal_observation`` when the episode ended); ``reset_infos`` are empty dicts.
+    Building one dict of seven entries per sub-env and step costs about as much as the physics at n_envs = 1024;
+    plain PPO/MAPPO training needs none of them. What reads the simulator's keys
+    (:class:`~sb3_erppo.wrappers.AmbiguityObservation`, :class:`~sb3_erppo.callbacks.DSACallback`,
+    :class:`~sb3_erppo.evaluation.EpisodeTracker`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
 """
 
 from __future__ import annotations
@@ -46,9 +55,11 @@ from maritime_env.config import MaritimeSearchConfig, make_config
 from maritime_env.core import SimulationCore
 from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, render_rgb
 
-__all__ = ["BACKENDS", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "make_vec_env"]
+__all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "make_vec_env", "require_full_infos"]
 
 BACKENDS = ("supersuit", "batched")
+INFO_MODES = ("full", "minimal")
+_SB3_INFO_KEYS = ("TimeLimit.truncated", "terminal_observation")
 _RESET_INFO_KEY = "_maritime_reset_info"
 
 
@@ -62,6 +73,21 @@ def _check_seed(seed: Any) -> int | None:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ValueError(f"seed={seed!r}: allowed None or an integer >= 0")
     return int(seed)
+
+
+def _check_infos_mode(infos: Any) -> str:
+    if infos not in INFO_MODES:
+        raise ValueError(f"infos={infos!r} is unknown: allowed {', '.join(map(repr, INFO_MODES))}")
+    return infos
+
+
+def require_full_infos(venv: Any, user: str) -> None:
+    """Raise ``ValueError`` when ``venv`` (or a VecEnv it wraps) was built with ``infos="minimal"``: ``user`` reads
+    the simulator's info keys, which such a VecEnv does not produce."""
+    mode = getattr(venv, "infos_mode", "full")
+    if mode != "full":
+        raise ValueError(f"{user} reads the simulator's info keys (pose, weather, step, detections): build the VecEnv "
+                         f"with maritime_env.make_vec_env(..., infos='full'), got infos={mode!r}")
 
 
 def _indices(indices: VecEnvIndices, n: int) -> list[int]:
@@ -98,12 +124,14 @@ class BatchedMaritimeVecEnv(VecEnv):
     :param n_envs: number of environment copies B; ``num_envs = n_envs · n_uavs``.
     :param seed: base seed (copy b gets ``seed + b`` at the first reset); None draws one from OS entropy.
     :param render_mode: None or ``"rgb_array"`` (renders copy 0).
+    :param infos: ``"full"`` (the simulator's keys in every info) or ``"minimal"`` (SB3's keys only; module docs).
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int, seed: int | None = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, infos: str = "full") -> None:
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode={render_mode!r}: allowed None or 'rgb_array'")
+        self.infos_mode = _check_infos_mode(infos)
         self.config = config
         self.core = SimulationCore(config, n_envs)
         self.n_copies = n_envs
@@ -130,7 +158,7 @@ class BatchedMaritimeVecEnv(VecEnv):
         self._env_seeds = [None] * self.n_copies
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = self.core.agent_infos()
+        self.reset_infos = self._infos(None)
         obs, state = self.core.observe()
         return self._flatten(obs, state)
 
@@ -164,7 +192,7 @@ class BatchedMaritimeVecEnv(VecEnv):
         core.step(actions)
         terminated, truncated = core.terminated, core.truncated
         done_envs = np.flatnonzero(terminated | truncated)
-        infos = core.agent_infos(time_limit_truncated=truncated)
+        infos = self._infos(None, truncated)
         rewards = core.rewards.reshape(-1).copy()
         dones = np.repeat(terminated | truncated, n_u)
         obs, state = core.observe()
@@ -173,11 +201,23 @@ class BatchedMaritimeVecEnv(VecEnv):
                 for u in range(n_u):
                     infos[b * n_u + u]["terminal_observation"] = {"obs": obs[b, u].copy(), "state": state[b].copy()}
             core.reset(done_envs)
-            reset_infos = core.agent_infos(env_indices=done_envs)
+            reset_infos = self._infos(done_envs)
             for j, b in enumerate(done_envs.tolist()):
                 self.reset_infos[b * n_u:(b + 1) * n_u] = reset_infos[j * n_u:(j + 1) * n_u]
             obs, state = core.observe()
         return self._flatten(obs, state), rewards, dones, infos
+
+    def _infos(self, env_indices: np.ndarray | None, time_limit_truncated: np.ndarray | None = None
+               ) -> list[dict[str, Any]]:
+        """Per-sub-env infos of the copies ``env_indices`` (all: None); with ``time_limit_truncated`` (B,) step
+        infos, else reset infos."""
+        if self.infos_mode == "full":
+            return self.core.agent_infos(env_indices=env_indices, time_limit_truncated=time_limit_truncated)
+        n = self.num_envs if env_indices is None else len(env_indices) * self.n_uavs
+        if time_limit_truncated is None:
+            return [{} for _ in range(n)]
+        flags = np.repeat(np.asarray(time_limit_truncated, dtype=bool), self.n_uavs).tolist()
+        return [{"TimeLimit.truncated": t} for t in flags]
 
     # ------------------------------------------------------------------ VecEnv plumbing
     def close(self) -> None:
@@ -258,7 +298,9 @@ class SuperSuitVecEnv(VecEnvWrapper):
     Build it with :func:`make_vec_env` (``backend="supersuit"``).
     """
 
-    def __init__(self, venv, n_copies: int, config: MaritimeSearchConfig, seed: int | None, in_process: bool) -> None:
+    def __init__(self, venv, n_copies: int, config: MaritimeSearchConfig, seed: int | None, in_process: bool,
+                 infos: str = "full") -> None:
+        self.infos_mode = _check_infos_mode(infos)
         self._render_mode_value = venv.render_mode
         self.config = config
         self.n_copies = n_copies
@@ -290,6 +332,8 @@ class SuperSuitVecEnv(VecEnvWrapper):
 
             infos = decompress_info(self.num_envs, self._inner.idx_starts, infos)
         self.reset_infos = [info.get(_RESET_INFO_KEY, info) for info in infos]
+        if self.infos_mode == "minimal":
+            self.reset_infos = [{} for _ in self.reset_infos]
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -303,8 +347,10 @@ class SuperSuitVecEnv(VecEnvWrapper):
         for i, info in enumerate(infos):
             reset_info = info.pop(_RESET_INFO_KEY, None)
             if reset_info is not None:
-                self.reset_infos[i] = reset_info
+                self.reset_infos[i] = reset_info if self.infos_mode == "full" else {}
             info["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
+        if self.infos_mode == "minimal":
+            infos = [{k: info[k] for k in _SB3_INFO_KEYS if k in info} for info in infos]
         return obs, np.asarray(rewards, dtype=np.float32), dones, list(infos)
 
     # ------------------------------------------------------------------ plumbing
@@ -349,7 +395,7 @@ class SuperSuitVecEnv(VecEnvWrapper):
 
 
 def _supersuit_vec_env(config: MaritimeSearchConfig, n_envs: int, seed: int | None, num_cpus: int,
-                       render_mode: str | None) -> SuperSuitVecEnv:
+                       render_mode: str | None, infos: str = "full") -> SuperSuitVecEnv:
     from supersuit.vector import MakeCPUAsyncConstructor
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
@@ -365,11 +411,11 @@ def _supersuit_vec_env(config: MaritimeSearchConfig, n_envs: int, seed: int | No
     observation_space = par_env.observation_space(par_env.possible_agents[0])
     action_space = par_env.action_space(par_env.possible_agents[0])
     concat = MakeCPUAsyncConstructor(n_cpus)(env_fns, observation_space, action_space)
-    return SuperSuitVecEnv(SB3VecEnvWrapper(concat), n_envs, config, seed, in_process=n_cpus <= 1)
+    return SuperSuitVecEnv(SB3VecEnvWrapper(concat), n_envs, config, seed, in_process=n_cpus <= 1, infos=infos)
 
 
 def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit", num_cpus: int = 0,
-                 **config: Any) -> VecEnv:
+                 infos: str = "full", **config: Any) -> VecEnv:
     """An SB3 VecEnv with one sub-env per UAV of ``n_envs`` environment copies (parameter sharing).
 
     :param n_envs: environment copies; ``num_envs = n_envs · n_uavs``.
@@ -377,6 +423,8 @@ def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit
         distinct per copy).
     :param backend: ``"supersuit"`` (PettingZoo + SuperSuit, fixed for SB3) or ``"batched"`` (one vectorized core).
     :param num_cpus: SuperSuit worker processes (0/1 = in process); the batched backend is single-process.
+    :param infos: ``"full"`` (default: the simulator's keys in every sub-env's info) or ``"minimal"`` (only SB3's
+        ``TimeLimit.truncated`` / ``terminal_observation``: the fast choice for plain PPO/MAPPO training).
     :param config: ``preset=`` (name or config, default "paper"), ``render_mode=``, and any
         :class:`~maritime_env.config.MaritimeSearchConfig` field.
     """
@@ -387,6 +435,7 @@ def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit
     if not isinstance(num_cpus, (int, np.integer)) or isinstance(num_cpus, bool) or num_cpus < 0:
         raise ValueError(f"num_cpus={num_cpus!r}: allowed an integer >= 0")
     seed = _check_seed(seed)
+    _check_infos_mode(infos)
     preset = config.pop("preset", "paper")
     render_mode = config.pop("render_mode", None)
     cfg = make_config(preset, **config)
@@ -394,6 +443,6 @@ def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit
         if num_cpus > 1:
             warnings.warn(f"num_cpus={num_cpus} is ignored by backend='batched' (single process, vectorized)",
                           stacklevel=2)
-        return BatchedMaritimeVecEnv(cfg, int(n_envs), seed=seed, render_mode=render_mode)
-    return _supersuit_vec_env(cfg, int(n_envs), seed, int(num_cpus), render_mode)
+        return BatchedMaritimeVecEnv(cfg, int(n_envs), seed=seed, render_mode=render_mode, infos=infos)
+    return _supersuit_vec_env(cfg, int(n_envs), seed, int(num_cpus), render_mode, infos)
 

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from maritime_env.vec_env import require_full_infos
 from sb3_erppo.dsa import DEFAULT_SIGMA, FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos
 
 __all__ = ["DSACallback", "RecordBuffer"]
@@ -217,6 +218,9 @@ class DSACallback(BaseCallback):
         return history
 
     # -- SB3 hooks -------------------------------------------------------------------------------------------
+    def _init_callback(self) -> None:
+        require_full_infos(self.training_env, "DSACallback")
+
     def _on_step(self) -> bool:
         infos = self.locals.get("infos")
         if infos:

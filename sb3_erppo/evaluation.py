@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
+from maritime_env.vec_env import require_full_infos
+
 METRIC_NAMES = (
     "return",
     "length",
@@ -129,6 +131,7 @@ def evaluate(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes={n_episodes!r} must be >= 1")
+    require_full_infos(venv, "evaluate")
     tracker = EpisodeTracker(*maritime_dims(venv))
     obs = venv.reset()
     if on_step is not None:

@@ -22,6 +22,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from maritime_env.vec_env import require_full_infos
 from sb3_erppo.dsa import FEATURE_NAMES, WEATHER_KEYS, DSALearner
 
 __all__ = ["AMBIGUITY_KEY", "AmbiguityObservation", "neighbourhood_offsets"]
@@ -70,6 +71,7 @@ class AmbiguityObservation(VecEnvWrapper):
             raise ValueError(
                 f"AmbiguityObservation needs a Dict observation space, got {type(venv.observation_space).__name__}"
             )
+        require_full_infos(venv, "AmbiguityObservation")
         if AMBIGUITY_KEY in venv.observation_space.spaces:
             raise ValueError(f"the observation space already has a key {AMBIGUITY_KEY!r}")
         if not isinstance(learner, DSALearner):

@@ -115,6 +115,62 @@ def test_supersuit_and_batched_give_identical_trajectories(action_type):
     _assert_same(_trajectory("supersuit", action_type), _trajectory("batched", action_type))
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_minimal_infos_same_trajectory_and_only_sb3_keys(backend):
+    full = _trajectory(backend, "continuous", n_steps=45)
+    minimal = _trajectory(backend, "continuous", n_steps=45, infos="minimal")
+    assert all(info == {} for info in minimal[1])  # reset infos
+    saw_done = False
+    for step_full, step_min in zip(full[2::2], minimal[2::2], strict=True):
+        obs_f, rew_f, done_f, infos_f = step_full
+        obs_m, rew_m, done_m, infos_m = step_min
+        _assert_same(obs_f, obs_m)
+        _assert_same((rew_f, done_f), (rew_m, done_m))
+        for i, (info_f, info_m) in enumerate(zip(infos_f, infos_m, strict=True)):
+            expected = {"TimeLimit.truncated", "terminal_observation"} if done_m[i] else {"TimeLimit.truncated"}
+            assert set(info_m) == expected
+            assert info_m["TimeLimit.truncated"] is info_f["TimeLimit.truncated"]
+            if done_m[i]:
+                saw_done = True
+                _assert_same(info_m["terminal_observation"], info_f["terminal_observation"])
+    assert saw_done
+    assert all(info == {} for r in minimal[3::2] for info in r)
+
+
+def test_minimal_infos_refused_by_what_reads_the_simulator_keys():
+    from sb3_erppo.callbacks import DSACallback
+    from sb3_erppo.dsa import DSALearner
+    from sb3_erppo.evaluation import evaluate, random_policy
+    from sb3_erppo.wrappers import AmbiguityObservation
+
+    venv = make_vec_env(1, seed=0, backend="batched", preset="easy", infos="minimal")
+    with pytest.raises(ValueError, match=r"AmbiguityObservation.*infos='full'\), got infos='minimal'"):
+        AmbiguityObservation(venv, DSALearner())
+    with pytest.raises(ValueError, match="evaluate.*infos='full'"):
+        evaluate(random_policy(venv), VecMonitor(venv), n_episodes=1)
+    model = PPO("MultiInputPolicy", VecMonitor(venv), n_steps=8, batch_size=8, n_epochs=1)
+    with pytest.raises(ValueError, match="DSACallback.*infos='full'"):
+        model.learn(8, callback=DSACallback(DSALearner()))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_infos_keep_their_values_after_later_steps_and_resets(backend):
+    # infos hand out views of the step's arrays: a later step or an auto-reset must never write into them
+    venv = make_vec_env(2, seed=4, backend=backend, preset="easy", max_steps=6)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    kept = []
+    for _ in range(14):
+        _, _, _, infos = venv.step(_actions(venv, rng))
+        kept.append((infos, [{k: np.array(v, copy=True) for k, v in i.items() if isinstance(v, np.ndarray)}
+                             for i in infos]))
+    for infos, snapshot in kept:
+        for info, values in zip(infos, snapshot, strict=True):
+            for key, value in values.items():
+                np.testing.assert_array_equal(info[key], value, err_msg=key)
+    venv.close()
+
+
 def test_supersuit_and_batched_identical_with_terminations():
     # a close, calm start makes the easy preset terminate (all objects confirmed) at different steps per copy
     def run(backend):
@@ -194,6 +250,7 @@ def test_vec_monitor_records_episodes():
         ({"n_envs": 2, "seed": -3}, "seed=-3"),
         ({"n_envs": 2, "n_uavs": 0}, "n_uavs=0"),
         ({"n_envs": 2, "preset": "nope"}, "preset='nope'"),
+        ({"n_envs": 2, "infos": "lean"}, "infos='lean'.*'full', 'minimal'"),
     ],
 )
 def test_make_vec_env_bad_input(kwargs, match):
