@@ -2,7 +2,8 @@
 
 Measured side by side in one run, interleaved over several rounds (the machine is shared, so absolute numbers are
 noisy; ratios within a round are what to compare): n_envs 1, 64, 1024 with the analytic detector, and small
-n_envs with the image detector (render + OpenCV detection per UAV per step). Also the batched step's cost
+n_envs with the image detector (render + OpenCV detection per UAV per step); the batched VecEnv also with
+``infos="minimal"`` (only SB3's info keys: what plain PPO/MAPPO training needs). Also the batched step's cost
 breakdown and, when ``benchmarks/render_throughput.py`` exists, render + image-detection frames/s.
 
 Run: ``python -m benchmarks.env_throughput [--duration 1.0] [--rounds 3]`` → ``benchmarks/results/env_throughput.json``.
@@ -51,7 +52,7 @@ def _timed(step: Callable[[int], None], duration_s: float, min_steps: int,
 
 
 class _Case:
-    def __init__(self, name: str, kind: str, n_envs: int, detector: str) -> None:
+    def __init__(self, name: str, kind: str, n_envs: int, detector: str, infos: str = "full") -> None:
         self.name, self.kind, self.n_envs, self.detector = name, kind, n_envs, detector
         if kind == "parallel":
             self.env = maritime_env.parallel_env(detector=detector)
@@ -63,7 +64,7 @@ class _Case:
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                self.env = maritime_env.make_vec_env(n_envs, seed=0, backend=kind, detector=detector)
+                self.env = maritime_env.make_vec_env(n_envs, seed=0, backend=kind, detector=detector, infos=infos)
             self.env.reset()
             self.n_agents = self.env.num_envs
             self.actions = _random_actions(self.env.action_space, self.env.num_envs, np.random.default_rng(0), 16)
@@ -111,7 +112,7 @@ _STANDALONE = """
 import json, sys, time
 import numpy as np
 import maritime_env
-venv = maritime_env.make_vec_env({n_envs}, seed=0, backend="batched")
+venv = maritime_env.make_vec_env({n_envs}, seed=0, backend="batched", infos="{infos}")
 venv.reset()
 actions = [np.random.default_rng(i).uniform(-1, 1, (venv.num_envs, 3)).astype(np.float32) for i in range(16)]
 for i in range(5):
@@ -125,24 +126,29 @@ print(json.dumps({{"steps": n, "agent_steps_per_s": n * venv.num_envs / wall,
 """
 
 
-def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0) -> dict[str, Any]:
+def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0, infos: str = "full") -> dict[str, Any]:
     """The batched VecEnv measured alone in a fresh process (no other env's objects in the heap)."""
     import json
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-W", "ignore", "-c", _STANDALONE.format(n_envs=n_envs, duration=duration_s)],
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", _STANDALONE.format(n_envs=n_envs, duration=duration_s, infos=infos)],
                          capture_output=True, text=True, check=True, cwd=str(Path(__file__).resolve().parent.parent))
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] = (1, 64, 1024),
         image_n_envs: tuple[int, ...] = (1, 4)) -> dict[str, Any]:
-    standalone = [_standalone_batched(1024, 2.0 * duration_s) for _ in range(rounds)]
+    standalone = {mode: [] for mode in ("full", "minimal")}
+    for _ in range(rounds):  # alternating, so both modes see the same machine
+        for mode in standalone:
+            standalone[mode].append(_standalone_batched(1024, 2.0 * duration_s, mode))
     cases = [_Case("parallel_env[analytic]", "parallel", 1, "analytic")]
     for n in n_envs_list:
         cases.append(_Case(f"supersuit[analytic,n_envs={n}]", "supersuit", n, "analytic"))
         cases.append(_Case(f"batched[analytic,n_envs={n}]", "batched", n, "analytic"))
+        if n == max(n_envs_list):
+            cases.append(_Case(f"batched[analytic,n_envs={n},infos=minimal]", "batched", n, "analytic", "minimal"))
     cases.append(_Case("parallel_env[image]", "parallel", 1, "image"))
     for n in image_n_envs:
         cases.append(_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"))
@@ -177,6 +183,9 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     key = "batched[analytic,n_envs=1024]"
     batched_1024 = results[key]["agent_steps_per_s_median"] if key in results else None
     batched_1024_cpu = results[key]["agent_steps_per_cpu_s_median"] if key in results else None
+    key_min = "batched[analytic,n_envs=1024,infos=minimal]"
+    minimal_1024 = results[key_min]["agent_steps_per_s_median"] if key_min in results else None
+    minimal_1024_cpu = results[key_min]["agent_steps_per_cpu_s_median"] if key_min in results else None
     ratio_1024 = statistics.median(ratios[1024]) if 1024 in ratios else None
     ratio_1024_cpu = statistics.median(ratios_cpu[1024]) if 1024 in ratios_cpu else None
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
@@ -194,16 +203,22 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         "batched_over_supersuit_ratio_median_cpu": {str(n): statistics.median(r) for n, r in ratios_cpu.items()},
         "batched_step_breakdown_ms_n_envs_1024": _batched_breakdown(),
         "batched_n_envs_1024_standalone_process": {
-            "note": "measured alone in a fresh process, before the side-by-side cases; one entry per round",
-            "agent_steps_per_s_median": statistics.median(r["agent_steps_per_s"] for r in standalone),
-            "agent_steps_per_cpu_s_median": statistics.median(r["agent_steps_per_cpu_s"] for r in standalone),
-            "per_round": standalone,
+            mode: {
+                "note": "measured alone in a fresh process, before the side-by-side cases; one entry per round",
+                "agent_steps_per_s_median": statistics.median(r["agent_steps_per_s"] for r in runs),
+                "agent_steps_per_cpu_s_median": statistics.median(r["agent_steps_per_cpu_s"] for r in runs),
+                "per_round": runs,
+            } for mode, runs in standalone.items()
         },
         "targets": {
             "batched_analytic_1024_agent_steps_per_s": {
                 "target": TARGET_BATCHED_1024, "measured_wall": batched_1024, "measured_cpu": batched_1024_cpu,
                 "met_wall": bool(batched_1024 is not None and batched_1024 >= TARGET_BATCHED_1024),
                 "met_cpu": bool(batched_1024_cpu is not None and batched_1024_cpu >= TARGET_BATCHED_1024)},
+            "batched_analytic_1024_infos_minimal_agent_steps_per_s": {
+                "target": TARGET_BATCHED_1024, "measured_wall": minimal_1024, "measured_cpu": minimal_1024_cpu,
+                "met_wall": bool(minimal_1024 is not None and minimal_1024 >= TARGET_BATCHED_1024),
+                "met_cpu": bool(minimal_1024_cpu is not None and minimal_1024_cpu >= TARGET_BATCHED_1024)},
             "batched_over_supersuit_at_1024": {
                 "target": TARGET_RATIO_VS_SUPERSUIT, "measured_wall": ratio_1024, "measured_cpu": ratio_1024_cpu,
                 "met_wall": bool(ratio_1024 is not None and ratio_1024 >= TARGET_RATIO_VS_SUPERSUIT),

@@ -44,13 +44,18 @@ def headline(env: dict[str, Any], train: dict[str, Any], dsa: dict[str, Any]) ->
     rows = []
     targets = env.get("targets", {})
     standalone = env.get("batched_n_envs_1024_standalone_process", {})
-    side_by_side = targets.get("batched_analytic_1024_agent_steps_per_s", {}).get("measured_wall")
-    rows.append({
-        "what": "batched VecEnv, n_envs=1024, analytic detector (agent-steps/s)",
-        "measured": standalone.get("agent_steps_per_s_median", side_by_side),
-        "side_by_side": side_by_side,
-        "target": 1_000_000,
-    })
+    for mode, target_key, label in (
+        ("full", "batched_analytic_1024_agent_steps_per_s", "full infos"),
+        ("minimal", "batched_analytic_1024_infos_minimal_agent_steps_per_s", 'infos="minimal"'),
+    ):
+        side_by_side = targets.get(target_key, {}).get("measured_wall")
+        alone = standalone.get(mode, {})
+        rows.append({
+            "what": f"batched VecEnv, n_envs=1024, analytic detector, {label} (agent-steps/s, own process)",
+            "measured": alone.get("agent_steps_per_s_median", side_by_side),
+            "side_by_side": side_by_side,
+            "target": 1_000_000,
+        })
     rows.append({
         "what": "batched / SuperSuit at n_envs=1024",
         "measured": targets.get("batched_over_supersuit_at_1024", {}).get("measured_wall"),

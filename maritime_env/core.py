@@ -325,7 +325,10 @@ class SimulationCore:
         correct = self.correct
         if cfg.reward == "detections":
             if cfg.team_reward:
-                team = np.any(correct, axis=1).sum(axis=1).astype(np.float32)
+                seen = correct[:, 0].copy()
+                for u in range(1, self.n_uavs):  # any over UAVs, one (B, O) pass each
+                    np.logical_or(seen, correct[:, u], out=seen)
+                team = seen.sum(axis=1).astype(np.float32)
                 rewards = np.repeat(team[:, None], self.n_uavs, axis=1)
             else:
                 rewards = correct.sum(axis=2).astype(np.float32)
@@ -340,8 +343,8 @@ class SimulationCore:
     def _refill(self, idx: np.ndarray) -> None:
         for b in idx:
             rng = self._rngs[b]
-            self._uniforms[b] = rng.random((RNG_CHUNK, self._n_uniforms), dtype=np.float32)
-            self._normals[b] = rng.standard_normal((RNG_CHUNK, self._n_normals), dtype=np.float32)
+            rng.random(dtype=np.float32, out=self._uniforms[b])
+            rng.standard_normal(dtype=np.float32, out=self._normals[b])
 
     def _current_row(self, buffer: np.ndarray, idx: np.ndarray | slice = slice(None)) -> np.ndarray:
         rows = self.steps[idx] % RNG_CHUNK
@@ -404,10 +407,13 @@ class SimulationCore:
         random modes per episode, so a
         survey sees where the sea is cluttered, and ambiguity from false positives has a spatial structure.
         """
-        xy = self.uav_positions[idx][..., :2]  # (B, U, 2)
-        kv = self.clutter_wavevectors[idx]  # (B, M, 2)
-        arg = xy[..., 0:1] * kv[:, None, :, 0] + xy[..., 1:2] * kv[:, None, :, 1] + self.clutter_phases[idx][:, None, :]
-        c = np.cos(arg).sum(axis=-1) / np.sqrt(N_CLUTTER_MODES)
+        pos = self.uav_positions[idx]
+        x, y = pos[..., 0], pos[..., 1]  # (B, U)
+        kv, phases = self.clutter_wavevectors[idx], self.clutter_phases[idx]  # (B, M, 2), (B, M)
+        c = np.cos(x * kv[:, 0, 0:1] + y * kv[:, 0, 1:2] + phases[:, 0:1])
+        for m in range(1, N_CLUTTER_MODES):
+            c = c + np.cos(x * kv[:, m, 0:1] + y * kv[:, m, 1:2] + phases[:, m:m + 1])
+        c = c / np.sqrt(N_CLUTTER_MODES)
         kappa = self.config.clutter_patchiness
         return np.exp(kappa * c - kappa * kappa / 4.0)
 
@@ -484,7 +490,10 @@ class SimulationCore:
         return detection.DetectionResult(dets, lp, lp > 0, n_fp)
 
     def _update_confirmation(self, idx: np.ndarray | slice) -> None:
-        best = np.maximum(self.best_probability[idx], self.locational_probabilities[idx].max(axis=1))
+        lp = self.locational_probabilities[idx]
+        best = np.maximum(self.best_probability[idx], lp[:, 0])
+        for u in range(1, self.n_uavs):  # the max over UAVs, one (B, O) pass each: faster than .max(axis=1)
+            np.maximum(best, lp[:, u], out=best)
         if isinstance(idx, slice):
             self.best_probability = best
             self.confirmed = self.confirmed | (best >= self.config.confirm_threshold)
@@ -507,10 +516,12 @@ class SimulationCore:
         extinction = weather.total_extinction(self.weather[:, 0], self.weather[:, 1])
         vis = weather.sensed_visibility(extinction)
 
-        # the pieces are computed in float64 and written once, cast to float32, by one concatenate
-        pieces = [pose_norm,
-                  np.broadcast_to((1.0 - time_fraction)[:, None, None], (n_b, n_u, 1)),
-                  (self.ship_initial_position[:, None, :] - pos[..., :2]) / a]
+        # values are computed in float64 and cast once, when written into the float32 observation
+        obs = np.empty((n_b, n_u, self.obs_dim), dtype=np.float32)
+        obs[..., 0:3] = pose_norm
+        obs[..., 3] = (1.0 - time_fraction)[:, None]
+        obs[..., 4:6] = (self.ship_initial_position[:, None, :] - pos[..., :2]) / a
+        o = 6
         if n_u > 1:  # other UAVs relative: Δx/A, Δy/A, Δz/(altitude span), in ascending UAV order
             # with the env axis innermost (U, 3, B) the broadcast difference runs on long contiguous rows
             scaled = np.ascontiguousarray((pos / np.array([a, a, alt_span])).transpose(1, 2, 0))
@@ -518,10 +529,11 @@ class SimulationCore:
             # drop the diagonal j == i: the (U·U) flat matrix without its first entry, as (U-1, U+1), lacks the
             # diagonal in its last column
             off = diff.reshape(n_u * n_u, 3, n_b)[1:].reshape(n_u - 1, n_u + 1, 3, n_b)[:, :n_u]
-            pieces.append(off.reshape(n_u, n_u - 1, 3, n_b).transpose(3, 0, 1, 2).reshape(n_b, n_u, 3 * (n_u - 1)))
-        pieces.append(self._detection_slots(pos).reshape(n_b, n_u, 5 * k))
-        pieces.append(np.broadcast_to(vis[:, None, None], (n_b, n_u, 1)))
-        obs = np.concatenate(pieces, axis=-1, dtype=np.float32)
+            target = obs[..., o:o + 3 * (n_u - 1)].reshape(n_b, n_u, n_u - 1, 3)  # a view (last axis split)
+            target[...] = off.reshape(n_u, n_u - 1, 3, n_b).transpose(3, 0, 1, 2)
+            o += 3 * (n_u - 1)
+        obs[..., o:o + 5 * k] = self._detection_slots(pos).reshape(n_b, n_u, 5 * k)
+        obs[..., -1] = vis[:, None]
 
         state = np.empty((n_b, self.state_dim), dtype=np.float32)
         state[:, :3 * n_u] = pose_norm.reshape(n_b, -1)

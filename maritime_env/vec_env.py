@@ -216,8 +216,10 @@ class BatchedMaritimeVecEnv(VecEnv):
         n = self.num_envs if env_indices is None else len(env_indices) * self.n_uavs
         if time_limit_truncated is None:
             return [{} for _ in range(n)]
-        flags = np.repeat(np.asarray(time_limit_truncated, dtype=bool), self.n_uavs).tolist()
-        return [{"TimeLimit.truncated": t} for t in flags]
+        infos = list(map(dict.copy, [{"TimeLimit.truncated": False}] * n))
+        for i in np.flatnonzero(np.repeat(np.asarray(time_limit_truncated, dtype=bool), self.n_uavs)).tolist():
+            infos[i]["TimeLimit.truncated"] = True
+        return infos
 
     # ------------------------------------------------------------------ VecEnv plumbing
     def close(self) -> None:
