@@ -135,7 +135,19 @@ def _median_kernel(gsd: float, w: int, h: int) -> int:
 def _noise_scale(residual: np.ndarray, floor: float) -> float:
     """Robust noise scale of a residual from a strided subsample: 1.4826 x median |x| (a large ship or a
     glint field do not inflate it the way a mean or standard deviation would)."""
-    return max(1.4826 * float(np.median(np.abs(residual[1::4, 1::4]))), floor)
+    a = np.abs(residual[1::4, 1::4]).ravel()
+    n = a.size
+    if n == 0:
+        return floor
+    # np.median's value (the mean of the two middle values for even n) by one partition: np.median itself
+    # costs ~0.1 ms of overhead per call on these ~2k values
+    mid = n // 2
+    if n % 2:
+        median = float(np.partition(a, mid)[mid])
+    else:
+        part = np.partition(a, (mid - 1, mid))
+        median = float(part[mid - 1:mid + 1].mean())
+    return max(1.4826 * median, floor)
 
 
 def detect_objects(frame: np.ndarray, scene: CameraScene, max_detections: int = 8, min_confidence: float = 0.1) -> np.ndarray:

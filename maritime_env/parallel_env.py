@@ -80,7 +80,9 @@ each optional; values outside their scales or the area raise ``ValueError``.
 
 Version history
 ---------------
-- v0: initial release.
+- v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
+  reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
+  info keys).
 """
 
 from __future__ import annotations

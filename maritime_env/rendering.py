@@ -84,6 +84,7 @@ SEA_SHADE = np.array([14.0, 22.0, 14.0])  # colour change per unit of slope shad
 WHITECAP_COLOUR = np.array([228.0, 236.0, 238.0])
 GLINT_COLOUR = np.array([255.0, 250.0, 232.0])
 FOG_COLOUR = np.array([196.0, 202.0, 208.0])  # airlight
+_FOG_COLOUR_32 = FOG_COLOUR.astype(np.float32)
 RAIN_GREY = 150.0
 JACKET_COLOUR = np.array([250.0, 92.0, 18.0])  # life-jacket orange
 SPLASH_COLOUR = np.array([215.0, 228.0, 232.0])
@@ -700,16 +701,16 @@ def _composite_weights(
 ) -> None:
     """region <- region * remaining + sum_l w_l (air + t (colour_l - air)), per channel of an RGB region."""
     total = 1.0 - remaining
-    for c in range(3):
-        paint = weighted[0][0] * np.float32(weighted[0][1][c] - FOG_COLOUR[c])
-        for weight, colour in weighted[1:]:
-            paint += weight * np.float32(colour[c] - FOG_COLOUR[c])
-        if transmittance is not None:
-            paint *= transmittance
-        paint += total * np.float32(FOG_COLOUR[c])
-        channel = region[..., c]
-        channel *= remaining
-        channel += paint
+    # all three channels at once (the same float32 operations, in the same order, as channel by channel)
+    weight, colour = weighted[0]
+    paint = weight[..., None] * (colour - FOG_COLOUR).astype(np.float32)
+    for weight, colour in weighted[1:]:
+        paint += weight[..., None] * (colour - FOG_COLOUR).astype(np.float32)
+    if transmittance is not None:
+        paint *= transmittance[..., None]
+    paint += total[..., None] * _FOG_COLOUR_32
+    region *= remaining[..., None]
+    region += paint
 
 
 # --- the frame -----------------------------------------------------------------------------
