@@ -132,7 +132,8 @@ def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0, infos: str 
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-W", "ignore", "-c", _STANDALONE.format(n_envs=n_envs, duration=duration_s, infos=infos)],
+    code = _STANDALONE.format(n_envs=n_envs, duration=duration_s, infos=infos)
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", code],
                          capture_output=True, text=True, check=True, cwd=str(Path(__file__).resolve().parent.parent))
     return json.loads(out.stdout.strip().splitlines()[-1])
 

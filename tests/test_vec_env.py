@@ -146,10 +146,10 @@ def test_minimal_infos_refused_by_what_reads_the_simulator_keys():
     venv = make_vec_env(1, seed=0, backend="batched", preset="easy", infos="minimal")
     with pytest.raises(ValueError, match=r"AmbiguityObservation.*infos='full'\), got infos='minimal'"):
         AmbiguityObservation(venv, DSALearner())
-    with pytest.raises(ValueError, match="evaluate.*infos='full'"):
+    with pytest.raises(ValueError, match=r"evaluate.*infos='full'"):
         evaluate(random_policy(venv), VecMonitor(venv), n_episodes=1)
     model = PPO("MultiInputPolicy", VecMonitor(venv), n_steps=8, batch_size=8, n_epochs=1)
-    with pytest.raises(ValueError, match="DSACallback.*infos='full'"):
+    with pytest.raises(ValueError, match=r"DSACallback.*infos='full'"):
         model.learn(8, callback=DSACallback(DSALearner()))
 
 
