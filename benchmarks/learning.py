@@ -7,6 +7,10 @@ Contestants (names used in the result files)
 ``erppo_detection`` the same with ``er_entropy="detection"`` (paper Eq. (exp_entropy), M̂ as detection entropy)
 ``erppo_sample``   the same with ``er_gating="sample"``
 ``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
+``erppo_sigma``    sample gating with σ = 0.1 instead of 0.5: the learned M̂ stays below 0.5 on both presets (quick
+                   profile: max 0.38 on ``easy``; full profile: mean 0.04, max 0.44 on ``paper``), so with σ = 0.5 the
+                   L1 branch never acts and ERPPO is MAPPO plus an L2 penalty; at 0.1 it acts where M̂ is in its
+                   upper tail. σ = 0.1 is a choice, not a fit: docs/erppo.md "Choosing σ"
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
@@ -84,6 +88,8 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo_detection": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_entropy": "detection"}},
     "erppo_sample": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_gating": "sample"}},
     "erppo_noamb": {"yaml": "erppo", "algo": "erppo", "dsa": False, "overrides": {}},
+    "erppo_sigma": {"yaml": "erppo", "algo": "erppo", "dsa": True,
+                    "overrides": {"er_gating": "sample", "ambiguity_threshold": 0.1}},
     "mappo": {"yaml": "mappo", "algo": "erppo", "dsa": False, "overrides": {}},
     "ippo": {"yaml": "ppo", "algo": "ppo", "dsa": False, "overrides": {}},
     "sac": {"yaml": "sac", "algo": "sac", "dsa": False, "overrides": {}, "action_types": ("continuous",)},

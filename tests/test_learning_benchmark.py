@@ -13,8 +13,8 @@ sys.path.insert(0, str(ROOT))
 from benchmarks import aggregate as agg  # noqa: E402
 from benchmarks import learning, make_report  # noqa: E402
 
-CONTESTANT_NAMES = {"erppo", "erppo_detection", "erppo_sample", "erppo_noamb", "mappo", "ippo", "sac", "ddqn", "qmix",
-                    "random", "lawnmower", "oracle"}
+CONTESTANT_NAMES = {"erppo", "erppo_detection", "erppo_sample", "erppo_noamb", "erppo_sigma", "mappo", "ippo", "sac",
+                    "ddqn", "qmix", "random", "lawnmower", "oracle"}
 
 
 def test_plan_covers_every_contestant_and_chains_the_retraining():
@@ -41,6 +41,8 @@ def test_hyperparameters_come_from_the_yamls():
     assert hp["n_epochs"] == raw["n_epochs"] and hp["max_grad_norm"] == raw["max_grad_norm"]
     assert hp["n_timesteps"] == profile.ppo_timesteps and hp["n_envs"] == profile.n_envs
     assert learning.effective_hyperparameters("erppo_sample", "discrete", profile)["er_gating"] == "sample"
+    sigma = learning.effective_hyperparameters("erppo_sigma", "continuous", profile)
+    assert sigma["er_gating"] == "sample" and sigma["ambiguity_threshold"] == 0.1 and "dsa" in sigma
     assert "dsa" not in learning.effective_hyperparameters("erppo_noamb", "discrete", profile)
     assert learning.effective_hyperparameters("erppo", "discrete", profile)["dsa"]["survey_samples"] == \
         profile.dsa_overrides["survey_samples"]
