@@ -107,6 +107,7 @@ def per_seed_table(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
             row[name] = (_normalize(summary[metric], rnd[metric], orc[metric]) if rnd and orc else math.nan)
         row["timesteps"] = run["result"].get("timesteps", 0)
         row["wall_s"] = run["result"].get("wall_s", math.nan)
+        row["git_commit"] = run["result"].get("git_commit", "")
         row["error"] = ""
         rows.append(row)
     return rows
@@ -381,7 +382,7 @@ def aggregate(profile: str) -> dict[str, Any]:
     runs = _load_runs(profile_dir)
     rows = per_seed_table(runs)
     fields = ["action_type", "contestant", "seed", "status", *METRICS, "normalized_return", "normalized_confirmed",
-              "timesteps", "wall_s", "error", "dir"]
+              "timesteps", "wall_s", "git_commit", "error", "dir"]
     with open(out_dir / "per_seed.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()

@@ -358,6 +358,9 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         result["wall_s"] = time.perf_counter() - start
         result["fingerprint"] = fingerprint(task)
         result["niceness"] = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None
+        from benchmarks._machine import git_commit
+
+        result["git_commit"] = git_commit()  # the code this run imported (a session's log may be lost if killed)
         write_json_atomic(out / "result.json", result)
         (out / "error.txt").unlink(missing_ok=True)
         return {"dir": str(out), "status": "ok", "wall_s": result["wall_s"]}

@@ -81,19 +81,45 @@ def _verdict(table: dict[str, Any]) -> str:
             f"{word}.")
 
 
+def _gate_lines(gate: dict[str, Any]) -> list[str]:
+    """One sentence per σ in use: how often the learned M̂ reached it during evaluation, in which contestants."""
+    by_sigma: dict[float, list[tuple[str, dict[str, Any]]]] = {}
+    for key, v in gate.items():
+        by_sigma.setdefault(float(v["threshold"]), []).append((key.split("/", 1)[-1], v))
+    parts = []
+    for sigma, entries in sorted(by_sigma.items(), reverse=True):
+        top = max(v["fraction_at_or_above_threshold"] for _, v in entries)
+        low = min(v["fraction_at_or_above_threshold"] for _, v in entries)
+        peak = max(v["max"] for _, v in entries)
+        names = ", ".join(f"`{n}`" for n in sorted({n for n, _ in entries}))
+        if top == 0:
+            parts.append(f"with σ = {_f(sigma)} ({names}) M̂ never reached σ on an evaluation step (largest M̂ "
+                         f"{_f(peak, 3)}): the ER term stayed on its L2 branch, and batch and sample gating differ only in "
+                         "how the L2 penalty is averaged")
+        else:
+            parts.append(f"with σ = {_f(sigma)} ({names}) M̂ reached σ on {_f(100 * low, 2)}–{_f(100 * top, 2)} % of "
+                         f"evaluation steps (mean over each contestant's runs; largest M̂ {_f(peak, 3)})")
+    return ["", "ERPPO's gate: " + "; ".join(parts) + "."] if parts else []
+
+
 def readme_block(agg: dict[str, Any]) -> str:
     settings = agg.get("profile_settings", {})
     machine = agg.get("machine", {})
     sessions = agg.get("sessions", [])
     wall = sum(s["wall_s"] for s in sessions) / 60 if sessions else math.nan
-    run_commits = ", ".join(sorted({"`" + str(x.get("git_commit"))[:12] + "`" for x in sessions})) or "?"
+    run_wall = sum(r.get("wall_s") or 0.0 for r in agg.get("per_seed", []) if r.get("status") == "ok") / 60
+    commits = {str(x.get("git_commit"))[:12] for x in sessions}
+    commits |= {str(r["git_commit"])[:12] for r in agg.get("per_seed", []) if r.get("git_commit")}
+    run_commits = ", ".join(f"`{c}`" for c in sorted(commits)) or "?"
     lines = [START_TEXT, ""]
     lines.append(
         f"Learning benchmark, profile **`{agg['profile']}`** ({settings.get('notes', '')}): preset "
         f"`{settings.get('preset')}`, reward `{settings.get('env_config', {}).get('reward')}`, seeds "
         f"{list(settings.get('seeds', []))}, {settings.get('ppo_timesteps')} agent-steps for the PPO family and "
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time on "
-        f"{machine.get('cpu_count')} CPU cores ({sessions[-1]['max_concurrent'] if sessions else '?'} Ray tasks at once), "
+        f"{machine.get('cpu_count')} CPU cores over {len(sessions)} session(s) ("
+        + ", ".join(f"{_f(x['wall_s'] / 60, 1)} min with {x.get('max_concurrent', '?')} Ray task(s) at once"
+                    for x in sessions) + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min), "
         f"runs at commit {run_commits}, aggregated at `{str(machine.get('git_commit', '?'))[:12]}`. "
         f"Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
@@ -104,14 +130,7 @@ def readme_block(agg: dict[str, Any]) -> str:
         verdict = _verdict(table)
         if verdict:
             lines += ["", verdict]
-    gate = agg.get("ambiguity_on_evaluation", {})
-    if gate:
-        top = max(v["fraction_at_or_above_threshold"] for v in gate.values())
-        peak = max(v["max"] for v in gate.values())
-        lines += ["", f"ERPPO's gate: the learned ambiguity M̂ reached σ on at most {_f(100 * top, 1)} % of evaluation "
-                  f"steps (largest M̂ {_f(peak, 3)}, σ {_f(next(iter(gate.values()))['threshold'])})"
-                  + (": the ER term stayed on its L2 branch (batch and sample gating then differ only in how the L2 "
-                     "penalty is averaged)." if top == 0 else ".")]
+    lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
     retrain = agg.get("retrain")
     if retrain and retrain.get("contestants"):
         rc = retrain["contestants"]
@@ -284,9 +303,11 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         tasks, chains = plan(prof, None, reward_check=True)
         every = tasks + [t for c in chains for t in c]
         done = sum(is_done(t) for t in every)
+        page = ROOT / "docs" / f"benchmarks_{name}.md"
+        link = f" Report so far: [`docs/{page.name}`]({page.name})." if page.exists() else ""
         lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
                      f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
-                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).")
+                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).{link}")
     lines.append("")
     lines += ["## Per-seed numbers", "",
               f"[`{rel}/aggregate/per_seed.csv`](../{rel}/aggregate/per_seed.csv) and "
@@ -303,16 +324,28 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", default="quick")
     parser.add_argument("--readme", default=str(ROOT / "README.md"))
     parser.add_argument("--docs-dir", default=str(ROOT / "docs"))
+    parser.add_argument("--page-only", action="store_true",
+                        help="write docs/benchmarks_<profile>.md only (a profile in progress), leave the README, "
+                             "docs/erppo.md and docs/benchmarks.md alone")
     args = parser.parse_args(argv)
     profile_dir = RESULTS_ROOT / args.profile
     agg_path = profile_dir / "aggregate" / "aggregate.json"
     if not agg_path.exists():
         raise SystemExit(f"{agg_path} not found: run `python benchmarks/aggregate.py --profile {args.profile}` first")
     agg = json.loads(agg_path.read_text())
+    docs = Path(args.docs_dir)
+    if args.page_only:
+        docs.mkdir(parents=True, exist_ok=True)
+        page = docs / f"benchmarks_{args.profile}.md"
+        block = readme_block(agg).replace("docs/benchmarks.md", page.name)
+        page.write_text(f"# Learning benchmark, profile `{args.profile}` (in progress)\n\n"
+                        "Written by `python benchmarks/make_report.py --profile "
+                        f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n")
+        print(f"wrote {page}")
+        return 0
     block = readme_block(agg)
     if not replace_block(Path(args.readme), block):
         raise SystemExit(f"{args.readme} has no results:start / results:end markers")
-    docs = Path(args.docs_dir)
     erppo_doc = docs / "erppo.md"
     if erppo_doc.exists():
         replace_block(erppo_doc, block.replace("docs/benchmarks.md", "benchmarks.md"))
