@@ -7,10 +7,10 @@ Contestants (names used in the result files)
 ``erppo_detection`` the same with ``er_entropy="detection"`` (paper Eq. (exp_entropy), M̂ as detection entropy)
 ``erppo_sample``   the same with ``er_gating="sample"``
 ``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
-``erppo_sigma``    sample gating with σ = 0.1 instead of 0.5: the learned M̂ stays below 0.5 on both presets (quick
-                   profile: max 0.38 on ``easy``; full profile: mean 0.04, max 0.44 on ``paper``), so with σ = 0.5 the
-                   L1 branch never acts and ERPPO is MAPPO plus an L2 penalty; at 0.1 it acts where M̂ is in its
-                   upper tail. σ = 0.1 is a choice, not a fit: docs/erppo.md "Choosing σ"
+``erppo_sigma``    sample gating with σ = 0.1 instead of 0.5: the learned M̂ rarely reaches 0.5 (quick profile, ``easy``:
+                   never, max 0.38; first full-profile runs, ``paper``: mean 0.04, on 0.03 % of evaluation steps), so
+                   with σ = 0.5 the L1 branch (almost) never acts and ERPPO is MAPPO plus an L2 penalty; at 0.1 it
+                   acts where M̂ is in its upper tail. σ = 0.1 is a choice, not a fit: docs/erppo.md "Choosing σ"
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
@@ -352,15 +352,16 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         pass
     out = Path(task["dir"])
     out.mkdir(parents=True, exist_ok=True)
+    from benchmarks._machine import git_commit
+
+    commit = git_commit()  # the code this run imports (a killed session's runs.json entry is lost)
     start = time.perf_counter()
     try:
         result = _run(task, out, start)
         result["wall_s"] = time.perf_counter() - start
         result["fingerprint"] = fingerprint(task)
         result["niceness"] = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None
-        from benchmarks._machine import git_commit
-
-        result["git_commit"] = git_commit()  # the code this run imported (a session's log may be lost if killed)
+        result["git_commit"] = commit
         write_json_atomic(out / "result.json", result)
         (out / "error.txt").unlink(missing_ok=True)
         return {"dir": str(out), "status": "ok", "wall_s": result["wall_s"]}
@@ -651,6 +652,14 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool
                                   "seed": seed, "scenario": f"references_{preset}", "preset": preset,
                                   "dir": str(RESULTS_ROOT / profile.name / f"references_{preset}" / action_type
                                              / contestant / f"seed_{seed}")})
+    # the main runs that pretrain the retraining scenario keep their model (save_model, part of their fingerprint)
+    # whether or not this command runs the scenario: ``--no-retrain`` must not make finished runs look stale
+    defined = PROFILES[profile.name].retrain if profile.name in PROFILES else profile.retrain
+    if defined:
+        for t in tasks:
+            if t["contestant"] in defined["contestants"] and t["action_type"] == defined["action_type"] \
+                    and t["scenario"] == "main":
+                t["save_model"] = True
     chains: list[list[dict[str, Any]]] = []
     if profile.retrain:
         # the pretraining run of the retraining scenario is the contestant's main run (same ocean, same budget,
@@ -668,13 +677,22 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool
                 if pre is None:
                     continue
                 tasks.remove(pre)
-                pre["save_model"] = True
                 re = {"profile": profile.name, "contestant": contestant, "action_type": r["action_type"], "seed": seed,
                       "scenario": "retrain", "timesteps": r["retrain_timesteps"], "ocean": r["ocean"],
                       "load_from": str(Path(main_dir) / "model.zip"),
                       "dir": str(run_dir(profile.name, r["action_type"], contestant, seed, "retrain"))}
                 chains.append([pre, re])
     return tasks, chains
+
+
+def run_order(tasks: list[dict[str, Any]], chains: list[list[dict[str, Any]]]
+              ) -> tuple[list[list[dict[str, Any]]], list[dict[str, Any]]]:
+    """Submission order: longest first (the chains, then the learners, then the references), seed-major within each
+    group, so that a profile stopped part-way has every contestant on its first seeds rather than all seeds of a few
+    contestants (sorting is stable: contestants keep their table order within a seed)."""
+    ordered_chains = sorted(chains, key=lambda c: c[0]["seed"])
+    ordered = sorted(tasks, key=lambda t: (CONTESTANTS[t["contestant"]]["algo"] == "reference", t["seed"]))
+    return ordered_chains, ordered
 
 
 def fingerprint(task: dict[str, Any]) -> str:
@@ -768,11 +786,7 @@ def main(argv: list[str] | None = None) -> int:
                 break
         return outcomes
 
-    # longest first: the chains and the learners, then the references; seed-major within each group, so that a
-    # profile stopped part-way has every contestant on its first seeds rather than all seeds of a few contestants
-    todo_chains = sorted([c for c in chains if any(pending(t) for t in c)], key=lambda c: c[0]["seed"])
-    todo = sorted([t for t in tasks if pending(t)],
-                  key=lambda t: (CONTESTANTS[t["contestant"]]["algo"] == "reference", t["seed"]))
+    todo_chains, todo = run_order([t for t in tasks if pending(t)], [c for c in chains if any(pending(t) for t in c)])
     print(f"profile {profile.name}: {len(todo)} runs + {len(todo_chains)} retraining chains to do "
           f"({sum(not pending(t) for t in tasks)} done or failed before)", flush=True)
     refs = [run_chain.remote(c) for c in todo_chains] + [remote_run.remote(t) for t in todo]

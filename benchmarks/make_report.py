@@ -92,13 +92,14 @@ def _gate_lines(gate: dict[str, Any]) -> list[str]:
         low = min(v["fraction_at_or_above_threshold"] for _, v in entries)
         peak = max(v["max"] for _, v in entries)
         names = ", ".join(f"`{n}`" for n in sorted({n for n, _ in entries}))
+        share = f"{_f(100 * top, 2)} %" if low == top else f"{_f(100 * low, 2)}–{_f(100 * top, 2)} %"
         if top == 0:
             parts.append(f"with σ = {_f(sigma)} ({names}) M̂ never reached σ on an evaluation step (largest M̂ "
                          f"{_f(peak, 3)}): the ER term stayed on its L2 branch, and batch and sample gating differ only in "
                          "how the L2 penalty is averaged")
         else:
-            parts.append(f"with σ = {_f(sigma)} ({names}) M̂ reached σ on {_f(100 * low, 2)}–{_f(100 * top, 2)} % of "
-                         f"evaluation steps (mean over each contestant's runs; largest M̂ {_f(peak, 3)})")
+            parts.append(f"with σ = {_f(sigma)} ({names}) M̂ reached σ on {share} of evaluation steps (mean over each "
+                         f"contestant's runs; largest M̂ {_f(peak, 3)})")
     return ["", "ERPPO's gate: " + "; ".join(parts) + "."] if parts else []
 
 
@@ -108,8 +109,12 @@ def readme_block(agg: dict[str, Any]) -> str:
     sessions = agg.get("sessions", [])
     wall = sum(s["wall_s"] for s in sessions) / 60 if sessions else math.nan
     run_wall = sum(r.get("wall_s") or 0.0 for r in agg.get("per_seed", []) if r.get("status") == "ok") / 60
-    commits = {str(x.get("git_commit"))[:12] for x in sessions}
-    commits |= {str(r["git_commit"])[:12] for r in agg.get("per_seed", []) if r.get("git_commit")}
+    def short(commit: Any) -> str:  # 12 hex digits, keeping a "-dirty" mark
+        text = str(commit)
+        return text[:12] + ("-dirty" if text.endswith("-dirty") else "")
+
+    commits = {short(x.get("git_commit")) for x in sessions}
+    commits |= {short(r["git_commit"]) for r in agg.get("per_seed", []) if r.get("git_commit")}
     run_commits = ", ".join(f"`{c}`" for c in sorted(commits)) or "?"
     lines = [START_TEXT, ""]
     lines.append(
@@ -337,7 +342,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.page_only:
         docs.mkdir(parents=True, exist_ok=True)
         page = docs / f"benchmarks_{args.profile}.md"
-        block = readme_block(agg).replace("docs/benchmarks.md", page.name)
+        rel = _rel(profile_dir / "aggregate")
+        block = (readme_block(agg)
+                 .replace("Plots, per-seed numbers and the method: [docs/benchmarks.md](docs/benchmarks.md).",
+                          f"Plots and per-seed numbers: [`{rel}/`](../{rel}/); the method: [benchmarks.md](benchmarks.md).")
+                 .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
+                          f"Reasons in [`{rel}/per_seed.csv`](../{rel}/per_seed.csv)."))
         page.write_text(f"# Learning benchmark, profile `{args.profile}` (in progress)\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
                         f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n")

@@ -54,11 +54,12 @@ def headline(env: dict[str, Any], train: dict[str, Any], dsa: dict[str, Any]) ->
         ("minimal", "batched_analytic_1024_infos_minimal_agent_steps_per_s", 'infos="minimal"'),
     ):
         side_by_side = targets.get(target_key, {}).get("measured_wall")
-        alone = standalone.get(mode, {})
+        alone = standalone.get(mode, {}).get("agent_steps_per_s_median")
+        where = "own process" if alone is not None else "side by side with the other cases"
         rows.append({
-            "what": f"batched VecEnv, n_envs=1024, analytic detector, {label} (agent-steps/s, own process)",
-            "measured": alone.get("agent_steps_per_s_median", side_by_side),
-            "side_by_side": side_by_side,
+            "what": f"batched VecEnv, n_envs=1024, analytic detector, {label} (agent-steps/s, {where})",
+            "measured": alone if alone is not None else side_by_side,
+            "side_by_side": side_by_side if alone is not None else None,
             "target": 1_000_000,
         })
     rows.append({

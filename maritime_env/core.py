@@ -194,6 +194,9 @@ class SimulationCore:
         """Start a new episode in the given envs (all by default) and sense from the initial poses."""
         cfg = self.config
         idx = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64).reshape(-1)
+        if len(np.unique(idx)) != len(idx) or (idx.size and (idx.min() < -self.n_envs or idx.max() >= self.n_envs)):
+            raise ValueError(f"env_indices={idx.tolist()!r}: allowed distinct indices in [0, {self.n_envs})")
+        idx = idx % self.n_envs
         seeds = [None] * len(idx) if seeds is None else list(seeds)
         options = [None] * len(idx) if options is None else list(options)
         if len(seeds) != len(idx) or len(options) != len(idx):
@@ -270,6 +273,7 @@ class SimulationCore:
         self.terminated[idx] = False
         self.truncated[idx] = False
         self._update_confirmation(idx)
+        self._freeze_shared()
 
     # ================================================================== step
     def actions_to_velocity(self, actions: np.ndarray) -> np.ndarray:
@@ -338,6 +342,13 @@ class SimulationCore:
         self.rewards = rewards
         self.terminated = np.all(self.confirmed, axis=1)
         self.truncated = (self.steps >= cfg.max_steps) & ~self.terminated
+        self._freeze_shared()
+
+    def _freeze_shared(self) -> None:
+        """Make the arrays whose views infos hand out read-only: they are replaced, never written in place, so a
+        write through an info would otherwise change the simulation (or an earlier step's info) silently."""
+        for arr in (self.uav_positions, self.detections, self.locational_probabilities):
+            arr.flags.writeable = False
 
     # ================================================================== physics pieces
     def _refill(self, idx: np.ndarray) -> None:

@@ -31,10 +31,11 @@ the same seed and actions (tested).
     ``"full"`` (default): every sub-env's info carries the simulator's keys (``detections``, ``pose``, ``weather``,
     ``step``, ``locational_probabilities``, ``n_false_positives``) plus SB3's. ``"minimal"``: only what SB3 reads,
     ``TimeLimit.truncated`` (and ``terminal_observation`` when the episode ended); ``reset_infos`` are empty dicts.
-    Building one dict of seven entries per sub-env and step costs about as much as the physics at n_envs = 1024;
-    plain PPO/MAPPO training needs none of them. What reads the simulator's keys
+    In the batched backend, building one dict of seven entries per sub-env and step costs about as much as the
+    physics at n_envs = 1024, and plain PPO/MAPPO training needs none of them (the SuperSuit backend builds the full
+    infos anyway and only filters them). What reads the simulator's keys
     (:class:`~sb3_erppo.wrappers.AmbiguityObservation`, :class:`~sb3_erppo.callbacks.DSACallback`,
-    :class:`~sb3_erppo.evaluation.EpisodeTracker`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
+    :func:`~sb3_erppo.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
 """
 
 from __future__ import annotations
@@ -86,8 +87,9 @@ def require_full_infos(venv: Any, user: str) -> None:
     the simulator's info keys, which such a VecEnv does not produce."""
     mode = getattr(venv, "infos_mode", "full")
     if mode != "full":
-        raise ValueError(f"{user} reads the simulator's info keys (pose, weather, step, detections): build the VecEnv "
-                         f"with maritime_env.make_vec_env(..., infos='full'), got infos={mode!r}")
+        raise ValueError(f"{user} reads the simulator's info keys (detections, pose, weather, step, "
+                         "locational_probabilities): build the VecEnv with maritime_env.make_vec_env(..., infos='full'), "
+                         f"got infos={mode!r}")
 
 
 def _indices(indices: VecEnvIndices, n: int) -> list[int]:
@@ -426,7 +428,8 @@ def make_vec_env(n_envs: int, seed: int | None = None, backend: str = "supersuit
     :param backend: ``"supersuit"`` (PettingZoo + SuperSuit, fixed for SB3) or ``"batched"`` (one vectorized core).
     :param num_cpus: SuperSuit worker processes (0/1 = in process); the batched backend is single-process.
     :param infos: ``"full"`` (default: the simulator's keys in every sub-env's info) or ``"minimal"`` (only SB3's
-        ``TimeLimit.truncated`` / ``terminal_observation``: the fast choice for plain PPO/MAPPO training).
+        ``TimeLimit.truncated`` / ``terminal_observation``: with ``backend="batched"`` the fast choice for plain
+        PPO/MAPPO training).
     :param config: ``preset=`` (name or config, default "paper"), ``render_mode=``, and any
         :class:`~maritime_env.config.MaritimeSearchConfig` field.
     """

@@ -376,3 +376,52 @@ def test_observation_layout_matches_the_card():
         np.testing.assert_allclose(slot[3], (row[2] - cfg.image_size[0] / 2) * gsd / a, rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(slot[4], (row[3] - cfg.image_size[1] / 2) * gsd / a, rtol=1e-4, atol=1e-6)
     assert 0.0 < o[-1] <= 1.0  # sensed visibility
+
+
+def _core_state(core, b):
+    return [core.uav_positions[b], core.object_positions[b], core.weather[b], core.wind_direction[b],
+            core.clutter_wavevectors[b], core.detections[b], core.locational_probabilities[b], core.steps[b],
+            core.episodes[b]]
+
+
+def test_reset_of_a_subset_equals_resets_of_single_envs():
+    # the reset is vectorized over the envs it resets: a subset reset of a batch must give each env exactly what
+    # a batch of one with the same seed and options gets
+    from maritime_env.core import SimulationCore
+
+    cfg = maritime_env.make_config("storm")
+    core = SimulationCore(cfg, 4)
+    core.reset(seeds=[0, 1, 2, 3])
+    options = [{"weather": {"fog": 0.2}, "uav_positions": np.full((cfg.n_uavs, 3), 60.0)}, None]
+    core.reset([3, 1], seeds=[7, 8], options=options)
+    for b, seed, opts in ((3, 7, options[0]), (1, 8, options[1])):
+        single = SimulationCore(cfg, 1)
+        single.reset(seeds=[seed], options=[opts])
+        single.episodes[0] = core.episodes[b]  # the batch env was reset twice
+        for got, want in zip(_core_state(core, b), _core_state(single, 0), strict=True):
+            np.testing.assert_array_equal(got, want)
+    # the untouched envs kept their episode
+    fresh = SimulationCore(cfg, 4)
+    fresh.reset(seeds=[0, 1, 2, 3])
+    for b in (0, 2):
+        np.testing.assert_array_equal(core.uav_positions[b], fresh.uav_positions[b])
+
+
+def test_reset_rejects_repeated_or_out_of_range_indices():
+    from maritime_env.core import SimulationCore
+
+    core = SimulationCore(maritime_env.make_config("easy"), 3)
+    with pytest.raises(ValueError, match=r"env_indices=\[1, 1\]: allowed distinct indices in \[0, 3\)"):
+        core.reset([1, 1])
+    with pytest.raises(ValueError, match=r"env_indices=\[3\]"):
+        core.reset([3])
+
+
+def test_info_arrays_are_read_only_views():
+    env = maritime_env.parallel_env(preset="easy")
+    _, infos = env.reset(seed=0)
+    before = env.core.uav_positions.copy()
+    for key in ("pose", "detections", "locational_probabilities"):
+        with pytest.raises(ValueError, match="read-only"):
+            infos["uav_0"][key][...] = 0
+    np.testing.assert_array_equal(env.core.uav_positions, before)

@@ -139,3 +139,47 @@ def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
     assert text.startswith("# title\n\nbefore\n<!-- results:start") and text.endswith("<!-- results:end -->\nafter\n")
     assert "old" not in text and "`erppo`" in text and "`sac`" in text
     assert np.isfinite(iqm["iqm"])
+
+
+def test_no_retrain_keeps_the_fingerprints_of_the_pretraining_runs():
+    # --no-retrain trims the scenario from the command, not from the profile: finished runs must stay finished
+    from dataclasses import replace
+
+    for name in ("quick", "full"):
+        profile = learning.PROFILES[name]
+        tasks, chains = learning.plan(profile, None, reward_check=True)
+        with_retrain = {t["dir"]: learning.fingerprint(t) for t in tasks + [c[0] for c in chains]}
+        trimmed, no_chains = learning.plan(replace(profile, retrain=None), None, reward_check=True)
+        assert not no_chains
+        assert {t["dir"]: learning.fingerprint(t) for t in trimmed} == with_retrain
+
+
+def test_gate_summary_per_sigma():
+    gate = {
+        "continuous/erppo": {"mean": 0.02, "max": 0.38, "threshold": 0.5, "fraction_at_or_above_threshold": 0.0,
+                             "n_runs": 3},
+        "discrete/erppo": {"mean": 0.02, "max": 0.31, "threshold": 0.5, "fraction_at_or_above_threshold": 0.0,
+                           "n_runs": 3},
+        "continuous/erppo_sigma": {"mean": 0.05, "max": 0.41, "threshold": 0.1, "fraction_at_or_above_threshold": 0.14,
+                                   "n_runs": 3},
+        "discrete/erppo_sigma": {"mean": 0.03, "max": 0.34, "threshold": 0.1, "fraction_at_or_above_threshold": 0.04,
+                                 "n_runs": 3},
+    }
+    (text,) = [line for line in make_report._gate_lines(gate) if line]
+    assert "with σ = 0.50 (`erppo`) M̂ never reached σ" in text and "largest M̂ 0.380" in text
+    assert "with σ = 0.10 (`erppo_sigma`) M̂ reached σ on 4.00–14.00 % of evaluation steps" in text
+    one = make_report._gate_lines({"continuous/erppo": {**gate["continuous/erppo_sigma"], "threshold": 0.5}})
+    assert "reached σ on 14.00 % of" in one[-1]
+    assert make_report._gate_lines({}) == []
+
+
+def test_run_order_is_seed_major_with_references_last():
+    tasks, chains = learning.plan(learning.PROFILES["full"], None, reward_check=True)
+    ordered_chains, ordered = learning.run_order(tasks, chains)
+    assert [c[0]["seed"] for c in ordered_chains] == sorted(c[0]["seed"] for c in chains)
+    refs = [learning.CONTESTANTS[t["contestant"]]["algo"] == "reference" for t in ordered]
+    assert refs == sorted(refs)  # every learner before every reference
+    learners = [t for t, r in zip(ordered, refs, strict=True) if not r]
+    assert [t["seed"] for t in learners] == sorted(t["seed"] for t in learners)
+    seed0 = {(t["contestant"], t["action_type"]) for t in learners if t["seed"] == 0}
+    assert {c for c, _ in seed0} >= {"erppo_sigma", "ippo", "sac", "ddqn"}  # the first seed has every learner

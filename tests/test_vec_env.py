@@ -168,6 +168,19 @@ def test_infos_keep_their_values_after_later_steps_and_resets(backend):
         for info, values in zip(infos, snapshot, strict=True):
             for key, value in values.items():
                 np.testing.assert_array_equal(info[key], value, err_msg=key)
+    # at an auto-reset the step's info is the final step's: its pose is the terminal observation's, not the new
+    # episode's (a reset that wrote the pose array in place would break this)
+    cfg = maritime_env.make_config("easy", max_steps=6)
+    n_done = 0
+    for infos, _ in kept:
+        for info in infos:
+            if "terminal_observation" in info:
+                pose_norm = info["terminal_observation"]["obs"][:3].astype(np.float64)
+                x, y = (pose_norm[:2] + 1.0) * cfg.area_size / 2.0
+                z = (pose_norm[2] + 1.0) * (cfg.max_altitude - cfg.min_altitude) / 2.0 + cfg.min_altitude
+                np.testing.assert_allclose(info["pose"], [x, y, z], atol=1e-3 * cfg.max_altitude)
+                n_done += 1
+    assert n_done == 2 * venv.num_envs  # two time-limit endings in 14 steps
     venv.close()
 
 
