@@ -25,12 +25,14 @@ def _cpu_model() -> str:
 
 
 def git_commit() -> str:
-    """HEAD of this checkout, with ``-dirty`` when tracked files differ from it."""
+    """HEAD of this checkout, with ``-dirty`` when tracked files other than results differ from it (a benchmark
+    session rewrites ``benchmarks/results/`` as it goes: that is output, not a change of the measured code)."""
     try:
         root = Path(__file__).resolve().parent.parent
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                                 check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)benchmarks/results"], cwd=root, capture_output=True,
                                text=True, check=True).stdout.strip()
         return commit + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
