@@ -55,11 +55,13 @@ def headline(env: dict[str, Any], train: dict[str, Any], dsa: dict[str, Any]) ->
     ):
         side_by_side = targets.get(target_key, {}).get("measured_wall")
         alone = standalone.get(mode, {}).get("agent_steps_per_s_median")
-        where = "own process" if alone is not None else "side by side with the other cases"
+        rounds = [r["agent_steps_per_s"] for r in standalone.get(mode, {}).get("per_round", [])]
+        where = "own process, median of rounds" if alone is not None else "side by side with the other cases"
         rows.append({
             "what": f"batched VecEnv, n_envs=1024, analytic detector, {label} (agent-steps/s, {where})",
             "measured": alone if alone is not None else side_by_side,
             "side_by_side": side_by_side if alone is not None else None,
+            "round_range": [min(rounds), max(rounds)] if rounds else None,
             "target": 1_000_000,
         })
     rows.append({
@@ -108,6 +110,8 @@ def markdown(rows: list[dict[str, Any]], runs: list[dict[str, Any]], machine: di
     for row in rows:
         value = row.get("measured")
         shown = "n/a" if value is None else (f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3f}")
+        if row.get("round_range"):
+            shown += f" (rounds {row['round_range'][0]:,.0f}–{row['round_range'][1]:,.0f})"
         extra = row.get("update_on_fixed_rollout")
         if extra is not None:
             shown += f" (update on a fixed rollout: {extra:.3f})"
@@ -149,6 +153,8 @@ def readme_performance_block(report: dict[str, Any], soak: dict[str, Any] | None
     ]
     for row in report["rows"]:
         shown = _shown(row.get("measured"))
+        if row.get("round_range"):
+            shown += f" (rounds {_shown(row['round_range'][0])}–{_shown(row['round_range'][1])})"
         if row.get("side_by_side") is not None:
             shown += f" (side by side with the other cases in one process: {_shown(row['side_by_side'])})"
         if row.get("update_on_fixed_rollout") is not None:
@@ -186,9 +192,19 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short runs (smoke test), written under *_quick names")
     parser.add_argument("--readme-only", action="store_true",
                         help="only rewrite the README's performance table from the committed JSON")
+    parser.add_argument("--rebuild", action="store_true",
+                        help="recompute the report's rows from the committed benchmark JSONs (no new measurement: "
+                             "the runs, machine and commit of the last session are kept), then the README table")
     args = parser.parse_args()
     if args.readme_only:
         print("README performance table", "rewritten" if write_readme_performance() else "markers not found")
+        return
+    if args.rebuild:
+        previous = load("throughput_report.json")
+        rows = headline(load("env_throughput.json"), load("train_throughput.json"), load("dsa_throughput.json"))
+        write_json("throughput_report.json", {**previous, "rows": rows})
+        (RESULTS_DIR / "throughput_report.md").write_text(markdown(rows, previous["runs"], previous["machine"]))
+        print("rebuilt the report;", "README table rewritten" if write_readme_performance() else "no README markers")
         return
     suffix = "_quick" if args.quick else ""
     commands = [
