@@ -9,6 +9,8 @@ Reads only the run folders written by ``benchmarks/learning.py`` and writes
   with a stratified-bootstrap 95 % CI of the normalized return and of objects confirmed per episode, the means of
   time to confirm and false confirmations, the probability of improvement of ERPPO over every other contestant
   (with its CI), the retraining scenario's slopes and reward gap, the machine and the git commit;
+- per action type and learner, ``plateau``: the slope of the normalized return over the second half of training
+  (per 10 % of the budget, CI over seeds): whether the curves flattened;
 - ``curves_<action_type>.png`` (normalized return during training), ``profile_<action_type>.png`` (performance
   profiles), ``retrain.png`` (the retraining scenario).
 
@@ -269,6 +271,47 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
 
 
 # ====================================================================== plots
+def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], action_type: str) -> dict[str, Any]:
+    """Did the learning curves flatten? Per learner: the slope of the normalized return over the second half of
+    its evaluation curve, per 10 % of the training budget, one slope per seed (least squares), their mean with a
+    t-based 95 % CI over seeds, and a verdict: "rising" (CI above 0), "falling" (below 0) or "flat" (CI holds 0).
+    With few seeds and 8-episode evaluation points the CI is wide: "flat" means "no trend detected"."""
+    from scipy import stats
+
+    refs = {(r["contestant"], r["seed"]): r for r in rows if r["action_type"] == action_type and r["status"] == "ok"}
+    out: dict[str, Any] = {}
+    for contestant in CONTESTANTS:
+        slopes = []
+        for r in runs:
+            if not (r["action_type"] == action_type and r["status"] == "ok" and r["contestant"] == contestant
+                    and r.get("curve") and len(r["curve"]) >= 4):
+                continue
+            rnd, orc = refs.get(("random", r["seed"])), refs.get(("oracle", r["seed"]))
+            if not (rnd and orc):
+                continue
+            steps = np.array([p["timesteps"] for p in r["curve"]], dtype=np.float64)
+            values = np.array([_normalize(p["return"], rnd["return"], orc["return"]) for p in r["curve"]])
+            half = len(steps) // 2
+            budget = float(r["result"].get("timesteps") or steps[-1])
+            x, y = steps[half:] / (0.1 * budget), values[half:]
+            keep = np.isfinite(y)
+            if keep.sum() >= 2:
+                slopes.append(float(np.polyfit(x[keep], y[keep], 1)[0]))
+        if not slopes:
+            continue
+        mean = float(np.mean(slopes))
+        if len(slopes) >= 2:
+            half_width = float(stats.t.ppf(0.975, len(slopes) - 1) * np.std(slopes, ddof=1) / math.sqrt(len(slopes)))
+            low, high = mean - half_width, mean + half_width
+            verdict = "rising" if low > 0 else "falling" if high < 0 else "flat"
+        else:
+            low = high = math.nan
+            verdict = "one seed"
+        out[contestant] = {"slope_per_10pct_budget": mean, "ci_low": low, "ci_high": high, "verdict": verdict,
+                           "n_runs": len(slopes), "slopes": slopes}
+    return out
+
+
 def _plot_curves(runs: list[dict[str, Any]], rows: list[dict[str, Any]], action_type: str, path: Path) -> None:
     import matplotlib
 
@@ -395,6 +438,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         "per_seed": rows, "action_types": {}}
     for action_type in sorted({r["action_type"] for r in rows}):
         result["action_types"][action_type] = aggregate_action_type(rows, action_type)
+        result["action_types"][action_type]["plateau"] = plateau_analysis(runs, rows, action_type)
         _plot_curves(runs, rows, action_type, out_dir / f"curves_{action_type}.png")
         _plot_profiles(rows, action_type, out_dir / f"profile_{action_type}.png")
     result["settings"]["bootstrap_implementation"] = BOOTSTRAP_IMPLEMENTATION

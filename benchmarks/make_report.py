@@ -135,6 +135,12 @@ def readme_block(agg: dict[str, Any]) -> str:
         verdict = _verdict(table)
         if verdict:
             lines += ["", verdict]
+        plateau = table.get("plateau") or {}
+        if plateau:
+            parts = [f"`{c}` {_f(v['slope_per_10pct_budget'], 3)} [{_f(v['ci_low'], 3)}, {_f(v['ci_high'], 3)}] "
+                     f"({v['verdict']})" for c, v in plateau.items()]
+            lines += ["", "Did the curves flatten? Slope of the normalized return over the second half of training, per "
+                      "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + "."]
     lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
     retrain = agg.get("retrain")
     if retrain and retrain.get("contestants"):

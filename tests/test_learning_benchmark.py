@@ -183,3 +183,21 @@ def test_run_order_is_seed_major_with_references_last():
     assert [t["seed"] for t in learners] == sorted(t["seed"] for t in learners)
     seed0 = {(t["contestant"], t["action_type"]) for t in learners if t["seed"] == 0}
     assert {c for c, _ in seed0} >= {"erppo_sigma", "ippo", "sac", "ddqn"}  # the first seed has every learner
+
+
+def test_plateau_analysis_tells_rising_from_flat_curves():
+    rows, runs = [], []
+    for seed in range(4):
+        for ref, ret in (("random", 0.0), ("oracle", 1.0)):
+            rows.append({"action_type": "continuous", "contestant": ref, "seed": seed, "status": "ok", "return": ret})
+        for contestant, slope in (("erppo", 0.5), ("mappo", 0.0)):
+            steps = np.linspace(10_000, 100_000, 10)
+            noise = 0.01 * np.cos(seed + np.arange(10))
+            curve = [{"timesteps": float(t), "return": 0.2 + slope * t / 100_000 + e} for t, e in zip(steps, noise, strict=True)]
+            runs.append({"action_type": "continuous", "contestant": contestant, "seed": seed, "status": "ok",
+                         "curve": curve, "result": {"timesteps": 100_000}})
+    plateau = agg.plateau_analysis(runs, rows, "continuous")
+    assert plateau["erppo"]["verdict"] == "rising"
+    assert plateau["erppo"]["slope_per_10pct_budget"] == pytest.approx(0.05, abs=0.01)  # 0.5 over the whole budget
+    assert plateau["mappo"]["verdict"] == "flat" and plateau["mappo"]["n_runs"] == 4
+    assert "sac" not in plateau  # no curves, no entry
