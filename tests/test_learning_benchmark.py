@@ -193,7 +193,8 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
         for contestant, slope in (("erppo", 0.5), ("mappo", 0.0)):
             steps = np.linspace(10_000, 100_000, 10)
             noise = 0.01 * np.cos(seed + np.arange(10))
-            curve = [{"timesteps": float(t), "return": 0.2 + slope * t / 100_000 + e} for t, e in zip(steps, noise, strict=True)]
+            curve = [{"timesteps": float(t), "return": 0.2 + slope * t / 100_000 + e}
+                     for t, e in zip(steps, noise, strict=True)]
             runs.append({"action_type": "continuous", "contestant": contestant, "seed": seed, "status": "ok",
                          "curve": curve, "result": {"timesteps": 100_000}})
     plateau = agg.plateau_analysis(runs, rows, "continuous")
