@@ -8,7 +8,7 @@ Contestants (names used in the result files)
 ``erppo_sample``   the same with ``er_gating="sample"``
 ``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
 ``erppo_sigma``    sample gating with σ = 0.1 instead of 0.5: the learned M̂ rarely reaches 0.5 (quick profile, ``easy``:
-                   never, max 0.38; first full-profile runs, ``paper``: mean 0.04, on 0.03 % of evaluation steps), so
+                   never, max 0.38; first full-profile runs, ``paper``: mean 0.04, on under 2 % of evaluation steps), so
                    with σ = 0.5 the L1 branch (almost) never acts and ERPPO is MAPPO plus an L2 penalty; at 0.1 it
                    acts where M̂ is in its upper tail. σ = 0.1 is a choice, not a fit: docs/erppo.md "Choosing σ"
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
