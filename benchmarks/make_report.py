@@ -354,9 +354,11 @@ def main(argv: list[str] | None = None) -> int:
                           f"Plots and per-seed numbers: [`{rel}/`](../{rel}/); the method: [benchmarks.md](benchmarks.md).")
                  .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
                           f"Reasons in [`{rel}/per_seed.csv`](../{rel}/per_seed.csv)."))
+        plots = [f"![{png.stem}](../{_rel(png)})" for png in sorted((profile_dir / "aggregate").glob("*.png"))]
         page.write_text(f"# Learning benchmark, profile `{args.profile}` (in progress)\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
-                        f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n")
+                        f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n\n"
+                        + ("## Plots\n\n" + "\n\n".join(plots) + "\n" if plots else ""))
         print(f"wrote {page}")
         return 0
     block = readme_block(agg)
