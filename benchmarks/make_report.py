@@ -186,6 +186,21 @@ def _throughput_lines() -> list[str]:
     return lines
 
 
+def contestant_lines() -> list[str]:
+    """The contestants as ``benchmarks/learning.py`` defines them (algorithm, YAML, DSA learner, overrides)."""
+    from benchmarks.learning import CONTESTANTS
+
+    lines = ["## Contestants", "", "As defined in `benchmarks/learning.py` (`CONTESTANTS`; its docstring says why "
+             "each exists):", "", "| name | algorithm | hyperparameters | DSA learner + `ambiguity` observation | "
+             "overrides | action types |", "| --- | --- | --- | --- | --- | --- |"]
+    for name, spec in CONTESTANTS.items():
+        overrides = ", ".join(f"`{k}={v!r}`" for k, v in spec.get("overrides", {}).items()) or "–"
+        yaml_name = f"`{spec['yaml']}.yml`" if "yaml" in spec else "–"
+        lines.append(f"| `{name}` | {spec['algo']} | {yaml_name} | {'yes' if spec.get('dsa') else 'no'} | {overrides} | "
+                     f"{', '.join(spec.get('action_types', ('continuous', 'discrete')))} |")
+    return [*lines, ""]
+
+
 def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     rel = _rel(profile_dir)
     settings = agg.get("profile_settings", {})
@@ -205,6 +220,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
              "The statistics are rliable's: IQM over runs with percentile stratified-bootstrap 95 % CIs "
              f"({agg['settings']['bootstrap_reps']} resamples, random_state {agg['settings']['random_state']}), and the "
              "probability of improvement P(erppo > X).", ""]
+    lines += contestant_lines()
     lines += ["## Results", "", readme_block(agg).replace("docs/benchmarks.md", "benchmarks.md"), ""]
     for action_type in agg["action_types"]:
         for kind, title in (("curves", "Learning curves"), ("profile", "Performance profiles")):
