@@ -195,7 +195,8 @@ class SimulationCore:
         cfg = self.config
         idx = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64).reshape(-1)
         if len(np.unique(idx)) != len(idx) or (idx.size and (idx.min() < -self.n_envs or idx.max() >= self.n_envs)):
-            raise ValueError(f"env_indices={idx.tolist()!r}: allowed distinct indices in [0, {self.n_envs})")
+            raise ValueError(f"env_indices={idx.tolist()!r}: allowed distinct indices in [0, {self.n_envs}) "
+                             f"(negative ones count from the end)")
         idx = idx % self.n_envs
         seeds = [None] * len(idx) if seeds is None else list(seeds)
         options = [None] * len(idx) if options is None else list(options)
