@@ -194,7 +194,8 @@ class SimulationCore:
         """Start a new episode in the given envs (all by default) and sense from the initial poses."""
         cfg = self.config
         idx = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64).reshape(-1)
-        if len(np.unique(idx)) != len(idx) or (idx.size and (idx.min() < -self.n_envs or idx.max() >= self.n_envs)):
+        out_of_range = idx.size and (idx.min() < -self.n_envs or idx.max() >= self.n_envs)
+        if out_of_range or len(np.unique(idx % self.n_envs)) != len(idx):
             raise ValueError(f"env_indices={idx.tolist()!r}: allowed distinct indices in [0, {self.n_envs}) "
                              f"(negative ones count from the end)")
         idx = idx % self.n_envs

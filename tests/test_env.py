@@ -415,6 +415,8 @@ def test_reset_rejects_repeated_or_out_of_range_indices():
         core.reset([1, 1])
     with pytest.raises(ValueError, match=r"env_indices=\[3\]"):
         core.reset([3])
+    with pytest.raises(ValueError, match=r"env_indices=\[-1, 2\]"):  # the same env twice
+        core.reset([-1, 2])
 
 
 def test_info_arrays_are_read_only_views():
