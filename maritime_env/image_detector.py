@@ -139,14 +139,15 @@ def _noise_scale(residual: np.ndarray, floor: float) -> float:
     n = a.size
     if n == 0:
         return floor
-    # np.median's value (the mean of the two middle values for even n) by one partition: np.median itself
-    # costs ~0.1 ms of overhead per call on these ~2k values
+    # np.median's value (the mean of the two middle values for even n, in float32) by one partition around the
+    # upper middle: the lower middle is then the largest value before it. np.median, a two-index partition and
+    # ndarray.mean each cost more than the selection itself on these ~2k values.
     mid = n // 2
+    part = np.partition(a, mid)
     if n % 2:
-        median = float(np.partition(a, mid)[mid])
+        median = float(part[mid])
     else:
-        part = np.partition(a, (mid - 1, mid))
-        median = float(part[mid - 1:mid + 1].mean())
+        median = float((part[:mid].max() + part[mid]) / np.float32(2.0))
     return max(1.4826 * median, floor)
 
 
@@ -210,7 +211,7 @@ def _detect(frame: np.ndarray, scene: CameraScene, max_detections: int, min_conf
     n_lab, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     if n_lab <= 1:
         return out
-    fg = np.flatnonzero(mask)
+    fg = np.flatnonzero(mask.ravel() != 0)  # nonzero of a bool array: ~5x faster than of the 0/255 uint8 mask
     lab = labels.ravel()[fg]
     order = np.argsort(lab, kind="stable")
     lab_sorted = lab[order]
