@@ -2,7 +2,8 @@
 
 Measured side by side in one run, interleaved over several rounds (the machine is shared, so absolute numbers are
 noisy; ratios within a round are what to compare): n_envs 1, 64, 1024 with the analytic detector, and small
-n_envs with the image detector (render + OpenCV detection per UAV per step); the batched VecEnv also with
+n_envs with the image detector (render + OpenCV detection per UAV per step), also on both cores through SuperSuit's
+process pool (``num_cpus=2``: its rate is wall-clock only, the work is in the workers); the batched VecEnv also with
 ``infos="minimal"`` (only SB3's info keys: what plain PPO/MAPPO training needs). Also the batched step's cost
 breakdown and, when ``benchmarks/render_throughput.py`` exists, render + image-detection frames/s.
 
@@ -28,6 +29,7 @@ from benchmarks._machine import machine_info, write_json
 
 TARGET_BATCHED_1024 = 1_000_000
 TARGET_RATIO_VS_SUPERSUIT = 20.0
+TARGET_RENDER_DETECT_FPS = 1_000.0
 
 
 def _random_actions(space, n: int, rng: np.random.Generator, count: int) -> list[np.ndarray]:
@@ -52,8 +54,10 @@ def _timed(step: Callable[[int], None], duration_s: float, min_steps: int,
 
 
 class _Case:
-    def __init__(self, name: str, kind: str, n_envs: int, detector: str, infos: str = "full") -> None:
+    def __init__(self, name: str, kind: str, n_envs: int, detector: str, infos: str = "full",
+                 num_cpus: int = 0) -> None:
         self.name, self.kind, self.n_envs, self.detector = name, kind, n_envs, detector
+        self.num_cpus = num_cpus
         if kind == "parallel":
             self.env = maritime_env.parallel_env(detector=detector)
             self.env.reset(seed=0)
@@ -64,7 +68,8 @@ class _Case:
         else:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                self.env = maritime_env.make_vec_env(n_envs, seed=0, backend=kind, detector=detector, infos=infos)
+                self.env = maritime_env.make_vec_env(n_envs, seed=0, backend=kind, detector=detector, infos=infos,
+                                                        num_cpus=num_cpus)
             self.env.reset()
             self.n_agents = self.env.num_envs
             self.actions = _random_actions(self.env.action_space, self.env.num_envs, np.random.default_rng(0), 16)
@@ -81,6 +86,8 @@ class _Case:
         """(agent-steps per wall second, agent-steps per CPU second)."""
         heavy = self.detector == "image" or (self.kind == "supersuit" and self.n_envs >= 1024)
         steps, wall, cpu = _timed(self.step, duration_s, min_steps=2 if heavy else 5, max_steps=100_000)
+        if self.num_cpus > 1:  # the work is in the worker processes: this process's CPU time says nothing
+            return steps * self.n_agents / wall, float("nan")
         return steps * self.n_agents / wall, steps * self.n_agents / max(cpu, 1e-9)
 
 
@@ -139,7 +146,7 @@ def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0, infos: str 
 
 
 def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] = (1, 64, 1024),
-        image_n_envs: tuple[int, ...] = (1, 4)) -> dict[str, Any]:
+        image_n_envs: tuple[int, ...] = (1, 4), multiprocess_image: bool = True) -> dict[str, Any]:
     standalone = {mode: [] for mode in ("full", "minimal")}
     for _ in range(rounds):  # alternating, so both modes see the same machine
         for mode in standalone:
@@ -154,6 +161,10 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     for n in image_n_envs:
         cases.append(_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"))
         cases.append(_Case(f"batched[image,n_envs={n}]", "batched", n, "image"))
+    # the image detector on both cores: SuperSuit's process pool, one half of the copies per process
+    if multiprocess_image and max(image_n_envs) >= 2:
+        n = max(image_n_envs)
+        cases.append(_Case(f"supersuit[image,n_envs={n},num_cpus=2]", "supersuit", n, "image", num_cpus=2))
 
     # the SuperSuit cases hold thousands of Python objects: freeze them out of the cyclic GC so that collections
     # triggered in one case do not bill another case for scanning them (a user's process holds one env, not all)
@@ -176,9 +187,13 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         case.env.close()
     gc.unfreeze()
 
+    def cpu_or_none(values: list[float]) -> Any:  # multi-process cases have no meaningful CPU rate (NaN)
+        return None if any(np.isnan(values)) else values
+
     results = {
         name: {"agent_steps_per_s_median": statistics.median(v), "agent_steps_per_cpu_s_median":
-               statistics.median(per_round_cpu[name]), "per_round": v, "per_round_cpu": per_round_cpu[name]}
+               None if cpu_or_none(per_round_cpu[name]) is None else statistics.median(per_round_cpu[name]),
+               "per_round": v, "per_round_cpu": cpu_or_none(per_round_cpu[name])}
         for name, v in per_round.items()
     }
     key = "batched[analytic,n_envs=1024]"
@@ -189,6 +204,8 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     minimal_1024_cpu = results[key_min]["agent_steps_per_cpu_s_median"] if key_min in results else None
     ratio_1024 = statistics.median(ratios[1024]) if 1024 in ratios else None
     ratio_1024_cpu = statistics.median(ratios_cpu[1024]) if 1024 in ratios_cpu else None
+    two_core_key = next((name for name in results if name.startswith("supersuit[image") and "num_cpus=2" in name), None)
+    two_core_fps = results[two_core_key]["agent_steps_per_s_median"] if two_core_key else None
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     payload: dict[str, Any] = {
         "benchmark": "env_throughput",
@@ -220,6 +237,11 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
                 "target": TARGET_BATCHED_1024, "measured_wall": minimal_1024, "measured_cpu": minimal_1024_cpu,
                 "met_wall": bool(minimal_1024 is not None and minimal_1024 >= TARGET_BATCHED_1024),
                 "met_cpu": bool(minimal_1024_cpu is not None and minimal_1024_cpu >= TARGET_BATCHED_1024)},
+            "image_detector_both_cores_frames_per_s": {
+                "target": TARGET_RENDER_DETECT_FPS, "case": two_core_key, "measured_wall": two_core_fps,
+                "met_wall": bool(two_core_fps is not None and two_core_fps >= TARGET_RENDER_DETECT_FPS),
+                "note": "frames/s = agent-steps/s with the image detector (one frame per UAV per step), end to end "
+                        "through the env on SuperSuit's 2-process pool"},
             "batched_over_supersuit_at_1024": {
                 "target": TARGET_RATIO_VS_SUPERSUIT, "measured_wall": ratio_1024, "measured_cpu": ratio_1024_cpu,
                 "met_wall": bool(ratio_1024 is not None and ratio_1024 >= TARGET_RATIO_VS_SUPERSUIT),
@@ -244,8 +266,9 @@ def main() -> None:
     payload = run(args.duration, args.rounds)
     path = write_json(args.output, payload)
     for name, r in payload["results"].items():
+        cpu = r["agent_steps_per_cpu_s_median"]
         print(f"{name:36s} {r['agent_steps_per_s_median']:>14,.0f} agent-steps/s (wall) "
-              f"{r['agent_steps_per_cpu_s_median']:>14,.0f} agent-steps/CPU-s")
+              + ("" if cpu is None else f"{cpu:>14,.0f} agent-steps/CPU-s"))
     print("batched/supersuit:", payload["batched_over_supersuit_ratio_median"])
     print("breakdown (ms/step, n_envs=1024):", payload["batched_step_breakdown_ms_n_envs_1024"])
     print("standalone batched n_envs=1024:", payload["batched_n_envs_1024_standalone_process"])

@@ -72,6 +72,11 @@ def headline(env: dict[str, Any], train: dict[str, Any], dsa: dict[str, Any]) ->
     render = env.get("render_and_image_detection", {}).get("results", {}).get("256x144", {}).get("render_detect", {})
     rows.append({"what": "render + image detection at 256x144 (frames/s, CPU time)", "measured": render.get("fps_cpu"),
                  "target": 1_000.0})
+    two_core = targets.get("image_detector_both_cores_frames_per_s", {})
+    if two_core:
+        rows.append({"what": "render + image detection on both cores, end to end in the env "
+                             f"(frames/s, wall; {two_core.get('case')})",
+                     "measured": two_core.get("measured_wall"), "target": 1_000.0})
     costs = train.get("update_costs", {})
     results = train.get("results", {})
     for name in ("erppo_policy", "erppo_detection"):
