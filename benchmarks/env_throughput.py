@@ -146,7 +146,7 @@ def _standalone_batched(n_envs: int = 1024, duration_s: float = 3.0, infos: str 
 
 
 def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] = (1, 64, 1024),
-        image_n_envs: tuple[int, ...] = (1, 4), multiprocess_image: bool = True) -> dict[str, Any]:
+        image_n_envs: tuple[int, ...] = (1, 4), multiprocess_image_n_envs: int = 16) -> dict[str, Any]:
     standalone = {mode: [] for mode in ("full", "minimal")}
     for _ in range(rounds):  # alternating, so both modes see the same machine
         for mode in standalone:
@@ -161,11 +161,6 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     for n in image_n_envs:
         cases.append(_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"))
         cases.append(_Case(f"batched[image,n_envs={n}]", "batched", n, "image"))
-    # the image detector on both cores: SuperSuit's process pool, one half of the copies per process
-    if multiprocess_image and max(image_n_envs) >= 2:
-        n = max(image_n_envs)
-        cases.append(_Case(f"supersuit[image,n_envs={n},num_cpus=2]", "supersuit", n, "image", num_cpus=2))
-
     # the SuperSuit cases hold thousands of Python objects: freeze them out of the cyclic GC so that collections
     # triggered in one case do not bill another case for scanning them (a user's process holds one env, not all)
     gc.collect()
@@ -186,6 +181,25 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     for case in cases:
         case.env.close()
     gc.unfreeze()
+
+    # the image detector on both cores: SuperSuit's process pool, half of the copies (40 frames per step) per
+    # process, against the same copies in one process, alternating, with none of the cases above alive (their
+    # presence slowed every case here). With 10 frames per worker per step (n_envs=4) the pool reached ~1.1x one
+    # process: a worker woken for a short batch renders ~25 % slower per frame than one that keeps running
+    # (measured, 1.90 against 1.57 ms/frame for batches of 20 and 200 frames), so the batch per worker must be large
+    if multiprocess_image_n_envs:
+        n = multiprocess_image_n_envs
+        pair = [_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"),
+                _Case(f"supersuit[image,n_envs={n},num_cpus=2]", "supersuit", n, "image", num_cpus=2)]
+        for case in pair:
+            per_round[case.name], per_round_cpu[case.name] = [], []
+        for _ in range(rounds):
+            for case in pair:
+                wall_rate, cpu_rate = case.measure(duration_s)
+                per_round[case.name].append(wall_rate)
+                per_round_cpu[case.name].append(cpu_rate)
+        for case in pair:
+            case.env.close()
 
     def cpu_or_none(values: list[float]) -> Any:  # multi-process cases have no meaningful CPU rate (NaN)
         return None if any(np.isnan(values)) else values
