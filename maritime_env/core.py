@@ -545,7 +545,8 @@ class SimulationCore:
             target = obs[..., o:o + 3 * (n_u - 1)].reshape(n_b, n_u, n_u - 1, 3)  # a view (last axis split)
             target[...] = off.reshape(n_u, n_u - 1, 3, n_b).transpose(3, 0, 1, 2)
             o += 3 * (n_u - 1)
-        obs[..., o:o + 5 * k] = self._detection_slots(pos).reshape(n_b, n_u, 5 * k)
+        # written in place through a view: (B·U, D) rows, the slot columns, the last axis split into (k, 5)
+        self._detection_slots(pos, obs.reshape(n_b * n_u, self.obs_dim)[:, o:o + 5 * k].reshape(n_b * n_u, k, 5))
         obs[..., -1] = vis[:, None]
 
         state = np.empty((n_b, self.state_dim), dtype=np.float32)
@@ -565,13 +566,14 @@ class SimulationCore:
         state[:, o + 7] = time_fraction
         return obs, state
 
-    def _detection_slots(self, pos: np.ndarray) -> np.ndarray:
-        """The observation's detection slots (B·U, k, 5) float32: is-person, is-ship, confidence, ground offset
-        Δx/A and Δy/A of the box centre; zeros for empty slots, computed only for frames with a detection."""
+    def _detection_slots(self, pos: np.ndarray, slots: np.ndarray) -> None:
+        """Write the observation's detection slots into ``slots`` (B·U, k, 5) float32 (a view of the observation):
+        is-person, is-ship, confidence, ground offset Δx/A and Δy/A of the box centre; zeros for empty slots,
+        computed only for frames with a detection."""
         cfg = self.config
         n_bu, k = self.n_envs * self.n_uavs, cfg.max_detections
         det = self.detections.reshape(n_bu, k, 7)
-        slots = np.zeros((n_bu, k, 5), dtype=np.float32)
+        slots[...] = 0.0
         busy = np.flatnonzero(det[:, 0, 1] > 0)
         if busy.size:
             d = det[busy]
@@ -586,7 +588,6 @@ class SimulationCore:
             s[..., 3] = np.where(filled, np.clip((d[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
             s[..., 4] = np.where(filled, np.clip((d[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
             slots[busy] = s
-        return slots
 
     # ================================================================== infos
     def weather_dicts(self, idx: np.ndarray | slice = slice(None)) -> list[dict[str, float]]:

@@ -256,10 +256,13 @@ def analytic_detect(
             term = term * rate / k
             cdf = cdf + term
             n_fp += u_count > cdf
-        ks = np.arange(n_fp_max)
-        active_b, active_u, active_f = np.nonzero(ks < n_fp[..., None])
-        if active_b.size:  # only the active clutter candidates are computed
-            cand = uniforms_clutter[..., 1:].reshape(n_b, n_u, n_fp_max, N_FP_UNIFORMS)[active_b, active_u, active_f]
+        # the active candidates (frame, f < n_fp[frame]) in row-major order, as np.nonzero(f < n_fp[..., None])
+        # gives them, by a repeat (4x faster: most frames have none)
+        counts = n_fp.reshape(-1)
+        active_row = np.repeat(np.arange(n_b * n_u), counts)
+        active_f = np.arange(active_row.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        if active_row.size:  # only the active clutter candidates are computed
+            cand = uniforms_clutter[..., 1:].reshape(n_b * n_u, n_fp_max, N_FP_UNIFORMS)[active_row, active_f]
             u_class = cand[:, 0].astype(np.float64)
             is_ship = u_class < FP_SHIP_PROBABILITY
             # the class draw's uniform, rescaled, is again uniform: it drives the confidence (Beta quantile)
@@ -267,10 +270,10 @@ def analytic_detect(
                               (u_class - FP_SHIP_PROBABILITY) / (1.0 - FP_SHIP_PROBABILITY))
             fp_conf = np.maximum(beta_inverse_cdf(u_conf, *cfg.false_positive_beta), 1e-3)  # never reads as empty
             # a brighter clutter patch is a bigger one: 1-3 × the 2 m patch
-            fp_size = np.clip((1.0 + 2.0 * u_conf) * CLUTTER_PATCH_M / gsd[active_b, active_u], 1.0, 0.25 * width)
+            fp_size = np.clip((1.0 + 2.0 * u_conf) * CLUTTER_PATCH_M / gsd.reshape(-1)[active_row], 1.0, 0.25 * width)
             fp_rows = np.stack([is_ship.astype(np.float64), fp_conf, cand[:, 1] * width, cand[:, 2] * height,
                                 fp_size, fp_size, np.full(fp_size.shape, -1.0)], axis=-1)
-            fp_row_id = active_b * n_u + active_u
+            fp_row_id = active_row
             fp_slot = n_o + active_f
 
     # --- keep the top-k candidates by confidence (stable: ties keep object order), only for frames with any
