@@ -492,6 +492,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         sessions = json.loads(runs_log.read_text())["sessions"]
         result["sessions"] = [{k: s[k] for k in ("wall_s", "max_concurrent", "finished_at", "ray_address")}
                               | {"n_outcomes": len(s["outcomes"]), "git_commit": s["machine"].get("git_commit"),
+                                 "state": s.get("state", "finished"),
                                  "n_failed": sum(o["status"] == "failed" for o in s["outcomes"])} for s in sessions]
     result["machine"] = machine_info()
     write_json_atomic(out_dir / "aggregate.json", result)

@@ -791,6 +791,19 @@ def main(argv: list[str] | None = None) -> int:
           f"({sum(not pending(t) for t in tasks)} done or failed before)", flush=True)
     refs = [run_chain.remote(c) for c in todo_chains] + [remote_run.remote(t) for t in todo]
     outcomes: list[dict[str, Any]] = []
+    # this session's entry in runs.json is written now and after every finished run, so a session that is killed
+    # keeps its record (state "running", wall time up to its last finished run)
+    session = {"id": f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{os.getpid()}", "state": "running",
+               "machine": machine_at_start, "wall_s": 0.0, "max_concurrent": args.max_concurrent,
+               "ray_address": args.ray_address, "outcomes": outcomes, "finished_at": None}
+    log = profile_dir / "runs.json"
+
+    def save_session() -> None:
+        previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
+        others = [s for s in previous["sessions"] if s.get("id") != session["id"]]
+        write_json_atomic(log, {**previous, "sessions": [*others, {**session, "wall_s": time.perf_counter() - wall}]})
+
+    save_session()
     while refs:
         ready, refs = ray.wait(refs, num_returns=1)
         got = ray.get(ready[0])
@@ -798,14 +811,11 @@ def main(argv: list[str] | None = None) -> int:
             outcomes.append(outcome)
             print(f"[{time.perf_counter() - wall:7.0f} s] {outcome['status']:7s} {outcome['dir']} "
                   f"{outcome.get('error', '')}", flush=True)
+        save_session()
     total = time.perf_counter() - wall
-    log = profile_dir / "runs.json"
-    previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
-    previous["sessions"].append({"machine": machine_at_start, "machine_at_end": machine_info(), "wall_s": total,
-                                 "max_concurrent": args.max_concurrent,
-                                 "ray_address": args.ray_address, "outcomes": outcomes,
-                                 "finished_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    write_json_atomic(log, previous)
+    session.update(state="finished", machine_at_end=machine_info(),
+                   finished_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    save_session()
     print(f"profile {profile.name}: {len(outcomes)} outcomes in {total:.0f} s", flush=True)
     ray.shutdown()
     return 0

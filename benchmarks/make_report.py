@@ -124,7 +124,10 @@ def readme_block(agg: dict[str, Any]) -> str:
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time on "
         f"{machine.get('cpu_count')} CPU cores over {len(sessions)} session(s) ("
         + ", ".join(f"{_f(x['wall_s'] / 60, 1)} min with {x.get('max_concurrent', '?')} Ray task(s) at once"
-                    for x in sessions) + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min), "
+                    for x in sessions)
+        + ("; sessions still running or stopped count up to their last finished run"
+           if any(x.get("state") == "running" for x in sessions) else "")
+        + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min), "
         f"runs at commit {run_commits}, aggregated at `{str(machine.get('git_commit', '?'))[:12]}`. "
         f"Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
@@ -346,6 +349,29 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     return "\n".join(lines)
 
 
+def pending_lines(profile: str) -> list[str]:
+    """What the profile's plan holds that has no finished result yet (main runs and retraining), per contestant."""
+    from benchmarks import learning
+
+    if profile not in learning.PROFILES:
+        return []
+    tasks, chains = learning.plan(learning.PROFILES[profile], None, reward_check=True)
+    tasks = tasks + [t for chain in chains for t in chain]
+    pending: dict[tuple[str, str], list[int]] = {}
+    for task in tasks:
+        if task.get("scenario") not in ("main", "retrain") or learning.is_done(task):
+            continue
+        if (Path(task["dir"]) / "error.txt").exists():
+            continue  # failed runs are listed with their error
+        label = task["contestant"] + (" retraining" if task["scenario"] == "retrain" else "")
+        pending.setdefault((label, task["action_type"]), []).append(task["seed"])
+    if not pending:
+        return []
+    parts = [f"`{c}` ({a}; seeds {', '.join(map(str, sorted(seeds)))})" for (c, a), seeds in sorted(pending.items())]
+    return ["", f"Not finished yet ({sum(map(len, pending.values()))} runs): " + "; ".join(parts)
+            + f". Resume with `python benchmarks/learning.py --profile {profile}` (finished runs are skipped)."]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--profile", default="quick")
@@ -371,7 +397,10 @@ def main(argv: list[str] | None = None) -> int:
                  .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
                           f"Reasons in [`{rel}/per_seed.csv`](../{rel}/per_seed.csv)."))
         plots = [f"![{png.stem}](../{_rel(png)})" for png in sorted((profile_dir / "aggregate").glob("*.png"))]
-        page.write_text(f"# Learning benchmark, profile `{args.profile}` (in progress)\n\n"
+        pending = pending_lines(args.profile)
+        if pending:
+            block = block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END)
+        page.write_text(f"# Learning benchmark, profile `{args.profile}`{' (in progress)' if pending else ''}\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
                         f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n\n"
                         + ("## Plots\n\n" + "\n\n".join(plots) + "\n" if plots else ""))
