@@ -384,7 +384,8 @@ class DetectionDataset:
         """
         path = os.fspath(path)
         try:
-            with np.load(path, allow_pickle=False) as npz:
+            # the file is opened here so that it is closed even when np.load fails on a corrupt archive
+            with open(path, "rb") as handle, np.load(handle, allow_pickle=False) as npz:
                 arrays = {k: npz[k] for k in npz.files}
         except FileNotFoundError:
             raise

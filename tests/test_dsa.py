@@ -1,5 +1,6 @@
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -448,7 +449,7 @@ def test_plots_write_png(tmp_path, fitted):
     assert values.shape == (2, 10, 10) and values.min() >= 0 and values.max() <= 1
     path = plot_ambiguity_map(learner, tmp_path / "map.png", altitudes=(20.0, 200.0), resolution=50.0,
                               object_positions=np.array([[100.0, 100.0]]))
-    assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
-    assert open(plot_training_history(history, tmp_path / "fit.png"), "rb").read(4) == b"\x89PNG"
+    assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert Path(plot_training_history(history, tmp_path / "fit.png")).read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="fog"):
         ambiguity_slices(learner, [20.0], {"rain": 0.0, "wave_length": 600.0, "wave_amplitude": 4.0})
