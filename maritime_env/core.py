@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from maritime_env import detection, ocean, weather
+from maritime_env._buffers import BufferRing
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
 __all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "SimulationCore", "validate_reset_options"]
@@ -149,6 +150,8 @@ class SimulationCore:
         self.terminated = np.zeros(n_b, dtype=bool)
         self.truncated = np.zeros(n_b, dtype=bool)
         self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the image detector
+        # large per-step results are written into arrays of earlier steps that nothing refers to any more
+        self._rings = {"obs": BufferRing(), "state": BufferRing(), "detections": BufferRing()}
         self._weather_cache: list[dict[str, float]] = []
         # weather-derived quantities are cached until the weather (or an episode) changes
         self._weather_version = 0
@@ -466,6 +469,8 @@ class SimulationCore:
                 uniforms[:, :n_u * n_o].reshape(n_b, n_u, n_o),
                 normals[:, :3 * n_u * n_o].reshape(n_b, n_u, n_o, 3),
                 uniforms[:, n_u * n_o:].reshape(n_b, n_u, -1),
+                out=self._rings["detections"].take((n_b * n_u, cfg.max_detections, 7), np.float32)
+                if isinstance(idx, slice) else None,
             )
         if isinstance(idx, slice):
             self.detections, self.locational_probabilities, self.correct, self.n_false_positives = result
@@ -530,7 +535,7 @@ class SimulationCore:
         vis = weather.sensed_visibility(extinction)
 
         # values are computed in float64 and cast once, when written into the float32 observation
-        obs = np.empty((n_b, n_u, self.obs_dim), dtype=np.float32)
+        obs = self._rings["obs"].take((n_b, n_u, self.obs_dim), np.float32)  # every column is written below
         obs[..., 0:3] = pose_norm
         obs[..., 3] = (1.0 - time_fraction)[:, None]
         obs[..., 4:6] = (self.ship_initial_position[:, None, :] - pos[..., :2]) / a
@@ -549,7 +554,7 @@ class SimulationCore:
         self._detection_slots(pos, obs.reshape(n_b * n_u, self.obs_dim)[:, o:o + 5 * k].reshape(n_b * n_u, k, 5))
         obs[..., -1] = vis[:, None]
 
-        state = np.empty((n_b, self.state_dim), dtype=np.float32)
+        state = self._rings["state"].take((n_b, self.state_dim), np.float32)
         state[:, :3 * n_u] = pose_norm.reshape(n_b, -1)
         objects = np.empty((n_b, n_o, 6))
         objects[..., :2] = 2.0 * self.object_positions / a - 1.0

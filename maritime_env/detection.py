@@ -151,6 +151,7 @@ def analytic_detect(
     uniforms_objects: np.ndarray,
     normals_objects: np.ndarray,
     uniforms_clutter: np.ndarray,
+    out: np.ndarray | None = None,
 ) -> DetectionResult:
     """Run the analytic detector for every (env, UAV).
 
@@ -166,6 +167,7 @@ def analytic_detect(
     :param uniforms_objects: (B, U, O) uniforms (detection draw; reused for the confusion draw).
     :param normals_objects: (B, U, O, 3) standard normals (confidence noise, box-centre noise u, v).
     :param uniforms_clutter: (B, U, 1 + 3F) uniforms (count, then class/u/v per candidate).
+    :param out: optional (B·U, k, 7) float32 array the detections are written into (no one else may hold it).
     """
     width, height = cfg.image_size
     n_slots = cfg.max_detections
@@ -278,7 +280,13 @@ def analytic_detect(
 
     # --- keep the top-k candidates by confidence (stable: ties keep object order), only for frames with any
     n_keep = min(n_slots, n_cand)
-    detections = _empty_detections(n_b * n_u, n_slots).copy()
+    if out is None:
+        detections = _empty_detections(n_b * n_u, n_slots).copy()
+    else:
+        if out.shape != (n_b * n_u, n_slots, 7) or out.dtype != np.float32:
+            raise ValueError(f"out: shape {out.shape} dtype {out.dtype}; allowed ({n_b * n_u}, {n_slots}, 7) float32")
+        np.copyto(out, _empty_detections(n_b * n_u, n_slots))
+        detections = out
     n_reported_fp = np.zeros(n_b * n_u, dtype=np.int64)
     row_id = np.concatenate([object_row_id, fp_row_id])
     if row_id.size:

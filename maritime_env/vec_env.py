@@ -52,6 +52,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from maritime_env._buffers import BufferRing
 from maritime_env.config import MaritimeSearchConfig, make_config
 from maritime_env.core import SimulationCore
 from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, render_rgb
@@ -136,6 +137,7 @@ class BatchedMaritimeVecEnv(VecEnv):
         self.infos_mode = _check_infos_mode(infos)
         self.config = config
         self.core = SimulationCore(config, n_envs)
+        self._state_ring = BufferRing()
         self.n_copies = n_envs
         self.n_uavs = config.n_uavs
         self._render_mode = render_mode
@@ -165,7 +167,10 @@ class BatchedMaritimeVecEnv(VecEnv):
         return self._flatten(obs, state)
 
     def _flatten(self, obs: np.ndarray, state: np.ndarray) -> dict[str, np.ndarray]:
-        return {"obs": obs.reshape(self.num_envs, -1), "state": np.repeat(state, self.n_uavs, axis=0)}
+        # np.repeat(state, n_uavs, axis=0), written into an earlier step's array that nothing holds any more
+        states = self._state_ring.take((self.num_envs, state.shape[-1]), state.dtype)
+        np.copyto(states.reshape(self.n_copies, self.n_uavs, -1), state[:, None, :])
+        return {"obs": obs.reshape(self.num_envs, -1), "state": states}
 
     # ------------------------------------------------------------------ step
     def step_async(self, actions: np.ndarray) -> None:

@@ -184,6 +184,57 @@ def test_infos_keep_their_values_after_later_steps_and_resets(backend):
     venv.close()
 
 
+def test_buffer_ring_reuses_only_arrays_nobody_holds():
+    from maritime_env._buffers import BufferRing
+
+    ring = BufferRing(size=2)
+    first = ring.take((4, 3), np.float32)
+    first_id = id(first)
+    view = first[1:]
+    del first
+    second = ring.take((4, 3), np.float32)
+    assert id(second) != first_id  # a view of the first is still alive
+    del view
+    second_id = id(second)
+    del second
+    third = ring.take((4, 3), np.float32)
+    assert id(third) == first_id  # nothing refers to the first any more: the oldest free array comes back
+    assert id(ring.take((4, 3), np.float32)) == second_id
+    assert ring.take((5, 3), np.float32).shape == (5, 3)  # another shape: a new array, never a wrong one
+    with pytest.raises(ValueError, match="size=0"):
+        BufferRing(size=0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_observations_held_by_the_caller_are_never_overwritten(backend):
+    # the batched step writes into arrays of earlier steps that nothing holds any more: a run that keeps every
+    # observation must see the same values as a run that keeps copies and drops the originals
+    def run(hold):
+        venv = make_vec_env(3, seed=5, backend=backend, preset="easy", max_steps=7)
+        obs = venv.reset()
+        rng = np.random.default_rng(2)
+        held, copies = [], []
+        for _ in range(20):
+            obs, rewards, _, infos = venv.step(_actions(venv, rng))
+            if hold:
+                held.append((obs, rewards, infos[1]["detections"]))
+            copies.append((
+                {k: v.copy() for k, v in obs.items()}, rewards.copy(), infos[1]["detections"].copy()))
+        venv.close()
+        return held, copies
+
+    held, at_step = run(hold=True)
+    _, dropped = run(hold=False)
+    for (obs, rewards, det), (obs_then, rewards_then, det_then), (obs_other, _, det_other) in zip(
+            held, at_step, dropped, strict=True):
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], obs_then[key])  # unchanged since it was handed out
+            np.testing.assert_array_equal(obs_then[key], obs_other[key])  # reuse changes no value
+        np.testing.assert_array_equal(rewards, rewards_then)
+        np.testing.assert_array_equal(det, det_then)
+        np.testing.assert_array_equal(det_then, det_other)
+
+
 def test_supersuit_and_batched_identical_with_terminations():
     # a close, calm start makes the easy preset terminate (all objects confirmed) at different steps per copy
     def run(backend):
