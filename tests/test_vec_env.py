@@ -205,6 +205,23 @@ def test_buffer_ring_reuses_only_arrays_nobody_holds():
         BufferRing(size=0)
 
 
+def test_batched_step_never_reuses_frozen_or_weakly_referenced_arrays():
+    import weakref
+
+    venv = make_vec_env(2, seed=0, backend="batched", preset="easy", infos="minimal")
+    actions = np.zeros((venv.num_envs, 3), np.float32)
+    obs = venv.reset()
+    obs["state"].flags.writeable = False  # a caller may freeze what it was given, then drop it
+    del obs
+    venv.step(actions)
+    obs = venv.reset()
+    ref, snapshot = weakref.ref(obs["state"]), obs["state"].copy()  # the array itself, not a view of it
+    del obs
+    for _ in range(4):
+        venv.step(actions)
+    assert ref() is None or np.array_equal(ref(), snapshot)  # a weak reference never sees later steps' values
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_observations_held_by_the_caller_are_never_overwritten(backend):
     # the batched step writes into arrays of earlier steps that nothing holds any more: a run that keeps every
