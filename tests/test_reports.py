@@ -45,3 +45,25 @@ def test_write_readme_performance_replaces_only_the_block(tmp_path, monkeypatch)
     assert text == readme.read_text()
     readme.write_text("no markers here\n")
     assert not throughput_report.write_readme_performance(readme)
+
+
+
+def test_in_progress_page_lists_exactly_the_runs_without_a_finished_result(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from benchmarks import learning, make_report
+
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+    tasks, chains = learning.plan(learning.PROFILES["smoke"], None, reward_check=True)
+    every = [t for t in tasks + [t for chain in chains for t in chain] if t["scenario"] in ("main", "retrain")]
+    done, failed = every[0], every[1]  # smoke has one seed: each is its contestant's only run
+    for task, name, text in ((done, "result.json", json.dumps({"fingerprint": learning.fingerprint(done)})),
+                             (failed, "error.txt", "RuntimeError: boom")):
+        Path(task["dir"]).mkdir(parents=True)
+        (Path(task["dir"]) / name).write_text(text)
+    line = make_report.pending_lines("smoke")[1]
+    assert line.startswith(f"Not finished yet ({len(every) - 2} runs)")
+    for task in (done, failed):
+        assert f"`{task['contestant']}` ({task['action_type']}; seeds" not in line
+    assert f"`{every[2]['contestant']}` ({every[2]['action_type']}; seeds 0)" in line
+    assert make_report.pending_lines("no-such-profile") == []
