@@ -36,6 +36,13 @@ the same seed and actions (tested).
     infos anyway and only filters them). What reads the simulator's keys
     (:class:`~sb3_erppo.wrappers.AmbiguityObservation`, :class:`~sb3_erppo.callbacks.DSACallback`,
     :func:`~sb3_erppo.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
+
+Arrays handed out
+    Observations, states and the infos' arrays stay as they were for as long as anything holds them (the array, a
+    view of it, a tensor made from it, a weak reference); the simulator writes a step's results either into fresh
+    memory or into arrays of earlier steps that nothing refers to any more (:mod:`maritime_env._buffers`), which
+    saves the page faults of fresh megabyte-sized arrays. Infos' arrays are read-only. A raw pointer taken from an
+    array (``arr.ctypes.data``) holds no reference and, as with any freed array, must not outlive it.
 """
 
 from __future__ import annotations
