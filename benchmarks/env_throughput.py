@@ -169,11 +169,14 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
     per_round_cpu: dict[str, list[float]] = {c.name: [] for c in cases}
     ratios: dict[int, list[float]] = {n: [] for n in n_envs_list}
     ratios_cpu: dict[int, list[float]] = {n: [] for n in n_envs_list}
-    for _ in range(rounds):
-        for case in cases:
+    def measure_round(round_cases: list[_Case]) -> None:
+        for case in round_cases:
             wall_rate, cpu_rate = case.measure(duration_s)
-            per_round[case.name].append(wall_rate)
-            per_round_cpu[case.name].append(cpu_rate)
+            per_round.setdefault(case.name, []).append(wall_rate)
+            per_round_cpu.setdefault(case.name, []).append(cpu_rate)
+
+    for _ in range(rounds):
+        measure_round(cases)
         for n in n_envs_list:
             b, ss = f"batched[analytic,n_envs={n}]", f"supersuit[analytic,n_envs={n}]"
             ratios[n].append(per_round[b][-1] / per_round[ss][-1])
@@ -191,13 +194,8 @@ def run(duration_s: float = 1.0, rounds: int = 3, n_envs_list: tuple[int, ...] =
         n = multiprocess_image_n_envs
         pair = [_Case(f"supersuit[image,n_envs={n}]", "supersuit", n, "image"),
                 _Case(f"supersuit[image,n_envs={n},num_cpus=2]", "supersuit", n, "image", num_cpus=2)]
-        for case in pair:
-            per_round[case.name], per_round_cpu[case.name] = [], []
         for _ in range(rounds):
-            for case in pair:
-                wall_rate, cpu_rate = case.measure(duration_s)
-                per_round[case.name].append(wall_rate)
-                per_round_cpu[case.name].append(cpu_rate)
+            measure_round(pair)
         for case in pair:
             case.env.close()
 
