@@ -55,7 +55,9 @@ point the pretrained policy's zero-shot score); its pretraining run is the conte
 ``model.zip``.
 
 Run: ``python benchmarks/learning.py --profile quick`` (local Ray, 2 tasks at once);
-``--ray-address auto`` for a cluster; ``--only erppo,mappo`` to restrict; ``--list`` to print the runs.
+``--ray-address auto`` for a cluster; ``--only erppo,mappo`` to restrict; ``--seeds 3,4`` to split a profile
+between processes or machines that share the results folder (a run another process finished meanwhile is skipped
+when its turn comes); ``--list`` to print the runs.
 """
 
 from __future__ import annotations
@@ -351,6 +353,8 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     except (OSError, AttributeError):
         pass
     out = Path(task["dir"])
+    if is_done(task):  # finished meanwhile by another process sharing the results folder
+        return {"dir": str(out), "status": "skipped", "wall_s": 0.0}
     out.mkdir(parents=True, exist_ok=True)
     from benchmarks._machine import git_commit
 
@@ -721,6 +725,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray)")
     parser.add_argument("--max-concurrent", type=int, default=2, help="local Ray CPUs (one per task)")
     parser.add_argument("--only", default=None, help="comma-separated contestants")
+    parser.add_argument("--seeds", default=None,
+                        help="comma-separated subset of the profile's seeds (to split a profile across processes or "
+                             "machines; the runs' fingerprints do not change)")
     parser.add_argument("--no-retrain", action="store_true", help="skip the retraining scenario")
     parser.add_argument("--no-reward-check", action="store_true",
                         help="skip the references' second evaluation with the paper's detection reward")
@@ -736,7 +743,19 @@ def main(argv: list[str] | None = None) -> int:
     unknown = (only or set()) - set(CONTESTANTS)
     if unknown:
         parser.error(f"unknown contestant(s) {sorted(unknown)}: allowed {sorted(CONTESTANTS)}")
+    seeds = None
+    if args.seeds:
+        try:
+            seeds = {int(x) for x in args.seeds.split(",")}
+        except ValueError:
+            parser.error(f"--seeds {args.seeds!r}: expected comma-separated integers from {list(profile.seeds)}")
+        if not seeds <= set(profile.seeds):
+            parser.error(f"--seeds {sorted(seeds - set(profile.seeds))} not in profile {profile.name!r}: "
+                         f"allowed {list(profile.seeds)}")
     tasks, chains = plan(profile, only, not args.no_reward_check)
+    if seeds is not None:
+        tasks = [t for t in tasks if t["seed"] in seeds]
+        chains = [c for c in chains if c[0]["seed"] in seeds]
     if args.list:
         for t in tasks + [t for c in chains for t in c]:
             state = "done" if is_done(t) else ("failed" if (Path(t["dir"]) / "error.txt").exists() else

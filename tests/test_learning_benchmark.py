@@ -202,3 +202,25 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
     assert plateau["erppo"]["slope_per_10pct_budget"] == pytest.approx(0.05, abs=0.01)  # 0.5 over the whole budget
     assert plateau["mappo"]["verdict"] == "flat" and plateau["mappo"]["n_runs"] == 4
     assert "sac" not in plateau  # no curves, no entry
+
+
+def test_seeds_option_splits_a_profile_and_rejects_seeds_outside_it(capsys):
+    assert learning.main(["--profile", "full", "--only", "sac", "--seeds", "3,4", "--list"]) == 0
+    listed = [line.split()[-1] for line in capsys.readouterr().out.splitlines()]
+    assert sorted(Path(d).name for d in listed) == ["seed_3", "seed_4"]
+    assert all("/continuous/sac/" in d for d in listed)
+    with pytest.raises(SystemExit):
+        learning.main(["--profile", "full", "--seeds", "7", "--list"])
+    assert "--seeds [7] not in profile 'full': allowed [0, 1, 2, 3, 4]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        learning.main(["--profile", "full", "--seeds", "one", "--list"])
+    assert "expected comma-separated integers" in capsys.readouterr().err
+
+
+def test_run_one_skips_a_run_finished_meanwhile(tmp_path, monkeypatch):
+    task = {"profile": "smoke", "contestant": "random", "action_type": "continuous", "seed": 0, "scenario": "main",
+            "reward_check": False, "dir": str(tmp_path / "run")}
+    Path(task["dir"]).mkdir()
+    learning.write_json_atomic(Path(task["dir"]) / "result.json", {"fingerprint": learning.fingerprint(task)})
+    monkeypatch.setattr(learning, "_run", lambda *a: pytest.fail("a finished run was redone"))
+    assert learning.run_one(task)["status"] == "skipped"
