@@ -66,3 +66,9 @@ def write_json(name: str, payload: dict[str, Any]) -> Path:
         os.fsync(handle.fileno())
     os.replace(handle.name, path)
     return path
+
+
+def short_commit(commit: object) -> str:
+    """12 hex digits of a commit, keeping its "-dirty" mark (a report must not drop that the tree had changes)."""
+    text = str(commit)
+    return text[:12] + ("-dirty" if text.endswith("-dirty") else "")

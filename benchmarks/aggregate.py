@@ -243,31 +243,72 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
                     continue
                 result = json.loads(result_path.read_text())
                 curve = _read_curve(seed_dir / "curve.csv")
-                steps = np.array([p["timesteps"] for p in curve])
-                returns = np.array([p["return"] for p in curve])
-                slope = float(np.polyfit(steps / 1e4, returns, 1)[0]) if len(curve) >= 2 else math.nan
+                steps = np.array([p["timesteps"] for p in curve], dtype=np.float64)
+                returns = np.array([p["return"] for p in curve], dtype=np.float64)
+                budget = float(result.get("timesteps") or (steps[-1] if len(steps) else math.nan))
+                slope = float(np.polyfit(steps / (0.1 * budget), returns, 1)[0]) if len(curve) >= 2 else math.nan
                 tail = returns[len(returns) // 2:] if len(returns) else np.array([math.nan])
                 out["runs"].append({"contestant": contestant_dir.name, "action_type": action_dir.name,
-                                    "seed": result["seed"], "slope_per_1e4_steps": slope,
+                                    "seed": result["seed"], "slope_per_10pct_budget": slope,
+                                    "retrain_timesteps": budget,
                                     "late_return": float(np.mean(tail)), "final_eval_return": result["summary"]["return"],
                                     "final_eval_confirmed": result["summary"]["confirmed"],
                                     "first_curve_return": float(returns[0]) if len(returns) else math.nan})
                 curves.setdefault(contestant_dir.name, []).append(curve)
-    for c in sorted({r["contestant"] for r in out["runs"] if "slope_per_1e4_steps" in r}):
-        mine = [r for r in out["runs"] if r["contestant"] == c and "slope_per_1e4_steps" in r]
-        out["contestants"][c] = {key: float(np.mean([r[key] for r in mine])) for key in
-                                 ("slope_per_1e4_steps", "late_return", "final_eval_return", "final_eval_confirmed",
-                                  "first_curve_return")}
-        out["contestants"][c]["n_runs"] = len(mine)
+    for c in sorted({r["contestant"] for r in out["runs"] if "slope_per_10pct_budget" in r}):
+        mine = [r for r in out["runs"] if r["contestant"] == c and "slope_per_10pct_budget" in r]
+        entry: dict[str, Any] = {}
+        for key in ("slope_per_10pct_budget", "late_return", "final_eval_return", "final_eval_confirmed",
+                    "first_curve_return"):
+            mean, low, high = _t_interval([r[key] for r in mine])
+            entry[key] = mean
+            if key in ("slope_per_10pct_budget", "late_return"):
+                entry[key + "_ci"] = [low, high]
+        entry["n_runs"] = len(mine)
+        out["contestants"][c] = entry
     if "erppo" in out["contestants"] and "mappo" in out["contestants"]:
         e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
         out["reward_gap_late_return"] = e["late_return"] - m["late_return"]
-        mappo_slope = m["slope_per_1e4_steps"]
-        out["slope_ratio"] = (e["slope_per_1e4_steps"] / mappo_slope
-                              if mappo_slope > 0.0 and np.isfinite(mappo_slope) else math.nan)  # a ratio of a
-        # negative or zero slope says nothing about "how many times faster"
+        out["reward_gap_late_return_ci"] = list(_welch_interval(
+            [r["late_return"] for r in out["runs"] if r.get("contestant") == "erppo" and "late_return" in r],
+            [r["late_return"] for r in out["runs"] if r.get("contestant") == "mappo" and "late_return" in r]))
+        # "ERPPO retrains k times as fast" needs a MAPPO slope that is detectably positive: a ratio to a slope whose
+        # CI holds zero (or to a negative one) is noise
+        mappo_low = m["slope_per_10pct_budget_ci"][0]
+        out["slope_ratio"] = (e["slope_per_10pct_budget"] / m["slope_per_10pct_budget"]
+                              if np.isfinite(mappo_low) and mappo_low > 0.0 else math.nan)
     out["_curves"] = curves
     return out
+
+
+def _t_interval(values: list[float]) -> tuple[float, float, float]:
+    """Mean and t-based 95 % CI over seeds (NaN bounds with fewer than two values)."""
+    from scipy import stats
+
+    x = np.asarray(values, dtype=np.float64)
+    mean = float(np.mean(x)) if len(x) else math.nan
+    if len(x) < 2:
+        return mean, math.nan, math.nan
+    half = float(stats.t.ppf(0.975, len(x) - 1) * np.std(x, ddof=1) / math.sqrt(len(x)))
+    return mean, mean - half, mean + half
+
+
+def _welch_interval(a: list[float], b: list[float]) -> tuple[float, float]:
+    """95 % CI of mean(a) − mean(b), Welch's t (unequal variances); NaN with fewer than two values per side."""
+    from scipy import stats
+
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if len(x) < 2 or len(y) < 2:
+        return math.nan, math.nan
+    vx, vy = np.var(x, ddof=1) / len(x), np.var(y, ddof=1) / len(y)
+    se = math.sqrt(vx + vy)
+    if se == 0.0:
+        d = float(np.mean(x) - np.mean(y))
+        return d, d
+    dof = (vx + vy) ** 2 / (vx ** 2 / (len(x) - 1) + vy ** 2 / (len(y) - 1))
+    half = float(stats.t.ppf(0.975, dof) * se)
+    d = float(np.mean(x) - np.mean(y))
+    return d - half, d + half
 
 
 # ====================================================================== plots

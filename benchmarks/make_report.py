@@ -23,6 +23,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._machine import short_commit  # noqa: E402
 from benchmarks.learning import RESULTS_ROOT  # noqa: E402
 
 START = re.compile(r"<!-- results:start[^>]*-->")
@@ -41,6 +42,36 @@ def _f(value: Any, digits: int = 2) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
     return f"{value:.{digits}f}"
+
+
+def _interval(bounds: Any, digits: int = 2) -> str:
+    if not bounds or not all(isinstance(b, (int, float)) and math.isfinite(b) for b in bounds):
+        return "[–]"
+    return f"[{bounds[0]:.{digits}f}, {bounds[1]:.{digits}f}]"
+
+
+def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
+    """The retraining scenario's summary: slopes and late returns with CIs, the reward gap, the slope ratio."""
+    if not (retrain and retrain.get("contestants")):
+        return []
+    lines: list[str] = []
+    rc = retrain["contestants"]
+    parts = [f"`{c}` slope {_f(v['slope_per_10pct_budget'], 4)} {_interval(v.get('slope_per_10pct_budget_ci'), 4)}"
+             f" per 10 % of the retraining budget, late return {_f(v['late_return'], 3)} "
+             f"{_interval(v.get('late_return_ci'), 3)} ({v['n_runs']} seeds)" for c, v in rc.items()]
+    text = ("Retraining in an unseen rougher, foggier ocean from the pretrained checkpoint (mean [95 % t-CI over "
+            "seeds]): " + "; ".join(parts))
+    if "reward_gap_late_return" in retrain:
+        text += (f"; reward gap (ERPPO − MAPPO, late return) {_f(retrain['reward_gap_late_return'], 3)} "
+                 f"{_interval(retrain.get('reward_gap_late_return_ci'), 3)} (Welch)")
+        ratio = retrain.get("slope_ratio", math.nan)
+        text += (f", slope ratio {_f(ratio)}." if math.isfinite(ratio) else
+                 "; no slope ratio: MAPPO's retraining slope is not detectably positive (its CI reaches 0 or "
+                 "below), so \"how many times as fast\" is undefined.")
+    else:
+        text += "."
+    lines += ["", text]
+    return lines
 
 
 def _ci(entry: dict[str, Any] | None, key: str = "iqm", digits: int = 2) -> str:
@@ -109,12 +140,8 @@ def readme_block(agg: dict[str, Any]) -> str:
     sessions = agg.get("sessions", [])
     wall = sum(s["wall_s"] for s in sessions) / 60 if sessions else math.nan
     run_wall = sum(r.get("wall_s") or 0.0 for r in agg.get("per_seed", []) if r.get("status") == "ok") / 60
-    def short(commit: Any) -> str:  # 12 hex digits, keeping a "-dirty" mark
-        text = str(commit)
-        return text[:12] + ("-dirty" if text.endswith("-dirty") else "")
-
-    commits = {short(x.get("git_commit")) for x in sessions}
-    commits |= {short(r["git_commit"]) for r in agg.get("per_seed", []) if r.get("git_commit")}
+    commits = {short_commit(x.get("git_commit")) for x in sessions}
+    commits |= {short_commit(r["git_commit"]) for r in agg.get("per_seed", []) if r.get("git_commit")}
     run_commits = ", ".join(f"`{c}`" for c in sorted(commits)) or "?"
     lines = [START_TEXT, ""]
     lines.append(
@@ -128,7 +155,7 @@ def readme_block(agg: dict[str, Any]) -> str:
         + ("; sessions still running or stopped count up to their last finished run"
            if any(x.get("state") == "running" for x in sessions) else "")
         + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min), "
-        f"runs at commit {run_commits}, aggregated at `{str(machine.get('git_commit', '?'))[:12]}`. "
+        f"runs at commit {run_commits}, aggregated at `{short_commit(machine.get('git_commit', '?'))}`. "
         f"Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
         f"95 % CIs ({agg['settings'].get('bootstrap_implementation') or 'rliable'}).")
@@ -145,16 +172,7 @@ def readme_block(agg: dict[str, Any]) -> str:
             lines += ["", "Did the curves flatten? Slope of the normalized return over the second half of training, per "
                       "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + "."]
     lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
-    retrain = agg.get("retrain")
-    if retrain and retrain.get("contestants"):
-        rc = retrain["contestants"]
-        parts = [f"`{c}` slope {_f(v['slope_per_1e4_steps'], 3)} return/10⁴ steps, late return {_f(v['late_return'], 3)}"
-                 f" ({v['n_runs']} seeds)" for c, v in rc.items()]
-        lines += ["", "Retraining in an unseen rougher, foggier ocean from the pretrained checkpoint: " + "; ".join(parts)
-                  + (f"; reward gap (ERPPO − MAPPO, late return) {_f(retrain.get('reward_gap_late_return'), 3)}, slope ratio "
-                     f"{_f(retrain.get('slope_ratio'))}" if "reward_gap_late_return" in retrain else "")
-                  + (" (undefined: MAPPO's slope is not positive)." if "reward_gap_late_return" in retrain
-                     and not math.isfinite(retrain.get("slope_ratio", math.nan)) else ".")]
+    lines += _retrain_lines(agg.get("retrain"))
     failed = [(a, f) for a, t in agg["action_types"].items() for f in t["failed"]]
     if failed:
         names = sorted({f"`{f['contestant']}` ({a})" for a, f in failed})
@@ -184,7 +202,7 @@ def _throughput_lines() -> list[str]:
         if not isinstance(machine, dict):
             machine = {}
         lines.append(f"- [`{path.relative_to(ROOT)}`](../{path.relative_to(ROOT)}): commit "
-                     f"`{str(machine.get('git_commit', '?'))[:12]}`, {machine.get('cpu_count', '?')} CPUs; "
+                     f"`{short_commit(machine.get('git_commit', '?'))}`, {machine.get('cpu_count', '?')} CPUs; "
                      f"top-level keys: {', '.join(sorted(k for k in data if k != 'machine'))[:200]}")
     return lines
 
@@ -235,15 +253,16 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         lines += ["## Retraining scenario", "",
                   "Pretrain in the profile's ocean (the main run, which keeps its model), then retrain from that checkpoint "
                   "in an unseen ocean (rougher seas, fog and rain ranges above the pretraining ones), ERPPO vs MAPPO. "
-                  "Slope: least-squares slope of the evaluation return over the retraining steps (per 10⁴ steps); late "
+                  "Slope: least-squares slope of the evaluation return over the retraining steps, per 10 % of the "
+                  "retraining budget; late "
                   "return: mean evaluation return over the second half of the retraining curve; the curve's first point is "
                   "the pretrained policy's zero-shot score in the new ocean.", "",
-                  "| contestant | seed | slope / 10⁴ steps | zero-shot return | late return | final eval return "
+                  "| contestant | seed | slope / 10 % of budget | zero-shot return | late return | final eval return "
                   "| final confirmed |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
         for r in retrain["runs"]:
-            if "slope_per_1e4_steps" in r:
-                lines.append(f"| `{r['contestant']}` | {r['seed']} | {_f(r['slope_per_1e4_steps'], 3)} | "
+            if "slope_per_10pct_budget" in r:
+                lines.append(f"| `{r['contestant']}` | {r['seed']} | {_f(r['slope_per_10pct_budget'], 4)} | "
                              f"{_f(r['first_curve_return'], 3)} | {_f(r['late_return'], 3)} | "
                              f"{_f(r['final_eval_return'], 3)} | "
                              f"{_f(r['final_eval_confirmed'])} |")
@@ -407,6 +426,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {page}")
         return 0
     block = readme_block(agg)
+    pending = pending_lines(args.profile)
+    if pending:  # a profile still in progress says what is missing, wherever its numbers are shown
+        block = block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END)
     if not replace_block(Path(args.readme), block):
         raise SystemExit(f"{args.readme} has no results:start / results:end markers")
     erppo_doc = docs / "erppo.md"

@@ -28,7 +28,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._machine import RESULTS_DIR, machine_info, write_json  # noqa: E402
+from benchmarks._machine import RESULTS_DIR, machine_info, short_commit, write_json  # noqa: E402
 
 
 def run(command: list[str]) -> dict[str, Any]:
@@ -150,7 +150,7 @@ def readme_performance_block(report: dict[str, Any], soak: dict[str, Any] | None
         PERF_START_TEXT,
         "",
         f"Measured by `python benchmarks/throughput_report.py` on {machine['cpu_model']} ({machine['cpu_count']} cores), "
-        f"commit `{str(machine['git_commit'])[:12]}`; the load around each run is in "
+        f"commit `{short_commit(machine['git_commit'])}`; the load around each run is in "
         "[`benchmarks/results/throughput_report.md`](benchmarks/results/throughput_report.md).",
         "",
         "| what | measured | target | met |",
@@ -171,7 +171,7 @@ def readme_performance_block(report: dict[str, Any], soak: dict[str, Any] | None
         rss = soak.get("rss_mb", {})
         lines.append(
             f"| soak: {soak.get('timesteps', 0):,} steps of ERPPO + DSA with checkpoints and videos "
-            f"(`benchmarks/soak.py`, commit `{str(soak.get('machine', {}).get('git_commit', '?'))[:12]}`) | RSS "
+            f"(`benchmarks/soak.py`, commit `{short_commit(soak.get('machine', {}).get('git_commit', '?'))}`) | RSS "
             f"{rss.get('start', 0):.0f} → {rss.get('end', 0):.0f} MB (max {rss.get('max', 0):.0f}), "
             f"{soak.get('growth_second_half_mb', 0):+.1f} MB over the second half | bounded | "
             f"{'yes' if soak.get('bounded') else '**no**'} |")

@@ -224,3 +224,52 @@ def test_run_one_skips_a_run_finished_meanwhile(tmp_path, monkeypatch):
     learning.write_json_atomic(Path(task["dir"]) / "result.json", {"fingerprint": learning.fingerprint(task)})
     monkeypatch.setattr(learning, "_run", lambda *a: pytest.fail("a finished run was redone"))
     assert learning.run_one(task)["status"] == "skipped"
+
+
+def _fake_retrain(root, contestant, seed, slope_per_budget, level, budget=100_000):
+    folder = root / "retrain" / "continuous" / contestant / f"seed_{seed}"
+    folder.mkdir(parents=True)
+    steps = np.linspace(0, budget, 11)
+    noise = 0.01 * np.sin(3 * seed + np.arange(11))
+    rows = "\n".join(f"{t:.0f},{level + slope_per_budget * t / budget + e:f}" for t, e in zip(steps, noise, strict=True))
+    (folder / "curve.csv").write_text("timesteps,return\n" + rows + "\n")
+    (folder / "result.json").write_text(json.dumps({"seed": seed, "timesteps": budget,
+                                                    "summary": {"return": level, "confirmed": 1.0}}))
+
+
+def test_retrain_analysis_slopes_gap_and_ratio(tmp_path):
+    from scipy import stats
+
+    for seed in range(4):
+        _fake_retrain(tmp_path, "erppo", seed, 0.4, 0.3 + 0.02 * seed)
+        _fake_retrain(tmp_path, "mappo", seed, 0.2, 0.1 + 0.03 * seed)
+    out = agg.retrain_analysis(tmp_path)
+    e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
+    assert m["slope_per_10pct_budget"] == pytest.approx(0.02, abs=0.003)
+    assert e["slope_per_10pct_budget"] == pytest.approx(0.04, abs=0.003)  # 0.4 over the budget = 0.04 per 10 %
+    assert e["slope_per_10pct_budget_ci"][0] < e["slope_per_10pct_budget"] < e["slope_per_10pct_budget_ci"][1]
+    assert out["slope_ratio"] == pytest.approx(2.0, rel=0.15)  # MAPPO's slope is detectably positive
+    late = {c: [r["late_return"] for r in out["runs"] if r["contestant"] == c] for c in ("erppo", "mappo")}
+    ref = stats.ttest_ind(late["erppo"], late["mappo"], equal_var=False).confidence_interval(0.95)
+    assert out["reward_gap_late_return_ci"] == pytest.approx([ref.low, ref.high])
+    assert out["reward_gap_late_return"] == pytest.approx(np.mean(late["erppo"]) - np.mean(late["mappo"]))
+
+    flat = tmp_path / "flat"
+    for seed in range(4):  # MAPPO flat: its slope CI holds 0, so no "k times as fast"
+        _fake_retrain(flat, "erppo", seed, 0.4, 0.3)
+        _fake_retrain(flat, "mappo", seed, 0.0, 0.3)
+    out = agg.retrain_analysis(flat)
+    assert out["contestants"]["mappo"]["slope_per_10pct_budget_ci"][0] <= 0.0
+    assert not np.isfinite(out["slope_ratio"])
+    out.pop("_curves")
+    agg_like = {"retrain": out, "action_types": {}, "settings": {}, "profile": "unit"}
+    text = "\n".join(make_report._retrain_lines(agg_like["retrain"]))
+    assert "no slope ratio: MAPPO's retraining slope is not detectably positive" in text
+    assert "per 10 % of the retraining budget" in text
+
+
+def test_short_commit_keeps_the_dirty_mark():
+    from benchmarks._machine import short_commit
+
+    assert short_commit("0123456789abcdef0123") == "0123456789ab"
+    assert short_commit("0123456789abcdef0123-dirty") == "0123456789ab-dirty"
