@@ -63,6 +63,7 @@ when its turn comes); ``--list`` to print the runs.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -70,6 +71,7 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -170,11 +172,38 @@ PROFILES: dict[str, Profile] = {
 
 # ====================================================================== files
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
+    """Write to a temporary file in the same folder, flush it to disk, then rename it over ``path``: a reader sees
+    the old file or the new one, never half of one, and a failed write leaves the old file and no temporary."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as handle:
-        json.dump(payload, handle, indent=2, default=_json_default)
         tmp = handle.name
+        try:
+            json.dump(payload, handle, indent=2, default=_json_default)
+            handle.flush()
+            os.fsync(handle.fileno())
+        except BaseException:
+            handle.close()
+            os.unlink(tmp)
+            raise
     os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def _locked(path: Path) -> Iterator[None]:
+    """An exclusive advisory lock on ``<path>.lock`` (processes sharing a results folder, e.g. ``--seeds`` splits,
+    update ``runs.json`` one at a time); a no-op where ``fcntl`` is missing."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "a") as handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
 
 
 def _json_default(value: Any) -> Any:
@@ -818,9 +847,11 @@ def main(argv: list[str] | None = None) -> int:
     log = profile_dir / "runs.json"
 
     def save_session() -> None:
-        previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
-        others = [s for s in previous["sessions"] if s.get("id") != session["id"]]
-        write_json_atomic(log, {**previous, "sessions": [*others, {**session, "wall_s": time.perf_counter() - wall}]})
+        with _locked(log):  # read-modify-write: another process may be saving its own session right now
+            previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
+            others = [s for s in previous["sessions"] if s.get("id") != session["id"]]
+            write_json_atomic(log, {**previous,
+                                    "sessions": [*others, {**session, "wall_s": time.perf_counter() - wall}]})
 
     save_session()
     while refs:

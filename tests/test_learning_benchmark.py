@@ -273,3 +273,47 @@ def test_short_commit_keeps_the_dirty_mark():
 
     assert short_commit("0123456789abcdef0123") == "0123456789ab"
     assert short_commit("0123456789abcdef0123-dirty") == "0123456789ab-dirty"
+
+
+def test_write_json_atomic_keeps_the_old_file_when_a_write_fails(tmp_path):
+    path = tmp_path / "runs.json"
+    learning.write_json_atomic(path, {"sessions": [1]})
+    loop: dict = {}
+    loop["self"] = loop
+    with pytest.raises(ValueError, match="Circular reference"):
+        learning.write_json_atomic(path, {"sessions": [2, loop]})  # fails half-way through the dump
+    assert json.loads(path.read_text()) == {"sessions": [1]}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs.json"]  # no temporary left behind
+
+
+def test_session_log_updates_are_serialized(tmp_path):
+    # two processes appending their sessions to one runs.json under the lock: neither update is lost
+    import multiprocessing as mp
+
+    log = tmp_path / "runs.json"
+    ctx = mp.get_context("spawn")
+    go = ctx.Event()
+    procs = [ctx.Process(target=_append_sessions, args=(str(log), name, 25, go)) for name in ("a", "b")]
+    for p in procs:
+        p.start()
+    go.set()
+    for p in procs:
+        p.join(60)
+        assert p.exitcode == 0
+    ids = sorted(s["id"] for s in json.loads(log.read_text())["sessions"])
+    assert ids == sorted(f"{name}{i}" for name in ("a", "b") for i in range(25))
+
+
+def _append_sessions(log: str, name: str, n: int, go) -> None:
+    import time
+
+    sys.path.insert(0, str(ROOT))
+    from benchmarks import learning as lrn
+
+    path = Path(log)
+    go.wait(30)
+    for i in range(n):
+        with lrn._locked(path):
+            previous = json.loads(path.read_text()) if path.exists() else {"sessions": []}
+            time.sleep(0.005)  # widen the read-modify-write window: without the lock, updates get lost
+            lrn.write_json_atomic(path, {"sessions": [*previous["sessions"], {"id": f"{name}{i}"}]})
