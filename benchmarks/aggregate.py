@@ -260,23 +260,36 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
         entry: dict[str, Any] = {}
         for key in ("slope_per_10pct_budget", "late_return", "final_eval_return", "final_eval_confirmed",
                     "first_curve_return"):
-            mean, low, high = _t_interval([r[key] for r in mine])
+            values = [r[key] for r in mine if np.isfinite(r[key])]  # a curve with < 2 points has no slope
+            mean, low, high = _t_interval(values)
             entry[key] = mean
             if key in ("slope_per_10pct_budget", "late_return"):
                 entry[key + "_ci"] = [low, high]
+                entry[key + "_n"] = len(values)
         entry["n_runs"] = len(mine)
         out["contestants"][c] = entry
     if "erppo" in out["contestants"] and "mappo" in out["contestants"]:
         e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
         out["reward_gap_late_return"] = e["late_return"] - m["late_return"]
-        out["reward_gap_late_return_ci"] = list(_welch_interval(
-            [r["late_return"] for r in out["runs"] if r.get("contestant") == "erppo" and "late_return" in r],
-            [r["late_return"] for r in out["runs"] if r.get("contestant") == "mappo" and "late_return" in r]))
+
+        def late(c: str) -> list[float]:
+            return [r["late_return"] for r in out["runs"] if r.get("contestant") == c and np.isfinite(
+                r.get("late_return", math.nan))]
+
+        out["reward_gap_late_return_ci"] = list(_welch_interval(late("erppo"), late("mappo")))
         # "ERPPO retrains k times as fast" needs a MAPPO slope that is detectably positive: a ratio to a slope whose
         # CI holds zero (or to a negative one) is noise
         mappo_low = m["slope_per_10pct_budget_ci"][0]
-        out["slope_ratio"] = (e["slope_per_10pct_budget"] / m["slope_per_10pct_budget"]
-                              if np.isfinite(mappo_low) and mappo_low > 0.0 else math.nan)
+        if not np.isfinite(e["slope_per_10pct_budget"]) or not np.isfinite(m["slope_per_10pct_budget"]):
+            reason = "a retraining curve has fewer than 2 points, so there is no slope"
+        elif m["slope_per_10pct_budget_n"] < 2:
+            reason = "MAPPO has fewer than 2 seeds with a slope, so its slope has no CI"
+        elif mappo_low <= 0.0:
+            reason = "MAPPO's retraining slope is not detectably positive (its 95 % CI reaches 0 or below)"
+        else:
+            reason = None
+        out["slope_ratio"] = e["slope_per_10pct_budget"] / m["slope_per_10pct_budget"] if reason is None else math.nan
+        out["slope_ratio_reason"] = reason
     out["_curves"] = curves
     return out
 
@@ -534,6 +547,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         result["sessions"] = [{k: s[k] for k in ("wall_s", "max_concurrent", "finished_at", "ray_address")}
                               | {"n_outcomes": len(s["outcomes"]), "git_commit": s["machine"].get("git_commit"),
                                  "state": s.get("state", "finished"),
+                                 "machine": {k: s["machine"].get(k) for k in ("cpu_count", "cpu_model", "platform")},
                                  "n_failed": sum(o["status"] == "failed" for o in s["outcomes"])} for s in sessions]
     result["machine"] = machine_info()
     write_json_atomic(out_dir / "aggregate.json", result)

@@ -67,10 +67,11 @@ import contextlib
 import csv
 import json
 import os
+import socket
 import sys
-import tempfile
 import time
 import traceback
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -172,38 +173,46 @@ PROFILES: dict[str, Profile] = {
 
 # ====================================================================== files
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
-    """Write to a temporary file in the same folder, flush it to disk, then rename it over ``path``: a reader sees
-    the old file or the new one, never half of one, and a failed write leaves the old file and no temporary."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp") as handle:
-        tmp = handle.name
-        try:
-            json.dump(payload, handle, indent=2, default=_json_default)
-            handle.flush()
-            os.fsync(handle.fileno())
-        except BaseException:
-            handle.close()
-            os.unlink(tmp)
-            raise
-    os.replace(tmp, path)
+    """``sb3_erppo.dsa.atomic_write`` of the JSON: a reader sees the old file or the new one, never half of one, and
+    a failed write leaves the old file and no temporary."""
+    from sb3_erppo.dsa import atomic_write
+
+    text = json.dumps(payload, indent=2, default=_json_default).encode()  # fails before anything is touched
+    atomic_write(path, lambda handle: handle.write(text))
 
 
 @contextlib.contextmanager
-def _locked(path: Path) -> Iterator[None]:
-    """An exclusive advisory lock on ``<path>.lock`` (processes sharing a results folder, e.g. ``--seeds`` splits,
-    update ``runs.json`` one at a time); a no-op where ``fcntl`` is missing."""
+def _locked(path: Path, wait: bool = True) -> Iterator[bool]:
+    """An exclusive advisory lock on ``<path>.lock``, for processes sharing a results folder (``--seeds`` splits):
+    ``runs.json`` is updated by one at a time, the DSA learner is fitted once, a run folder has one writer. Yields
+    whether the lock is held (``wait=False`` gives up at once when another process holds it). ``flock`` locks work
+    on local disks and on NFS with a lock daemon; on CIFS, sshfs or FUSE mounts they may lock only within one
+    machine: give each machine its own ``--seeds`` there. Where ``fcntl`` is missing (Windows) nothing is locked."""
     try:
         import fcntl
     except ImportError:  # Windows
-        yield
+        yield True
         return
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path.with_name(path.name + ".lock"), "a") as handle:
-        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+
+
+def append_session(log: Path, session: dict[str, Any]) -> None:
+    """Add or replace (by ``id``) one session entry of ``runs.json``, under its lock: another process sharing the
+    folder may be saving its own session at the same moment."""
+    with _locked(log):
+        previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
+        others = [s for s in previous["sessions"] if s.get("id") != session["id"]]
+        write_json_atomic(log, {**previous, "sessions": [*others, session]})
 
 
 def _json_default(value: Any) -> Any:
@@ -318,10 +327,7 @@ def fit_dsa_learner(profile: Profile, hp_dsa: dict[str, Any], path: Path, config
                      detector=hp_dsa.get("detector", "analytic"), seed=0, **sim_config)
     learner = DSALearner(hidden_sizes=tuple(hp_dsa.get("hidden_sizes", (128, 128))))
     learner.fit(dataset, epochs=int(hp_dsa.get("fit_epochs", 30)))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.pt")
-    learner.save(tmp)
-    os.replace(tmp, path)
+    learner.save(path)  # atomic
     return learner
 
 
@@ -382,9 +388,17 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     except (OSError, AttributeError):
         pass
     out = Path(task["dir"])
-    if is_done(task):  # finished meanwhile by another process sharing the results folder
-        return {"dir": str(out), "status": "skipped", "wall_s": 0.0}
-    out.mkdir(parents=True, exist_ok=True)
+    # one writer per run folder: a process sharing the results folder may be running or have finished this task
+    with _locked(out / "run", wait=False) as held:
+        if not held:
+            return {"dir": str(out), "status": "busy", "wall_s": 0.0,
+                    "error": "another process is running this task in the same folder"}
+        if is_done(task):
+            return {"dir": str(out), "status": "skipped", "wall_s": 0.0}
+        return _run_claimed(task, out)
+
+
+def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
     from benchmarks._machine import git_commit
 
     commit = git_commit()  # the code this run imports (a killed session's runs.json entry is lost)
@@ -773,7 +787,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown contestant(s) {sorted(unknown)}: allowed {sorted(CONTESTANTS)}")
     seeds = None
-    if args.seeds:
+    if args.seeds is not None:
         try:
             seeds = {int(x) for x in args.seeds.split(",")}
         except ValueError:
@@ -805,11 +819,13 @@ def main(argv: list[str] | None = None) -> int:
     needs_dsa = any(CONTESTANTS[t["contestant"]].get("dsa") for t in tasks + [t for c in chains for t in c] if pending(t))
     wall = time.perf_counter()
     machine_at_start = machine_info()  # the code the tasks import is the tree at this moment
-    if needs_dsa and not dsa_path.exists():
-        hp_dsa = {**load_hyperparameters("erppo", "continuous").get("dsa", {}), **profile.dsa_overrides}
-        t0 = time.perf_counter()
-        fit_dsa_learner(profile, hp_dsa, dsa_path, env_config(profile, "continuous"))
-        print(f"DSA learner fitted in {time.perf_counter() - t0:.0f} s -> {dsa_path}", flush=True)
+    if needs_dsa:
+        with _locked(dsa_path):  # a process sharing the folder may be fitting it right now: fit it once
+            if not dsa_path.exists():
+                hp_dsa = {**load_hyperparameters("erppo", "continuous").get("dsa", {}), **profile.dsa_overrides}
+                t0 = time.perf_counter()
+                fit_dsa_learner(profile, hp_dsa, dsa_path, env_config(profile, "continuous"))
+                print(f"DSA learner fitted in {time.perf_counter() - t0:.0f} s -> {dsa_path}", flush=True)
     for t in tasks + [t for c in chains for t in c]:
         t["dsa_learner"] = str(dsa_path)
 
@@ -830,8 +846,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             outcome = run_one(t)
             outcomes.append(outcome)
-            if outcome["status"] != "ok":
-                break
+            if outcome["status"] not in ("ok", "skipped"):
+                break  # the retraining run needs its pretraining run's model
         return outcomes
 
     todo_chains, todo = run_order([t for t in tasks if pending(t)], [c for c in chains if any(pending(t) for t in c)])
@@ -841,17 +857,15 @@ def main(argv: list[str] | None = None) -> int:
     outcomes: list[dict[str, Any]] = []
     # this session's entry in runs.json is written now and after every finished run, so a session that is killed
     # keeps its record (state "running", wall time up to its last finished run)
-    session = {"id": f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{os.getpid()}", "state": "running",
+    # unique across machines sharing the folder (same second, same small pid in two containers)
+    session = {"id": f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{socket.gethostname()}-{os.getpid()}-"
+                     f"{uuid.uuid4().hex[:8]}", "state": "running",
                "machine": machine_at_start, "wall_s": 0.0, "max_concurrent": args.max_concurrent,
                "ray_address": args.ray_address, "outcomes": outcomes, "finished_at": None}
     log = profile_dir / "runs.json"
 
     def save_session() -> None:
-        with _locked(log):  # read-modify-write: another process may be saving its own session right now
-            previous = json.loads(log.read_text()) if log.exists() else {"sessions": []}
-            others = [s for s in previous["sessions"] if s.get("id") != session["id"]]
-            write_json_atomic(log, {**previous,
-                                    "sessions": [*others, {**session, "wall_s": time.perf_counter() - wall}]})
+        append_session(log, {**session, "wall_s": time.perf_counter() - wall})
 
     save_session()
     while refs:

@@ -247,7 +247,9 @@ def test_retrain_analysis_slopes_gap_and_ratio(tmp_path):
     e, m = out["contestants"]["erppo"], out["contestants"]["mappo"]
     assert m["slope_per_10pct_budget"] == pytest.approx(0.02, abs=0.003)
     assert e["slope_per_10pct_budget"] == pytest.approx(0.04, abs=0.003)  # 0.4 over the budget = 0.04 per 10 %
-    assert e["slope_per_10pct_budget_ci"][0] < e["slope_per_10pct_budget"] < e["slope_per_10pct_budget_ci"][1]
+    slopes = [r["slope_per_10pct_budget"] for r in out["runs"] if r["contestant"] == "erppo"]
+    ref_ci = stats.t.interval(0.95, len(slopes) - 1, loc=np.mean(slopes), scale=stats.sem(slopes))
+    assert e["slope_per_10pct_budget_ci"] == pytest.approx(list(ref_ci))
     assert out["slope_ratio"] == pytest.approx(2.0, rel=0.15)  # MAPPO's slope is detectably positive
     late = {c: [r["late_return"] for r in out["runs"] if r["contestant"] == c] for c in ("erppo", "mappo")}
     ref = stats.ttest_ind(late["erppo"], late["mappo"], equal_var=False).confidence_interval(0.95)
@@ -264,8 +266,22 @@ def test_retrain_analysis_slopes_gap_and_ratio(tmp_path):
     out.pop("_curves")
     agg_like = {"retrain": out, "action_types": {}, "settings": {}, "profile": "unit"}
     text = "\n".join(make_report._retrain_lines(agg_like["retrain"]))
-    assert "no slope ratio: MAPPO's retraining slope is not detectably positive" in text
+    assert "no slope ratio (\"how many times as fast\"): MAPPO's retraining slope is not detectably positive" in text
     assert "per 10 % of the retraining budget" in text
+
+    one = tmp_path / "one"  # one seed: no CI, and the report says so instead of blaming the slope
+    _fake_retrain(one, "erppo", 0, 0.4, 0.3)
+    _fake_retrain(one, "mappo", 0, 0.2, 0.3)
+    out = agg.retrain_analysis(one)
+    assert not np.isfinite(out["slope_ratio"]) and "fewer than 2 seeds" in out["slope_ratio_reason"]
+    short = tmp_path / "short"  # a curve of one point has no slope: left out of the mean, not NaN-poisoning it
+    for seed in range(3):
+        _fake_retrain(short, "erppo", seed, 0.4, 0.3)
+        _fake_retrain(short, "mappo", seed, 0.2, 0.3)
+    (short / "retrain" / "continuous" / "mappo" / "seed_2" / "curve.csv").write_text("timesteps,return\n0,0.3\n")
+    out = agg.retrain_analysis(short)
+    assert out["contestants"]["mappo"]["slope_per_10pct_budget_n"] == 2
+    assert np.isfinite(out["contestants"]["mappo"]["slope_per_10pct_budget"])
 
 
 def test_short_commit_keeps_the_dirty_mark():
@@ -287,16 +303,15 @@ def test_write_json_atomic_keeps_the_old_file_when_a_write_fails(tmp_path):
 
 
 def test_session_log_updates_are_serialized(tmp_path):
-    # two processes appending their sessions to one runs.json under the lock: neither update is lost
+    # two processes saving their sessions into one runs.json at once: neither update is lost
     import multiprocessing as mp
 
     log = tmp_path / "runs.json"
     ctx = mp.get_context("spawn")
-    go = ctx.Event()
-    procs = [ctx.Process(target=_append_sessions, args=(str(log), name, 25, go)) for name in ("a", "b")]
+    start = ctx.Barrier(2)  # both past their imports before either writes
+    procs = [ctx.Process(target=_append_sessions, args=(str(log), name, 25, start)) for name in ("a", "b")]
     for p in procs:
         p.start()
-    go.set()
     for p in procs:
         p.join(60)
         assert p.exitcode == 0
@@ -304,16 +319,44 @@ def test_session_log_updates_are_serialized(tmp_path):
     assert ids == sorted(f"{name}{i}" for name in ("a", "b") for i in range(25))
 
 
-def _append_sessions(log: str, name: str, n: int, go) -> None:
-    import time
+def _append_sessions(log: str, name: str, n: int, start) -> None:
+    import json as json_module
 
     sys.path.insert(0, str(ROOT))
     from benchmarks import learning as lrn
 
     path = Path(log)
-    go.wait(30)
+    slow_read = Path.read_text
+
+    def read_text(self, *args, **kwargs):  # widen the read-modify-write window: without the lock, updates get lost
+        text = slow_read(self, *args, **kwargs)
+        import time
+
+        time.sleep(0.005)
+        return text
+
+    Path.read_text = read_text
+    start.wait(30)
     for i in range(n):
-        with lrn._locked(path):
-            previous = json.loads(path.read_text()) if path.exists() else {"sessions": []}
-            time.sleep(0.005)  # widen the read-modify-write window: without the lock, updates get lost
-            lrn.write_json_atomic(path, {"sessions": [*previous["sessions"], {"id": f"{name}{i}"}]})
+        lrn.append_session(path, {"id": f"{name}{i}"})
+    json_module.loads(path.read_text())
+
+
+def test_a_run_folder_has_one_writer(tmp_path, monkeypatch):
+    task = {"profile": "smoke", "contestant": "random", "action_type": "continuous", "seed": 0, "scenario": "main",
+            "reward_check": False, "dir": str(tmp_path / "run")}
+    monkeypatch.setattr(learning, "_run", lambda *a: pytest.fail("a run held by another process was started"))
+    with learning._locked(Path(task["dir"]) / "run") as held:  # as if another process were running it
+        assert held
+        outcome = learning.run_one(task)
+    assert outcome["status"] == "busy" and "another process" in outcome["error"]
+    assert not (Path(task["dir"]) / "result.json").exists() and not (Path(task["dir"]) / "error.txt").exists()
+
+
+def test_seeds_option_keeps_the_retraining_chain_of_its_seeds(capsys):
+    assert learning.main(["--profile", "full", "--only", "erppo", "--seeds", "3", "--list"]) == 0
+    listed = sorted(line.split()[-1].split("/full/")[1] for line in capsys.readouterr().out.splitlines())
+    assert listed == ["continuous/erppo/seed_3", "discrete/erppo/seed_3", "retrain/continuous/erppo/seed_3"]
+    with pytest.raises(SystemExit):  # an empty value (an unset shell variable) must not mean "every seed"
+        learning.main(["--profile", "full", "--seeds", "", "--list"])
+    assert "--seeds '': expected comma-separated integers" in capsys.readouterr().err
