@@ -367,7 +367,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         every = tasks + [t for c in chains for t in c]
         done = sum(is_done(t) for t in every)
         page = ROOT / "docs" / f"benchmarks_{name}.md"
-        link = f" Report so far: [`docs/{page.name}`]({page.name})." if page.exists() else ""
+        link = f" Its report: [`docs/{page.name}`]({page.name})." if page.exists() else ""
         lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
                      f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
                      f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).{link}")
@@ -435,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
             block = block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END)
         page.write_text(f"# Learning benchmark, profile `{args.profile}`{' (in progress)' if pending else ''}\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
-                        f"{args.profile} --page-only` from the runs finished so far.\n\n" + block + "\n\n"
+                        f"{args.profile} --page-only` from the profile's finished runs.\n\n" + block + "\n\n"
                         + ("## Plots\n\n" + "\n\n".join(plots) + "\n" if plots else ""))
         print(f"wrote {page}")
         return 0
