@@ -335,7 +335,7 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
     refs = {(r["contestant"], r["seed"]): r for r in rows if r["action_type"] == action_type and r["status"] == "ok"}
     out: dict[str, Any] = {}
     for contestant in CONTESTANTS:
-        slopes = []
+        slopes, spreads = [], []
         for r in runs:
             if not (r["action_type"] == action_type and r["status"] == "ok" and r["contestant"] == contestant
                     and r.get("curve") and len(r["curve"]) >= 4):
@@ -351,6 +351,10 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
             keep = np.isfinite(y)
             if keep.sum() >= 2:
                 slopes.append(float(np.polyfit(x[keep], y[keep], 1)[0]))
+                # how much the curve swings around its trend late in training ("oscillation"): the standard deviation
+                # of the residuals of that fit (evaluation noise of curve_episodes episodes included)
+                fit = np.polyval(np.polyfit(x[keep], y[keep], 1), x[keep])
+                spreads.append(float(np.std(y[keep] - fit, ddof=1)) if keep.sum() >= 3 else math.nan)
         if not slopes:
             continue
         mean = float(np.mean(slopes))
@@ -361,8 +365,10 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
         else:
             low = high = math.nan
             verdict = "one seed"
+        finite = [v for v in spreads if np.isfinite(v)]
         out[contestant] = {"slope_per_10pct_budget": mean, "ci_low": low, "ci_high": high, "verdict": verdict,
-                           "n_runs": len(slopes), "slopes": slopes}
+                           "n_runs": len(slopes), "slopes": slopes,
+                           "late_spread": float(np.mean(finite)) if finite else math.nan, "late_spreads": spreads}
     return out
 
 

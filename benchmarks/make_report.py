@@ -74,6 +74,119 @@ def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
     return lines
 
 
+PAPER_STEPS = "120 M"  # the paper's training budget (its Fig. 4); its ablation retrains for 4 × 10⁴ iterations
+
+
+def _level_verdict(entry: dict[str, Any] | None, target: float, claim: str) -> str:
+    """How a measured IQM [CI] compares with a level the paper reports."""
+    if not entry:
+        return "not measured yet"
+    if entry.get("n_runs", 0) < 3:
+        return "too few seeds to tell"
+    low, high = entry["ci_low"], entry["ci_high"]
+    if claim == "above":
+        return "reproduced" if low >= target else "not reproduced (CI below)" if high < target else "inconclusive"
+    return ("consistent (CI holds it)" if low <= target <= high else
+            "not reproduced (CI below)" if high < target else "not reproduced (CI above)")
+
+
+def _order_verdict(a: dict[str, Any] | None, b: dict[str, Any] | None, name_a: str, name_b: str) -> str:
+    """Which of two IQMs is higher, only where their 95 % CIs do not overlap."""
+    if not a or not b:
+        return "not measured yet"
+    if a["ci_low"] > b["ci_high"]:
+        return f"{name_a} higher"
+    if b["ci_low"] > a["ci_high"]:
+        return f"{name_b} higher"
+    return "inconclusive (the CIs overlap)"
+
+
+def _poi_verdict(poi: dict[str, Any] | None) -> str:
+    if not poi or not math.isfinite(poi.get("ci_low", math.nan)):
+        return "not measured yet"
+    if poi["ci_low"] > 0.5:
+        return "reproduced"
+    if poi["ci_high"] < 0.5:
+        return "reversed"
+    return "inconclusive (CI holds 0.5)"
+
+
+def claims_lines(agg: dict[str, Any]) -> list[str]:
+    """The paper's headline claims next to what this profile measured, with a verdict computed from the CIs."""
+    from benchmarks.aggregate import _welch_interval
+
+    settings = agg.get("profile_settings", {})
+    ppo, off = settings.get("ppo_timesteps", math.nan), settings.get("off_policy_timesteps", math.nan)
+    budget = f"{_f(ppo / 1e6, 1)} M (PPO family) / {_f(off / 1e6, 1)} M (off-policy)"
+    tables = agg.get("action_types", {})
+    rows = []
+
+    def nr(action_type: str, contestant: str) -> dict[str, Any] | None:
+        entry = tables.get(action_type, {}).get("contestants", {}).get(contestant)
+        return entry.get("normalized_return") if entry else None
+
+    def show(entry: dict[str, Any] | None, name: str) -> str:
+        return f"`{name}` IQM {_ci(entry)} ({entry['n_runs']} seeds)" if entry else f"`{name}` not run yet"
+
+    def poi(action_type: str, other: str) -> dict[str, Any] | None:
+        return tables.get(action_type, {}).get("probability_of_improvement", {}).get("normalized_return", {}).get(other)
+
+    def show_poi(p: dict[str, Any] | None, other: str) -> str:
+        return (f"P(ERPPO > {other}) {_f(p['probability'])} [{_f(p['ci_low'])}, {_f(p['ci_high'])}]" if p else
+                f"P(ERPPO > {other}) –")
+
+    if "continuous" in tables:
+        e = nr("continuous", "erppo")
+        rows.append(("ERPPO's normalized return stays above 0.8 (continuous)", show(e, "erppo"),
+                     _level_verdict(e, 0.8, "above")))
+        sac = nr("continuous", "sac")
+        rows.append(("MASAC converges to about 0.65 (continuous)", show(sac, "sac"), _level_verdict(sac, 0.65, "near")))
+        rows.append(("ERPPO beats MAPPO and MASAC (continuous)",
+                     f"{show_poi(poi('continuous', 'mappo'), 'MAPPO')}; {show_poi(poi('continuous', 'sac'), 'SAC')}",
+                     f"MAPPO: {_poi_verdict(poi('continuous', 'mappo'))}; SAC: {_poi_verdict(poi('continuous', 'sac'))}"))
+        plateau = tables["continuous"].get("plateau", {})
+        pe, pm = plateau.get("erppo"), plateau.get("mappo")
+        if pe and pm and "late_spreads" in pe and "late_spreads" in pm:
+            low, high = _welch_interval([v for v in pm["late_spreads"] if math.isfinite(v)],
+                                        [v for v in pe["late_spreads"] if math.isfinite(v)])
+            word = ("reproduced" if low > 0 else "reversed" if high < 0 else "inconclusive (CI holds 0)"
+                    if math.isfinite(low) else "too few seeds to tell")
+            rows.append(("MAPPO oscillates more than ERPPO (continuous)",
+                         f"late-curve spread (residual SD around the trend) `mappo` {_f(pm['late_spread'], 3)}, `erppo` "
+                         f"{_f(pe['late_spread'], 3)}; difference {_interval([low, high], 3)} (Welch)", word))
+    if "discrete" in tables:
+        e = nr("discrete", "erppo")
+        rows.append(("ERPPO reaches about 0.75 (discrete)", show(e, "erppo"),
+                     _level_verdict(e, 0.75, "near")))
+        rows.append(("ERPPO beats DDQN and QMIX (discrete)",
+                     f"{show_poi(poi('discrete', 'ddqn'), 'DDQN')}; {show_poi(poi('discrete', 'qmix'), 'QMIX')}",
+                     f"DDQN: {_poi_verdict(poi('discrete', 'ddqn'))}; QMIX: {_poi_verdict(poi('discrete', 'qmix'))}"))
+        d, q = nr("discrete", "ddqn"), nr("discrete", "qmix")
+        rows.append(("DDQN reaches nearly 0.7 and ends above QMIX", f"{show(d, 'ddqn')}; {show(q, 'qmix')}",
+                     _level_verdict(d, 0.7, "near") + "; vs QMIX: " + _order_verdict(d, q, "DDQN", "QMIX")))
+    retrain = agg.get("retrain") or {}
+    if retrain.get("contestants") and "reward_gap_late_return" in retrain:
+        ratio = retrain.get("slope_ratio", math.nan)
+        gap = retrain.get("reward_gap_late_return_ci") or [math.nan, math.nan]
+        rows.append(("Retraining in an unseen ocean: ERPPO's slope 2.13 × MAPPO's",
+                     f"slope ratio {_f(ratio)}" if math.isfinite(ratio) else
+                     f"no ratio: {retrain.get('slope_ratio_reason') or 'undefined'}",
+                     "reproduced" if math.isfinite(ratio) and ratio >= 2.0 else
+                     "not measurable here" if not math.isfinite(ratio) else "not reproduced"))
+        rows.append(("Retraining: ERPPO's late reward above MAPPO's",
+                     f"gap {_f(retrain['reward_gap_late_return'], 3)} {_interval(gap, 3)} (Welch; return units of this "
+                     "simulator, not the paper's)",
+                     "reproduced" if gap[0] > 0 else "reversed" if gap[1] < 0 else "inconclusive (CI holds 0)"
+                     if math.isfinite(gap[0]) else "too few seeds to tell"))
+    if not rows:
+        return []
+    lines = ["", f"**The paper's claims, checked** (the paper trains for {PAPER_STEPS} steps in AirSim; this profile for "
+             f"{budget} agent-steps on this simulator, so a level the paper reaches late need not be reached here):", "",
+             "| claim (paper) | measured here | verdict |", "| --- | --- | --- |"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return lines
+
+
 def _ci(entry: dict[str, Any] | None, key: str = "iqm", digits: int = 2) -> str:
     if not entry:
         return "–"
@@ -185,6 +298,7 @@ def readme_block(agg: dict[str, Any]) -> str:
                       "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + "."]
     lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
     lines += _retrain_lines(agg.get("retrain"))
+    lines += claims_lines(agg)
     failed = [(a, f) for a, t in agg["action_types"].items() for f in t["failed"]]
     if failed:
         names = sorted({f"`{f['contestant']}` ({a})" for a, f in failed})

@@ -1,6 +1,7 @@
 """Tests for the learning benchmark pipeline (benchmarks/learning.py, aggregate.py, make_report.py)."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -201,6 +202,8 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
     assert plateau["erppo"]["verdict"] == "rising"
     assert plateau["erppo"]["slope_per_10pct_budget"] == pytest.approx(0.05, abs=0.01)  # 0.5 over the whole budget
     assert plateau["mappo"]["verdict"] == "flat" and plateau["mappo"]["n_runs"] == 4
+    # the late spread is the residual SD around the trend: the noise put in (cosine, amplitude 0.01), not the slope
+    assert 0.003 < plateau["erppo"]["late_spread"] < 0.012 and 0.003 < plateau["mappo"]["late_spread"] < 0.012
     assert "sac" not in plateau  # no curves, no entry
 
 
@@ -360,3 +363,38 @@ def test_seeds_option_keeps_the_retraining_chain_of_its_seeds(capsys):
     with pytest.raises(SystemExit):  # an empty value (an unset shell variable) must not mean "every seed"
         learning.main(["--profile", "full", "--seeds", "", "--list"])
     assert "--seeds '': expected comma-separated integers" in capsys.readouterr().err
+
+
+def test_claims_table_verdicts_follow_the_cis():
+    def entry(iqm, low, high, n=5):
+        return {"normalized_return": {"iqm": iqm, "ci_low": low, "ci_high": high, "n_runs": n}}
+
+    agg_like = {
+        "profile_settings": {"ppo_timesteps": 2_000_000, "off_policy_timesteps": 1_000_000},
+        "action_types": {
+            "continuous": {"contestants": {"erppo": entry(0.85, 0.81, 0.9), "mappo": entry(0.5, 0.4, 0.6)},
+                           "probability_of_improvement": {"normalized_return": {
+                               "mappo": {"probability": 0.9, "ci_low": 0.7, "ci_high": 1.0}}},
+                           "plateau": {"erppo": {"late_spread": 0.01, "late_spreads": [0.01, 0.012, 0.009, 0.011]},
+                                       "mappo": {"late_spread": 0.05, "late_spreads": [0.05, 0.06, 0.04, 0.05]}}},
+            "discrete": {"contestants": {"erppo": entry(0.2, 0.1, 0.3), "ddqn": entry(0.7, 0.65, 0.75),
+                                         "qmix": entry(0.3, 0.2, 0.4, n=2)},
+                         "probability_of_improvement": {"normalized_return": {
+                             "ddqn": {"probability": 0.1, "ci_low": 0.0, "ci_high": 0.3},
+                             "qmix": {"probability": 0.5, "ci_low": 0.2, "ci_high": 0.8}}}},
+        },
+        "retrain": {"contestants": {"erppo": {}, "mappo": {}}, "reward_gap_late_return": 0.1,
+                    "reward_gap_late_return_ci": [0.02, 0.18], "slope_ratio": math.nan,
+                    "slope_ratio_reason": "MAPPO has fewer than 2 seeds with a slope, so its slope has no CI"},
+    }
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in make_report.claims_lines(agg_like) if line.startswith("| ")}
+    assert rows["ERPPO's normalized return stays above 0.8 (continuous)"].endswith("| reproduced |")
+    assert "`sac` not run yet" in rows["MASAC converges to about 0.65 (continuous)"]
+    assert "MAPPO: reproduced; SAC: not measured yet" in rows["ERPPO beats MAPPO and MASAC (continuous)"]
+    assert rows["MAPPO oscillates more than ERPPO (continuous)"].endswith("| reproduced |")
+    assert rows["ERPPO reaches about 0.75 (discrete)"].endswith("| not reproduced (CI below) |")
+    assert "DDQN: reversed; QMIX: inconclusive (CI holds 0.5)" in rows["ERPPO beats DDQN and QMIX (discrete)"]
+    assert "consistent (CI holds it); vs QMIX: DDQN higher" in rows["DDQN reaches nearly 0.7 and ends above QMIX"]
+    assert "fewer than 2 seeds" in rows["Retraining in an unseen ocean: ERPPO's slope 2.13 × MAPPO's"]
+    assert rows["Retraining: ERPPO's late reward above MAPPO's"].endswith("| reproduced |")
+    assert make_report.claims_lines({"action_types": {}}) == []
