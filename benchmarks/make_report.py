@@ -126,7 +126,9 @@ def claims_lines(agg: dict[str, Any]) -> list[str]:
         return entry.get("normalized_return") if entry else None
 
     def show(entry: dict[str, Any] | None, name: str) -> str:
-        return f"`{name}` IQM {_ci(entry)} ({entry['n_runs']} seeds)" if entry else f"`{name}` not run yet"
+        if not entry:
+            return f"`{name}` not run yet"
+        return f"`{name}` IQM {_ci(entry)} ({entry['n_runs']} seed{'s' if entry['n_runs'] != 1 else ''})"
 
     def poi(action_type: str, other: str) -> dict[str, Any] | None:
         return tables.get(action_type, {}).get("probability_of_improvement", {}).get("normalized_return", {}).get(other)
