@@ -133,12 +133,12 @@ def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
     assert agg.aggregate("unit")["action_types"] == json.loads(json.dumps(result["action_types"]))  # deterministic
 
     readme = tmp_path / "README.md"
-    readme.write_text("# title\n\nbefore\n<!-- results:start (x) -->\nold\n<!-- results:end -->\nafter\n")
+    readme.write_text("# title\n\nbefore\n<!-- results:start (x) -->\nSTALE-BLOCK\n<!-- results:end -->\nafter\n")
     block = make_report.readme_block(json.loads((root / "aggregate" / "aggregate.json").read_text()))
     assert make_report.replace_block(readme, block)
     text = readme.read_text()
     assert text.startswith("# title\n\nbefore\n<!-- results:start") and text.endswith("<!-- results:end -->\nafter\n")
-    assert "old" not in text and "`erppo`" in text and "`sac`" in text
+    assert "STALE-BLOCK" not in text and "`erppo`" in text and "`sac`" in text
     assert np.isfinite(iqm["iqm"])
 
 
