@@ -330,7 +330,6 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
     its evaluation curve, per 10 % of the training budget, one slope per seed (least squares), their mean with a
     t-based 95 % CI over seeds, and a verdict: "rising" (CI above 0), "falling" (below 0) or "flat" (CI holds 0).
     With few seeds and 8-episode evaluation points the CI is wide: "flat" means "no trend detected"."""
-    from scipy import stats
 
     refs = {(r["contestant"], r["seed"]): r for r in rows if r["action_type"] == action_type and r["status"] == "ok"}
     out: dict[str, Any] = {}
@@ -350,21 +349,16 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
             x, y = steps[half:] / (0.1 * budget), values[half:]
             keep = np.isfinite(y)
             if keep.sum() >= 2:
-                slopes.append(float(np.polyfit(x[keep], y[keep], 1)[0]))
+                coef = np.polyfit(x[keep], y[keep], 1)
+                slopes.append(float(coef[0]))
                 # how much the curve swings around its trend late in training ("oscillation"): the standard deviation
                 # of the residuals of that fit (evaluation noise of curve_episodes episodes included)
-                fit = np.polyval(np.polyfit(x[keep], y[keep], 1), x[keep])
+                fit = np.polyval(coef, x[keep])
                 spreads.append(float(np.std(y[keep] - fit, ddof=1)) if keep.sum() >= 3 else math.nan)
         if not slopes:
             continue
-        mean = float(np.mean(slopes))
-        if len(slopes) >= 2:
-            half_width = float(stats.t.ppf(0.975, len(slopes) - 1) * np.std(slopes, ddof=1) / math.sqrt(len(slopes)))
-            low, high = mean - half_width, mean + half_width
-            verdict = "rising" if low > 0 else "falling" if high < 0 else "flat"
-        else:
-            low = high = math.nan
-            verdict = "one seed"
+        mean, low, high = _t_interval(slopes)
+        verdict = ("one seed" if len(slopes) < 2 else "rising" if low > 0 else "falling" if high < 0 else "flat")
         finite = [v for v in spreads if np.isfinite(v)]
         out[contestant] = {"slope_per_10pct_budget": mean, "ci_low": low, "ci_high": high, "verdict": verdict,
                            "n_runs": len(slopes), "slopes": slopes,
