@@ -54,7 +54,6 @@ def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
     """The retraining scenario's summary: slopes and late returns with CIs, the reward gap, the slope ratio."""
     if not (retrain and retrain.get("contestants")):
         return []
-    lines: list[str] = []
     rc = retrain["contestants"]
     parts = [f"`{c}` slope {_f(v['slope_per_10pct_budget'], 4)} {_interval(v.get('slope_per_10pct_budget_ci'), 4)}"
              f" per 10 % of the retraining budget, late return {_f(v['late_return'], 3)} "
@@ -70,11 +69,10 @@ def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
                  f"; no slope ratio (\"how many times as fast\"): {reason}.")
     else:
         text += "."
-    lines += ["", text]
-    return lines
+    return ["", text]
 
 
-PAPER_STEPS = "120 M"  # the paper's training budget (its Fig. 4); its ablation retrains for 4 × 10⁴ iterations
+PAPER_STEPS = "120,000,000"  # the paper's training budget (its Fig. 4); its ablation retrains for 4 × 10⁴ iterations
 
 
 def _level_verdict(entry: dict[str, Any] | None, target: float, claim: str) -> str:
@@ -101,14 +99,20 @@ def _order_verdict(a: dict[str, Any] | None, b: dict[str, Any] | None, name_a: s
     return "inconclusive (the CIs overlap)"
 
 
-def _poi_verdict(poi: dict[str, Any] | None) -> str:
-    if not poi or not math.isfinite(poi.get("ci_low", math.nan)):
-        return "not measured yet"
-    if poi["ci_low"] > 0.5:
+def _side_verdict(low: float, high: float, center: float, missing: str) -> str:
+    """A claim "X > center" against a 95 % CI [low, high]: reproduced, reversed, or inconclusive."""
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return missing
+    if low > center:
         return "reproduced"
-    if poi["ci_high"] < 0.5:
+    if high < center:
         return "reversed"
-    return "inconclusive (CI holds 0.5)"
+    return f"inconclusive (CI holds {center:g})"
+
+
+def _poi_verdict(poi: dict[str, Any] | None) -> str:
+    poi = poi or {}
+    return _side_verdict(poi.get("ci_low", math.nan), poi.get("ci_high", math.nan), 0.5, "not measured yet")
 
 
 def claims_lines(agg: dict[str, Any]) -> list[str]:
@@ -117,7 +121,7 @@ def claims_lines(agg: dict[str, Any]) -> list[str]:
 
     settings = agg.get("profile_settings", {})
     ppo, off = settings.get("ppo_timesteps", math.nan), settings.get("off_policy_timesteps", math.nan)
-    budget = f"{_f(ppo / 1e6, 1)} M (PPO family) / {_f(off / 1e6, 1)} M (off-policy)"
+    budget = f"{ppo:,.0f} (PPO family) / {off:,.0f} (off-policy)"
     tables = agg.get("action_types", {})
     rows = []
 
@@ -134,7 +138,7 @@ def claims_lines(agg: dict[str, Any]) -> list[str]:
         return tables.get(action_type, {}).get("probability_of_improvement", {}).get("normalized_return", {}).get(other)
 
     def show_poi(p: dict[str, Any] | None, other: str) -> str:
-        return (f"P(ERPPO > {other}) {_f(p['probability'])} [{_f(p['ci_low'])}, {_f(p['ci_high'])}]" if p else
+        return (f"P(ERPPO > {other}) {_f(p['probability'])} {_interval([p['ci_low'], p['ci_high']])}" if p else
                 f"P(ERPPO > {other}) –")
 
     if "continuous" in tables:
@@ -151,8 +155,7 @@ def claims_lines(agg: dict[str, Any]) -> list[str]:
         if pe and pm and "late_spreads" in pe and "late_spreads" in pm:
             low, high = _welch_interval([v for v in pm["late_spreads"] if math.isfinite(v)],
                                         [v for v in pe["late_spreads"] if math.isfinite(v)])
-            word = ("reproduced" if low > 0 else "reversed" if high < 0 else "inconclusive (CI holds 0)"
-                    if math.isfinite(low) else "too few seeds to tell")
+            word = _side_verdict(low, high, 0.0, "too few seeds to tell")
             rows.append(("MAPPO oscillates more than ERPPO (continuous)",
                          f"late-curve spread (residual SD around the trend) `mappo` {_f(pm['late_spread'], 3)}, `erppo` "
                          f"{_f(pe['late_spread'], 3)}; difference {_interval([low, high], 3)} (Welch)", word))
@@ -172,14 +175,13 @@ def claims_lines(agg: dict[str, Any]) -> list[str]:
         gap = retrain.get("reward_gap_late_return_ci") or [math.nan, math.nan]
         rows.append(("Retraining in an unseen ocean: ERPPO's slope 2.13 × MAPPO's",
                      f"slope ratio {_f(ratio)}" if math.isfinite(ratio) else
-                     f"no ratio: {retrain.get('slope_ratio_reason') or 'undefined'}",
+                     "no ratio: " + (retrain.get("slope_ratio_reason") or "MAPPO's slope is not positive"),
                      "reproduced" if math.isfinite(ratio) and ratio >= 2.0 else
                      "not measurable here" if not math.isfinite(ratio) else "not reproduced"))
         rows.append(("Retraining: ERPPO's late reward above MAPPO's",
                      f"gap {_f(retrain['reward_gap_late_return'], 3)} {_interval(gap, 3)} (Welch; return units of this "
                      "simulator, not the paper's)",
-                     "reproduced" if gap[0] > 0 else "reversed" if gap[1] < 0 else "inconclusive (CI holds 0)"
-                     if math.isfinite(gap[0]) else "too few seeds to tell"))
+                     _side_verdict(gap[0], gap[1], 0.0, "too few seeds to tell")))
     if not rows:
         return []
     lines = ["", f"**The paper's claims, checked** (the paper trains for {PAPER_STEPS} steps in AirSim; this profile for "
@@ -498,6 +500,12 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     return "\n".join(lines)
 
 
+def with_pending(block: str, profile: str) -> tuple[str, bool]:
+    """The block with the profile's unfinished runs listed before its end marker, and whether any are left."""
+    pending = pending_lines(profile)
+    return (block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END) if pending else block), bool(pending)
+
+
 def pending_lines(profile: str) -> list[str]:
     """What the profile's plan holds that has no finished result yet (main runs and retraining), per contestant."""
     from benchmarks import learning
@@ -546,19 +554,15 @@ def main(argv: list[str] | None = None) -> int:
                  .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
                           f"Reasons in [`{rel}/per_seed.csv`](../{rel}/per_seed.csv)."))
         plots = [f"![{png.stem}](../{_rel(png)})" for png in sorted((profile_dir / "aggregate").glob("*.png"))]
-        pending = pending_lines(args.profile)
-        if pending:
-            block = block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END)
+        block, pending = with_pending(block, args.profile)
         page.write_text(f"# Learning benchmark, profile `{args.profile}`{' (in progress)' if pending else ''}\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
                         f"{args.profile} --page-only` from the profile's finished runs.\n\n" + block + "\n\n"
                         + ("## Plots\n\n" + "\n\n".join(plots) + "\n" if plots else ""))
         print(f"wrote {page}")
         return 0
-    block = readme_block(agg)
-    pending = pending_lines(args.profile)
-    if pending:  # a profile still in progress says what is missing, wherever its numbers are shown
-        block = block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END)
+    # a profile still in progress says what is missing, wherever its numbers are shown
+    block, _ = with_pending(readme_block(agg), args.profile)
     if not replace_block(Path(args.readme), block):
         raise SystemExit(f"{args.readme} has no results:start / results:end markers")
     erppo_doc = docs / "erppo.md"
