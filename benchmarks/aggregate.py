@@ -548,6 +548,7 @@ def aggregate(profile: str) -> dict[str, Any]:
                               | {"n_outcomes": len(s["outcomes"]), "git_commit": s["machine"].get("git_commit"),
                                  "state": s.get("state", "finished"),
                                  "machine": {k: s["machine"].get(k) for k in ("cpu_count", "cpu_model", "platform")},
+                                 "n_ok": sum(o["status"] == "ok" for o in s["outcomes"]),
                                  "n_failed": sum(o["status"] == "failed" for o in s["outcomes"])} for s in sessions]
     result["machine"] = machine_info()
     write_json_atomic(out_dir / "aggregate.json", result)

@@ -261,6 +261,39 @@ def _machines(sessions: list[dict[str, Any]]) -> str:
     return ", ".join(f"{k} ({n} session{'s' if n > 1 else ''})" for k, n in counts.items())
 
 
+SESSIONS_LINK = "[docs/benchmarks.md](docs/benchmarks.md#sessions)"  # a page that shows the table links to itself
+
+
+def _concurrency(sessions: list[dict[str, Any]]) -> str:
+    """How many Ray tasks the sessions ran at once: one number, or the range over sessions."""
+    values = sorted({x["max_concurrent"] for x in sessions if isinstance(x.get("max_concurrent"), int)})
+    if not values:
+        return "?"
+    return str(values[0]) if len(values) == 1 else f"{values[0]}–{values[-1]}"
+
+
+def session_lines(sessions: list[dict[str, Any]]) -> list[str]:
+    """One row per benchmark session of the profile: when, where, at which commit, how long, what it finished."""
+    if not sessions:
+        return []
+    lines = ["## Sessions", "",
+             "Each `benchmarks/learning.py` process that worked on this profile (from `runs.json`). The wall time of a "
+             "session still running or stopped before its end counts up to its last finished run; sessions of a profile "
+             "split with `--seeds` may overlap in time, so their wall times add up to more than the time that passed. "
+             "A session *not finished* is still running or was stopped before the end of its plan.", "",
+             "| # | finished at (UTC) | state | machine | commit | Ray tasks at once | wall time (min) | runs finished "
+             "| failed |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for i, x in enumerate(sessions):
+        m = x.get("machine") or {}
+        n_ok = x.get("n_ok")
+        lines.append(f"| {i + 1} | {x.get('finished_at') or '–'} | "
+                     f"{'finished' if x.get('state', 'finished') == 'finished' else 'not finished'} | "
+                     f"{m.get('cpu_count', '?')} × {m.get('cpu_model') or '?'} | `{short_commit(x.get('git_commit'))}` | "
+                     f"{x.get('max_concurrent', '?')} | {_f(x['wall_s'] / 60, 1)} | "
+                     f"{'?' if n_ok is None else n_ok} | {x.get('n_failed', 0)} |")
+    return [*lines, ""]
+
+
 def readme_block(agg: dict[str, Any]) -> str:
     settings = agg.get("profile_settings", {})
     machine = agg.get("machine", {})
@@ -276,14 +309,9 @@ def readme_block(agg: dict[str, Any]) -> str:
         f"`{settings.get('preset')}`, reward `{settings.get('env_config', {}).get('reward')}`, seeds "
         f"{list(settings.get('seeds', []))}, {settings.get('ppo_timesteps')} agent-steps for the PPO family and "
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time summed over "
-        f"{len(sessions)} session(s) ("
-        + ", ".join(f"{_f(x['wall_s'] / 60, 1)} min with {x.get('max_concurrent', '?')} Ray task(s) at once"
-                    for x in sessions)
-        + ("; sessions still running or stopped count up to their last finished run"
-           if any(x.get("state") == "running" for x in sessions) else "")
-        + "; sessions of a profile split with `--seeds` may overlap"
-        + f"; on {_machines(sessions) or str(machine.get('cpu_count')) + ' CPU cores'}"
-        + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min), "
+        f"{len(sessions)} session(s) with {_concurrency(sessions)} Ray task(s) at once"
+        + f" on {_machines(sessions) or str(machine.get('cpu_count')) + ' CPU cores'}"
+        + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min (each session: {SESSIONS_LINK}); "
         f"runs at commit {run_commits}, aggregated at `{short_commit(machine.get('git_commit', '?'))}`. "
         f"Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
@@ -374,7 +402,8 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
              f"({agg['settings']['bootstrap_reps']} resamples, random_state {agg['settings']['random_state']}), and the "
              "probability of improvement P(erppo > X).", ""]
     lines += contestant_lines()
-    lines += ["## Results", "", readme_block(agg).replace("docs/benchmarks.md", "benchmarks.md"), ""]
+    block = readme_block(agg).replace(SESSIONS_LINK, "[Sessions](#sessions)").replace("docs/benchmarks.md", "benchmarks.md")
+    lines += ["## Results", "", block, ""]
     for action_type in agg["action_types"]:
         for kind, title in (("curves", "Learning curves"), ("profile", "Performance profiles")):
             png = profile_dir / "aggregate" / f"{kind}_{action_type}.png"
@@ -490,6 +519,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
                      f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
                      f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).{link}")
     lines.append("")
+    lines += session_lines(agg.get("sessions", []))
     lines += ["## Per-seed numbers", "",
               f"[`{rel}/aggregate/per_seed.csv`](../{rel}/aggregate/per_seed.csv) and "
               f"[`aggregate.json`](../{rel}/aggregate/aggregate.json) (with the machine and the commit).", ""]
@@ -549,6 +579,7 @@ def main(argv: list[str] | None = None) -> int:
         page = docs / f"benchmarks_{args.profile}.md"
         rel = _rel(profile_dir / "aggregate")
         block = (readme_block(agg)
+                 .replace(SESSIONS_LINK, "[Sessions](#sessions)")
                  .replace("Plots, per-seed numbers and the method: [docs/benchmarks.md](docs/benchmarks.md).",
                           f"Plots and per-seed numbers: [`{rel}/`](../{rel}/); the method: [benchmarks.md](benchmarks.md).")
                  .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
@@ -558,7 +589,8 @@ def main(argv: list[str] | None = None) -> int:
         page.write_text(f"# Learning benchmark, profile `{args.profile}`{' (in progress)' if pending else ''}\n\n"
                         "Written by `python benchmarks/make_report.py --profile "
                         f"{args.profile} --page-only` from the profile's finished runs.\n\n" + block + "\n\n"
-                        + ("## Plots\n\n" + "\n\n".join(plots) + "\n" if plots else ""))
+                        + ("## Plots\n\n" + "\n\n".join(plots) + "\n\n" if plots else "")
+                        + "\n".join(session_lines(agg.get("sessions", []))))
         print(f"wrote {page}")
         return 0
     # a profile still in progress says what is missing, wherever its numbers are shown

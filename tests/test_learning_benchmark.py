@@ -398,3 +398,19 @@ def test_claims_table_verdicts_follow_the_cis():
     assert "fewer than 2 seeds" in rows["Retraining in an unseen ocean: ERPPO's slope 2.13 × MAPPO's"]
     assert rows["Retraining: ERPPO's late reward above MAPPO's"].endswith("| reproduced |")
     assert make_report.claims_lines({"action_types": {}}) == []
+
+
+def test_session_table_lists_every_session_and_the_summary_gives_the_range():
+    machine = {"cpu_count": 2, "cpu_model": "CPU A"}
+    sessions = [{"wall_s": 600.0, "max_concurrent": 1, "finished_at": "2026-01-01T00:00:00Z", "state": "finished",
+                 "git_commit": "a" * 40, "machine": machine, "n_ok": 3, "n_failed": 1},
+                {"wall_s": 120.0, "max_concurrent": 2, "finished_at": None, "state": "running",
+                 "git_commit": "b" * 12 + "-dirty", "machine": {"cpu_count": 2, "cpu_model": "CPU B"}, "n_ok": 1,
+                 "n_failed": 0}]
+    rows = [line for line in make_report.session_lines(sessions) if line.startswith("| ") and line[2].isdigit()]
+    assert rows == ["| 1 | 2026-01-01T00:00:00Z | finished | 2 × CPU A | `aaaaaaaaaaaa` | 1 | 10.0 | 3 | 1 |",
+                    "| 2 | – | not finished | 2 × CPU B | `bbbbbbbbbbbb-dirty` | 2 | 2.0 | 1 | 0 |"]
+    assert make_report._concurrency(sessions) == "1–2"
+    assert make_report._concurrency(sessions[:1]) == "1"
+    assert make_report.session_lines([]) == []
+    assert make_report._machines(sessions) == "2 × CPU A (1 session), 2 × CPU B (1 session)"
