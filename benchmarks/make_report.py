@@ -251,12 +251,17 @@ def _gate_lines(gate: dict[str, Any]) -> list[str]:
     return ["", "ERPPO's gate: " + "; ".join(parts) + "."] if parts else []
 
 
+def _machine_name(session: dict[str, Any]) -> str:
+    """A session's machine as recorded: CPU count × CPU model."""
+    m = session.get("machine") or {}
+    return f"{m.get('cpu_count', '?')} × {m.get('cpu_model') or '?'}"
+
+
 def _machines(sessions: list[dict[str, Any]]) -> str:
     """The machines the sessions ran on, with how many sessions each (CPU model and count as each recorded)."""
     counts: dict[str, int] = {}
     for x in sessions:
-        m = x.get("machine") or {}
-        key = f"{m.get('cpu_count', '?')} × {m.get('cpu_model') or '?'}"
+        key = _machine_name(x)
         counts[key] = counts.get(key, 0) + 1
     return ", ".join(f"{k} ({n} session{'s' if n > 1 else ''})" for k, n in counts.items())
 
@@ -284,11 +289,10 @@ def session_lines(sessions: list[dict[str, Any]]) -> list[str]:
              "| # | finished at (UTC) | state | machine | commit | Ray tasks at once | wall time (min) | runs finished "
              "| failed |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, x in enumerate(sessions):
-        m = x.get("machine") or {}
         n_ok = x.get("n_ok")
         lines.append(f"| {i + 1} | {x.get('finished_at') or '–'} | "
                      f"{'finished' if x.get('state', 'finished') == 'finished' else 'not finished'} | "
-                     f"{m.get('cpu_count', '?')} × {m.get('cpu_model') or '?'} | `{short_commit(x.get('git_commit'))}` | "
+                     f"{_machine_name(x)} | `{short_commit(x.get('git_commit'))}` | "
                      f"{x.get('max_concurrent', '?')} | {_f(x['wall_s'] / 60, 1)} | "
                      f"{'?' if n_ok is None else n_ok} | {x.get('n_failed', 0)} |")
     return [*lines, ""]
