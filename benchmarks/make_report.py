@@ -266,9 +266,6 @@ def _machines(sessions: list[dict[str, Any]]) -> str:
     return ", ".join(f"{k} ({n} session{'s' if n > 1 else ''})" for k, n in counts.items())
 
 
-SESSIONS_LINK = "[docs/benchmarks.md](docs/benchmarks.md#sessions)"  # a page that shows the table links to itself
-
-
 def _concurrency(sessions: list[dict[str, Any]]) -> str:
     """How many Ray tasks the sessions ran at once: one number, or the range over sessions."""
     values = sorted({x["max_concurrent"] for x in sessions if isinstance(x.get("max_concurrent"), int)})
@@ -298,7 +295,8 @@ def session_lines(sessions: list[dict[str, Any]]) -> list[str]:
     return [*lines, ""]
 
 
-def readme_block(agg: dict[str, Any]) -> str:
+def readme_block(agg: dict[str, Any], sessions_link: str = "[docs/benchmarks.md](docs/benchmarks.md#sessions)") -> str:
+    """The results block; `sessions_link` points at the Sessions table (a page that shows the table links to itself)."""
     settings = agg.get("profile_settings", {})
     machine = agg.get("machine", {})
     sessions = agg.get("sessions", [])
@@ -315,7 +313,7 @@ def readme_block(agg: dict[str, Any]) -> str:
         f"{settings.get('off_policy_timesteps')} for SAC/DDQN; {_f(wall, 1)} min of wall time summed over "
         f"{len(sessions)} session(s) with {_concurrency(sessions)} Ray task(s) at once"
         + f" on {_machines(sessions) or str(machine.get('cpu_count')) + ' CPU cores'}"
-        + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min (each session: {SESSIONS_LINK}); "
+        + f"; the finished runs' own wall times add up to {_f(run_wall, 1)} min (each session: {sessions_link}); "
         f"runs at commit {run_commits}, aggregated at `{short_commit(machine.get('git_commit', '?'))}`. "
         f"Normalized return = (R − R_random)/(R_oracle − R_random) "
         f"on the same evaluation episodes; IQM and probability of improvement with rliable's metrics, stratified-bootstrap "
@@ -406,7 +404,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
              f"({agg['settings']['bootstrap_reps']} resamples, random_state {agg['settings']['random_state']}), and the "
              "probability of improvement P(erppo > X).", ""]
     lines += contestant_lines()
-    block = readme_block(agg).replace(SESSIONS_LINK, "[Sessions](#sessions)").replace("docs/benchmarks.md", "benchmarks.md")
+    block = readme_block(agg, sessions_link="[Sessions](#sessions)").replace("docs/benchmarks.md", "benchmarks.md")
     lines += ["## Results", "", block, ""]
     for action_type in agg["action_types"]:
         for kind, title in (("curves", "Learning curves"), ("profile", "Performance profiles")):
@@ -582,8 +580,7 @@ def main(argv: list[str] | None = None) -> int:
         docs.mkdir(parents=True, exist_ok=True)
         page = docs / f"benchmarks_{args.profile}.md"
         rel = _rel(profile_dir / "aggregate")
-        block = (readme_block(agg)
-                 .replace(SESSIONS_LINK, "[Sessions](#sessions)")
+        block = (readme_block(agg, sessions_link="[Sessions](#sessions)")
                  .replace("Plots, per-seed numbers and the method: [docs/benchmarks.md](docs/benchmarks.md).",
                           f"Plots and per-seed numbers: [`{rel}/`](../{rel}/); the method: [benchmarks.md](benchmarks.md).")
                  .replace("Reasons in [docs/benchmarks.md](docs/benchmarks.md).",
