@@ -57,7 +57,12 @@ point the pretrained policy's zero-shot score); its pretraining run is the conte
 Run: ``python benchmarks/learning.py --profile quick`` (local Ray, 2 tasks at once);
 ``--ray-address auto`` for a cluster; ``--only erppo,mappo`` to restrict; ``--seeds 3,4`` to split a profile
 between processes or machines that share the results folder (a run another process finished meanwhile is skipped
-when its turn comes); ``--list`` to print the runs.
+when its turn comes); ``--list`` to print the runs and their state.
+
+While a learner trains, its folder holds ``progress.json`` (timesteps done of the budget, elapsed time, a linear
+ETA, host, pid, UTC time of the update), rewritten atomically at most every 30 s and removed when the run ends;
+``--list`` shows a run with one as ``running`` (its process is alive, or on another host its heartbeat is under
+5 minutes old) or ``stopped`` (the process that wrote it is gone: a killed run, whose progress is lost).
 """
 
 from __future__ import annotations
@@ -66,6 +71,7 @@ import argparse
 import contextlib
 import csv
 import json
+import math
 import os
 import socket
 import sys
@@ -232,6 +238,76 @@ def run_dir(profile: str, action_type: str, contestant: str, seed: int, scenario
     return base / action_type / contestant / f"seed_{seed}"
 
 
+PROGRESS_FILE = "progress.json"
+PROGRESS_INTERVAL_S = 30.0
+HEARTBEAT_STALE_S = 300.0  # a heartbeat from another host older than this reads as a stopped run
+
+
+class Progress:
+    """The heartbeat of one training run: ``progress.json`` in its folder, rewritten atomically (a reader never sees
+    half a file) when ``update`` is called at least ``interval_s`` after the last write, or with ``force``."""
+
+    def __init__(self, out: Path, total_timesteps: int, interval_s: float = PROGRESS_INTERVAL_S) -> None:
+        if total_timesteps <= 0:
+            raise ValueError(f"total_timesteps must be positive, got {total_timesteps}")
+        self.path = Path(out) / PROGRESS_FILE
+        self.total = int(total_timesteps)
+        self.interval_s = float(interval_s)
+        self.start = time.monotonic()
+        self._last = -math.inf
+
+    def update(self, timesteps: int, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self._last < self.interval_s:
+            return
+        self._last = now
+        elapsed = now - self.start
+        done = min(int(timesteps), self.total)
+        write_json_atomic(self.path, {
+            "timesteps": int(timesteps), "total_timesteps": self.total, "fraction": done / self.total,
+            "elapsed_s": elapsed, "eta_s": elapsed / done * (self.total - done) if done > 0 else None,
+            "updated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "updated_unix": time.time(), "host": socket.gethostname(), "pid": os.getpid()})
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, owned by someone else
+        return True
+    return True
+
+
+def run_state(task: dict[str, Any]) -> tuple[str, str]:
+    """``(state, detail)`` of a planned run for ``--list``: ``done``, ``failed``, ``stale`` (a result of other
+    settings), ``running`` / ``stopped`` (a progress file, see the module notes) or ``todo``."""
+    out = Path(task["dir"])
+    if is_done(task):
+        return "done", ""
+    if (out / "error.txt").exists():
+        return "failed", ""
+    try:
+        progress = json.loads((out / PROGRESS_FILE).read_text())
+    except (OSError, json.JSONDecodeError):
+        progress = None
+    if progress is not None:
+        if progress.get("host") == socket.gethostname():
+            alive = _process_alive(int(progress.get("pid", -1)))
+        else:
+            alive = time.time() - float(progress.get("updated_unix", 0.0)) < HEARTBEAT_STALE_S
+        eta = progress.get("eta_s")
+        detail = (f"{100 * progress['fraction']:.0f}% ({progress['timesteps']}/{progress['total_timesteps']} steps, "
+                  f"{progress['elapsed_s'] / 60:.0f} min in"
+                  + (f", ETA {eta / 60:.0f} min" if alive and eta is not None else "")
+                  + f", updated {progress['updated_at']} on {progress['host']})")
+        return ("running" if alive else "stopped"), detail
+    if (out / "result.json").exists():
+        return "stale", ""
+    return "todo", ""
+
+
 # ====================================================================== hyperparameters
 def load_hyperparameters(yaml_name: str, action_type: str) -> dict[str, Any]:
     """The packaged YAML's entry for the action type's env id (merge keys resolved)."""
@@ -336,7 +412,8 @@ class CurveCallback:
     """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``."""
 
     @staticmethod
-    def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float) -> Any:
+    def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float,
+             progress: Progress | None = None) -> Any:
         from stable_baselines3.common.callbacks import BaseCallback
 
         from sb3_erppo.evaluation import evaluate, model_policy, summarize
@@ -351,6 +428,8 @@ class CurveCallback:
                     self.next_eval += every
                     summary = summarize(evaluate(model_policy(self.model), eval_env, episodes))
                     rows.append({"timesteps": self.num_timesteps, "wall_s": time.perf_counter() - start, **summary})
+                if progress is not None:
+                    progress.update(self.num_timesteps)
                 return True
 
         return _Curve()
@@ -417,6 +496,8 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
         (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
         return {"dir": str(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
+    finally:
+        (out / PROGRESS_FILE).unlink(missing_ok=True)  # the run is over: its result or its error says how it ended
 
 
 def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
@@ -481,7 +562,9 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         rows.append({"timesteps": 0, "wall_s": time.perf_counter() - start,
                      **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
     every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
-    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start)]
+    progress = Progress(out, int(hp["n_timesteps"]))
+    progress.update(0, force=True)
+    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress)]
     if learner is not None:
         from sb3_erppo.callbacks import DSACallback
 
@@ -607,8 +690,11 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     every = max(hp["n_timesteps"] // profile.curve_points, 1)
     next_eval, timesteps, losses = every, 0, []
     exploration_steps = max(float(hp["exploration_fraction"]) * hp["n_timesteps"], 1.0)
+    progress = Progress(out, int(hp["n_timesteps"]))
+    progress.update(0, force=True)
     obs = venv.reset()
     while timesteps < hp["n_timesteps"]:
+        progress.update(timesteps)
         eps = max(float(hp["exploration_final_eps"]), 1.0 - (1.0 - float(hp["exploration_final_eps"])) * timesteps
                   / exploration_steps)
         actions = greedy(obs)
@@ -801,9 +887,8 @@ def main(argv: list[str] | None = None) -> int:
         chains = [c for c in chains if c[0]["seed"] in seeds]
     if args.list:
         for t in tasks + [t for c in chains for t in c]:
-            state = "done" if is_done(t) else ("failed" if (Path(t["dir"]) / "error.txt").exists() else
-                                               "stale" if (Path(t["dir"]) / "result.json").exists() else "todo")
-            print(f"{state:6s} {t['dir']}")
+            state, detail = run_state(t)
+            print(f"{state:7s} {detail + ' ' if detail else ''}{t['dir']}")
         return 0
 
     def pending(t: dict[str, Any]) -> bool:

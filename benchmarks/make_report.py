@@ -519,7 +519,8 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         link = f" Its report: [`docs/{page.name}`]({page.name})." if page.exists() else ""
         lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
                      f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
-                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster).{link}")
+                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster); "
+                     f"`--list` gives each run's state and the progress of those training.{link}")
     lines.append("")
     lines += session_lines(agg.get("sessions", []))
     lines += ["## Per-seed numbers", "",

@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -77,6 +78,7 @@ def test_learner_run_end_to_end(tmp_path):
     result = json.loads((Path(task["dir"]) / "result.json").read_text())
     assert result["timesteps"] >= 1_200 and result["hyperparameters"]["gamma"] == 0.99
     assert (Path(task["dir"]) / "curve.csv").read_text().startswith("timesteps")
+    assert not (Path(task["dir"]) / learning.PROGRESS_FILE).exists()
 
 
 @pytest.mark.slow
@@ -414,3 +416,58 @@ def test_session_table_lists_every_session_and_the_summary_gives_the_range():
     assert make_report._concurrency(sessions[:1]) == "1"
     assert make_report.session_lines([]) == []
     assert make_report._machines(sessions) == "2 × CPU A (1 session), 2 × CPU B (1 session)"
+
+
+def test_progress_heartbeat_is_throttled_and_list_tells_running_from_stopped(tmp_path, monkeypatch, capsys):
+    import socket
+    import subprocess
+
+    task = {"profile": "smoke", "contestant": "random", "action_type": "continuous", "seed": 0, "scenario": "main",
+            "reward_check": False, "dir": str(tmp_path / "run")}
+    Path(task["dir"]).mkdir()
+    with pytest.raises(ValueError, match="total_timesteps must be positive, got 0"):
+        learning.Progress(Path(task["dir"]), 0)
+    progress = learning.Progress(Path(task["dir"]), 1_000, interval_s=3600)
+    progress.update(0, force=True)
+    progress.update(400)  # within the interval: not written
+    saved = json.loads((Path(task["dir"]) / learning.PROGRESS_FILE).read_text())
+    assert saved["timesteps"] == 0 and saved["eta_s"] is None and saved["pid"] == os.getpid()
+    progress.update(400, force=True)
+    saved = json.loads((Path(task["dir"]) / learning.PROGRESS_FILE).read_text())
+    assert saved["fraction"] == 0.4 and saved["eta_s"] == pytest.approx(saved["elapsed_s"] * 1.5)
+    state, detail = learning.run_state(task)  # this process wrote it and is alive
+    assert state == "running" and detail.startswith("40% (400/1000 steps") and "ETA" in detail
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    path = Path(task["dir"]) / learning.PROGRESS_FILE
+    path.write_text(json.dumps({**saved, "pid": dead.pid}))
+    state, detail = learning.run_state(task)
+    assert state == "stopped" and "ETA" not in detail
+    # on another host only the heartbeat's age tells
+    path.write_text(json.dumps({**saved, "host": socket.gethostname() + "-other"}))
+    assert learning.run_state(task)[0] == "running"
+    path.write_text(json.dumps({**saved, "host": "elsewhere", "updated_unix": saved["updated_unix"] - 3600}))
+    assert learning.run_state(task)[0] == "stopped"
+
+    # a run that ends, however it ends, takes its heartbeat with it
+    def failing_run(task_, out, start):
+        learning.Progress(out, 10).update(1, force=True)
+        raise RuntimeError("diverged")
+
+    monkeypatch.setattr(learning, "_run", failing_run)
+    assert learning.run_one(task)["status"] == "failed"
+    assert not path.exists() and learning.run_state(task)[0] == "failed"
+
+
+def test_list_prints_the_state_and_the_progress_of_each_run(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+    assert learning.main(["--profile", "full", "--only", "sac", "--seeds", "2,3", "--list"]) == 0
+    assert [line.split()[0] for line in capsys.readouterr().out.splitlines()] == ["todo", "todo"]
+    folder = tmp_path / "full" / "continuous" / "sac" / "seed_3"
+    folder.mkdir(parents=True)
+    learning.Progress(folder, 1_000_000).update(250_000, force=True)
+    assert learning.main(["--profile", "full", "--only", "sac", "--seeds", "2,3", "--list"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("todo ") and lines[1].startswith("running 25% (250000/1000000 steps")
+    assert lines[1].endswith(str(folder))
