@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._machine import short_commit  # noqa: E402
+from benchmarks.aggregate import FLAT_MARGIN  # noqa: E402
 from benchmarks.learning import RESULTS_ROOT  # noqa: E402
 
 START = re.compile(r"<!-- results:start[^>]*-->")
@@ -329,7 +330,9 @@ def readme_block(agg: dict[str, Any], sessions_link: str = "[docs/benchmarks.md]
             parts = [f"`{c}` {_f(v['slope_per_10pct_budget'], 3)} [{_f(v['ci_low'], 3)}, {_f(v['ci_high'], 3)}] "
                      f"({v['verdict']})" for c, v in plateau.items()]
             lines += ["", "Did the curves flatten? Slope of the normalized return over the second half of training, per "
-                      "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + "."]
+                      "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + ". *Rising* or *falling*: "
+                      f"the CI excludes 0; *flat*: the CI lies within ±{FLAT_MARGIN:g} (another whole budget at that "
+                      "rate would move the normalized return by less than 0.1); *undecided*: neither."]
     lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
     lines += _retrain_lines(agg.get("retrain"))
     lines += claims_lines(agg)

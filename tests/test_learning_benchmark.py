@@ -204,9 +204,17 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
     assert plateau["erppo"]["verdict"] == "rising"
     assert plateau["erppo"]["slope_per_10pct_budget"] == pytest.approx(0.05, abs=0.01)  # 0.5 over the whole budget
     assert plateau["mappo"]["verdict"] == "flat" and plateau["mappo"]["n_runs"] == 4
+    assert plateau["mappo"]["ci_high"] - plateau["mappo"]["ci_low"] < 2 * agg.FLAT_MARGIN
     # the late spread is the residual SD around the trend: the noise put in (cosine, amplitude 0.01), not the slope
     assert 0.003 < plateau["erppo"]["late_spread"] < 0.012 and 0.003 < plateau["mappo"]["late_spread"] < 0.012
     assert "sac" not in plateau  # no curves, no entry
+    # seeds that disagree on the trend: no slope shown, but one past the margin not ruled out either
+    for r in runs:
+        if r["contestant"] == "mappo":
+            sign = 1 if r["seed"] % 2 else -1
+            r["curve"] = [{**p, "return": 0.2 + sign * 0.3 * p["timesteps"] / 100_000} for p in r["curve"]]
+    noisy = agg.plateau_analysis(runs, rows, "continuous")["mappo"]
+    assert noisy["ci_low"] < 0 < noisy["ci_high"] and noisy["verdict"] == "undecided"
 
 
 def test_seeds_option_splits_a_profile_and_rejects_seeds_outside_it(capsys):
