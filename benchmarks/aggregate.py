@@ -332,9 +332,10 @@ FLAT_MARGIN = 0.01  # normalized return per 10 % of the budget: a curve this fla
 def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], action_type: str) -> dict[str, Any]:
     """Did the learning curves flatten? Per learner: the slope of the normalized return over the second half of
     its evaluation curve, per 10 % of the training budget, one slope per seed (least squares), their mean with a
-    t-based 95 % CI over seeds, and a verdict: "rising" (CI above 0), "falling" (below 0), "flat" (CI inside
-    ±``FLAT_MARGIN``: at that late rate another whole budget would move the normalized return by less than 0.1) or
-    "undecided" (CI holds 0 but reaches past the margin: no trend shown, and none of that size ruled out either)."""
+    t-based 95 % CI over seeds, and a verdict, the first that applies: "flat" (CI inside ±``FLAT_MARGIN``: at that
+    late rate another whole budget would move the normalized return by less than 0.1, even where the CI excludes 0),
+    "rising" (CI above 0), "falling" (below 0), "undecided" (CI holds 0 but reaches past the margin: no trend shown,
+    and none of that size ruled out either)."""
 
     refs = {(r["contestant"], r["seed"]): r for r in rows if r["action_type"] == action_type and r["status"] == "ok"}
     out: dict[str, Any] = {}
@@ -363,8 +364,8 @@ def plateau_analysis(runs: list[dict[str, Any]], rows: list[dict[str, Any]], act
         if not slopes:
             continue
         mean, low, high = _t_interval(slopes)
-        verdict = ("one seed" if len(slopes) < 2 else "rising" if low > 0 else "falling" if high < 0
-                   else "flat" if -FLAT_MARGIN <= low and high <= FLAT_MARGIN else "undecided")
+        verdict = ("one seed" if len(slopes) < 2 else "flat" if -FLAT_MARGIN <= low and high <= FLAT_MARGIN
+                   else "rising" if low > 0 else "falling" if high < 0 else "undecided")
         finite = [v for v in spreads if np.isfinite(v)]
         out[contestant] = {"slope_per_10pct_budget": mean, "ci_low": low, "ci_high": high, "verdict": verdict,
                            "n_runs": len(slopes), "slopes": slopes,

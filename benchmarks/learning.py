@@ -60,9 +60,9 @@ between processes or machines that share the results folder (a run another proce
 when its turn comes); ``--list`` to print the runs and their state.
 
 While a learner trains, its folder holds ``progress.json`` (timesteps done of the budget, elapsed time, a linear
-ETA, host, pid, UTC time of the update), rewritten atomically at most every 30 s and removed when the run ends;
-``--list`` shows a run with one as ``running`` (its process is alive, or on another host its heartbeat is under
-5 minutes old) or ``stopped`` (the process that wrote it is gone: a killed run, whose progress is lost).
+ETA of the training, host, pid, UTC time of the update), rewritten atomically every 30 s by a heartbeat thread and
+removed when the run ends; ``--list`` shows a run with one as ``running`` (its heartbeat is under 5 minutes old and,
+on this host, its process is alive) or ``stopped`` (the writer is gone: a killed run, whose progress is lost).
 """
 
 from __future__ import annotations
@@ -75,6 +75,7 @@ import math
 import os
 import socket
 import sys
+import threading
 import time
 import traceback
 import uuid
@@ -244,33 +245,60 @@ HEARTBEAT_STALE_S = 300.0  # a heartbeat from another host older than this reads
 
 
 class Progress:
-    """The heartbeat of one training run: ``progress.json`` in its folder, rewritten atomically (a reader never sees
-    half a file) when ``update`` is called at least ``interval_s`` after the last write, or with ``force``."""
+    """The heartbeat of one training run, as a context manager: ``progress.json`` in its folder, written on entry and
+    then every ``interval_s`` by a daemon thread (so it keeps beating through evaluations and long updates, when the
+    training loop calls nothing), atomically (a reader never sees half a file), and removed on exit. ``update`` only
+    records the timesteps done. A failed write is skipped: a heartbeat must never stop the run it reports on."""
 
     def __init__(self, out: Path, total_timesteps: int, interval_s: float = PROGRESS_INTERVAL_S) -> None:
         if total_timesteps <= 0:
             raise ValueError(f"total_timesteps must be positive, got {total_timesteps}")
+        if not interval_s > 0:
+            raise ValueError(f"interval_s must be positive, got {interval_s}")
         self.path = Path(out) / PROGRESS_FILE
         self.total = int(total_timesteps)
         self.interval_s = float(interval_s)
+        self.timesteps = 0
         self.start = time.monotonic()
-        self._last = -math.inf
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
-    def update(self, timesteps: int, force: bool = False) -> None:
-        now = time.monotonic()
-        if not force and now - self._last < self.interval_s:
-            return
-        self._last = now
-        elapsed = now - self.start
-        done = min(int(timesteps), self.total)
-        write_json_atomic(self.path, {
-            "timesteps": int(timesteps), "total_timesteps": self.total, "fraction": done / self.total,
-            "elapsed_s": elapsed, "eta_s": elapsed / done * (self.total - done) if done > 0 else None,
-            "updated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "updated_unix": time.time(), "host": socket.gethostname(), "pid": os.getpid()})
+    def update(self, timesteps: int) -> None:
+        self.timesteps = int(timesteps)
+
+    def __enter__(self) -> Progress:
+        self.start = time.monotonic()
+        self.write()
+        self._thread = threading.Thread(target=self._beat, name="progress-heartbeat", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        with contextlib.suppress(OSError):
+            self.path.unlink(missing_ok=True)
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self.write()
+
+    def write(self) -> None:
+        elapsed = time.monotonic() - self.start
+        timesteps = self.timesteps
+        done = min(timesteps, self.total)
+        payload = {"timesteps": timesteps, "total_timesteps": self.total, "fraction": done / self.total,
+                   "elapsed_s": elapsed, "eta_s": elapsed / done * (self.total - done) if done > 0 else None,
+                   "updated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "updated_unix": time.time(),
+                   "host": socket.gethostname(), "pid": os.getpid()}
+        with contextlib.suppress(OSError):
+            write_json_atomic(self.path, payload)
 
 
 def _process_alive(pid: int) -> bool:
+    if pid <= 0:  # os.kill(0 or -1, 0) would signal a whole group and succeed
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -281,28 +309,32 @@ def _process_alive(pid: int) -> bool:
 
 
 def run_state(task: dict[str, Any]) -> tuple[str, str]:
-    """``(state, detail)`` of a planned run for ``--list``: ``done``, ``failed``, ``stale`` (a result of other
-    settings), ``running`` / ``stopped`` (a progress file, see the module notes) or ``todo``."""
+    """``(state, detail)`` of a planned run for ``--list``: ``done``; ``running`` (a fresh heartbeat, see the module
+    notes; a retry of a failed run included) or ``stopped`` (a heartbeat whose writer is gone); ``failed``; ``stale``
+    (a result of other settings); ``todo``."""
     out = Path(task["dir"])
     if is_done(task):
         return "done", ""
-    if (out / "error.txt").exists():
-        return "failed", ""
     try:
         progress = json.loads((out / PROGRESS_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         progress = None
     if progress is not None:
-        if progress.get("host") == socket.gethostname():
-            alive = _process_alive(int(progress.get("pid", -1)))
-        else:
-            alive = time.time() - float(progress.get("updated_unix", 0.0)) < HEARTBEAT_STALE_S
-        eta = progress.get("eta_s")
-        detail = (f"{100 * progress['fraction']:.0f}% ({progress['timesteps']}/{progress['total_timesteps']} steps, "
-                  f"{progress['elapsed_s'] / 60:.0f} min in"
-                  + (f", ETA {eta / 60:.0f} min" if alive and eta is not None else "")
-                  + f", updated {progress['updated_at']} on {progress['host']})")
+        try:
+            age = time.time() - float(progress["updated_unix"])
+            alive = age < HEARTBEAT_STALE_S and (progress["host"] != socket.gethostname()
+                                                 or _process_alive(int(progress["pid"])))
+            eta = progress["eta_s"]
+            detail = (f"{math.floor(100 * float(progress['fraction']))}% ({progress['timesteps']}/"
+                      f"{progress['total_timesteps']} steps, {float(progress['elapsed_s']) / 60:.0f} min in"
+                      + (f", training ETA {max(float(eta) - age, 0.0) / 60:.0f} min" if alive and eta is not None
+                         else "")
+                      + f", updated {progress['updated_at']} on {progress['host']})")
+        except (KeyError, TypeError, ValueError):
+            return "stopped", f"(unreadable {PROGRESS_FILE})"
         return ("running" if alive else "stopped"), detail
+    if (out / "error.txt").exists():
+        return "failed", ""
     if (out / "result.json").exists():
         return "stale", ""
     return "todo", ""
@@ -482,6 +514,8 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
 
     commit = git_commit()  # the code this run imports (a killed session's runs.json entry is lost)
     start = time.perf_counter()
+    with contextlib.suppress(OSError):  # a killed run's heartbeat: this run writes its own once it trains
+        (out / PROGRESS_FILE).unlink(missing_ok=True)
     try:
         result = _run(task, out, start)
         result["wall_s"] = time.perf_counter() - start
@@ -496,8 +530,9 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
         (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
         return {"dir": str(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
-    finally:
-        (out / PROGRESS_FILE).unlink(missing_ok=True)  # the run is over: its result or its error says how it ended
+    finally:  # the run is over: its result or its error says how it ended
+        with contextlib.suppress(OSError):
+            (out / PROGRESS_FILE).unlink(missing_ok=True)
 
 
 def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
@@ -563,7 +598,6 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
                      **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
     every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
     progress = Progress(out, int(hp["n_timesteps"]))
-    progress.update(0, force=True)
     callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress)]
     if learner is not None:
         from sb3_erppo.callbacks import DSACallback
@@ -576,7 +610,8 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import CallbackList
 
     train_start = time.perf_counter()
-    model.learn(total_timesteps=int(hp["n_timesteps"]), callback=CallbackList(callbacks), reset_num_timesteps=True)
+    with progress:
+        model.learn(total_timesteps=int(hp["n_timesteps"]), callback=CallbackList(callbacks), reset_num_timesteps=True)
     train_s = time.perf_counter() - train_start
     from sb3_erppo.evaluation import model_policy
 
@@ -690,48 +725,47 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     every = max(hp["n_timesteps"] // profile.curve_points, 1)
     next_eval, timesteps, losses = every, 0, []
     exploration_steps = max(float(hp["exploration_fraction"]) * hp["n_timesteps"], 1.0)
-    progress = Progress(out, int(hp["n_timesteps"]))
-    progress.update(0, force=True)
-    obs = venv.reset()
-    while timesteps < hp["n_timesteps"]:
-        progress.update(timesteps)
-        eps = max(float(hp["exploration_final_eps"]), 1.0 - (1.0 - float(hp["exploration_final_eps"])) * timesteps
-                  / exploration_steps)
-        actions = greedy(obs)
-        explore = rng.random(actions.shape) < eps
-        actions = np.where(explore, rng.integers(0, n_actions, actions.shape), actions)
-        next_obs, rewards, dones, infos = venv.step(actions)
-        timesteps += venv.num_envs
-        true_next = {k: np.array(v, copy=True) for k, v in next_obs.items()}
-        truncated = np.zeros(venv.num_envs, dtype=bool)
-        for i in np.flatnonzero(dones):
-            for k in true_next:
-                true_next[k][i] = infos[i]["terminal_observation"][k]
-            truncated[i] = bool(infos[i].get("TimeLimit.truncated", False))
-        b = venv.num_envs // n_u
-        done_team = torch.as_tensor(dones.reshape(b, n_u)[:, :1])
-        terminated_team = torch.as_tensor((dones & ~truncated).reshape(b, n_u)[:, :1])
-        td = team_td(obs)
-        td["agents", "action"] = torch.as_tensor(actions.reshape(b, n_u))
-        nxt = team_td(true_next)
-        nxt["reward"] = torch.as_tensor(rewards.reshape(b, n_u)[:, :1], dtype=torch.float32)
-        nxt["done"], nxt["terminated"] = done_team, terminated_team
-        td["next"] = nxt
-        buffer.extend(td)
-        obs = next_obs
-        if timesteps >= int(hp["learning_starts"]) and (timesteps // venv.num_envs) % int(hp["train_freq"]) == 0:
-            for _ in range(int(hp["gradient_steps"])):
-                loss = loss_module(buffer.sample())["loss"]
-                optimizer.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), 10.0)
-                optimizer.step()
-                target_updater.step()
-                losses.append(float(loss.detach()))
-        if timesteps >= next_eval:
-            next_eval += every
-            rows.append({"timesteps": timesteps, "wall_s": time.perf_counter() - start,
-                         **summarize(evaluate(greedy, eval_env, profile.curve_episodes))})
+    with Progress(out, int(hp["n_timesteps"])) as progress:
+        obs = venv.reset()
+        while timesteps < hp["n_timesteps"]:
+            final_eps = float(hp["exploration_final_eps"])
+            eps = max(final_eps, 1.0 - (1.0 - final_eps) * timesteps / exploration_steps)
+            actions = greedy(obs)
+            explore = rng.random(actions.shape) < eps
+            actions = np.where(explore, rng.integers(0, n_actions, actions.shape), actions)
+            next_obs, rewards, dones, infos = venv.step(actions)
+            timesteps += venv.num_envs
+            progress.update(timesteps)
+            true_next = {k: np.array(v, copy=True) for k, v in next_obs.items()}
+            truncated = np.zeros(venv.num_envs, dtype=bool)
+            for i in np.flatnonzero(dones):
+                for k in true_next:
+                    true_next[k][i] = infos[i]["terminal_observation"][k]
+                truncated[i] = bool(infos[i].get("TimeLimit.truncated", False))
+            b = venv.num_envs // n_u
+            done_team = torch.as_tensor(dones.reshape(b, n_u)[:, :1])
+            terminated_team = torch.as_tensor((dones & ~truncated).reshape(b, n_u)[:, :1])
+            td = team_td(obs)
+            td["agents", "action"] = torch.as_tensor(actions.reshape(b, n_u))
+            nxt = team_td(true_next)
+            nxt["reward"] = torch.as_tensor(rewards.reshape(b, n_u)[:, :1], dtype=torch.float32)
+            nxt["done"], nxt["terminated"] = done_team, terminated_team
+            td["next"] = nxt
+            buffer.extend(td)
+            obs = next_obs
+            if timesteps >= int(hp["learning_starts"]) and (timesteps // venv.num_envs) % int(hp["train_freq"]) == 0:
+                for _ in range(int(hp["gradient_steps"])):
+                    loss = loss_module(buffer.sample())["loss"]
+                    optimizer.zero_grad()
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), 10.0)
+                    optimizer.step()
+                    target_updater.step()
+                    losses.append(float(loss.detach()))
+            if timesteps >= next_eval:
+                next_eval += every
+                rows.append({"timesteps": timesteps, "wall_s": time.perf_counter() - start,
+                             **summarize(evaluate(greedy, eval_env, profile.curve_episodes))})
     episodes = evaluate(greedy, eval_env, profile.eval_episodes)
     with open(out / "curve.csv", "w", newline="") as handle:
         if rows:

@@ -330,9 +330,10 @@ def readme_block(agg: dict[str, Any], sessions_link: str = "[docs/benchmarks.md]
             parts = [f"`{c}` {_f(v['slope_per_10pct_budget'], 3)} [{_f(v['ci_low'], 3)}, {_f(v['ci_high'], 3)}] "
                      f"({v['verdict']})" for c, v in plateau.items()]
             lines += ["", "Did the curves flatten? Slope of the normalized return over the second half of training, per "
-                      "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + ". *Rising* or *falling*: "
-                      f"the CI excludes 0; *flat*: the CI lies within ±{FLAT_MARGIN:g} (another whole budget at that "
-                      "rate would move the normalized return by less than 0.1); *undecided*: neither."]
+                      "10 % of the budget, mean [95 % CI over seeds]: " + "; ".join(parts) + ". *Flat*: the CI lies "
+                      f"within ±{FLAT_MARGIN:g} (another whole budget at that rate would move the normalized return by "
+                      "less than 0.1); otherwise *rising* or *falling* where the CI excludes 0, *undecided* where it "
+                      "does not."]
     lines += _gate_lines(agg.get("ambiguity_on_evaluation", {}))
     lines += _retrain_lines(agg.get("retrain"))
     lines += claims_lines(agg)
@@ -523,7 +524,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
                      f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
                      f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster); "
-                     f"`--list` gives each run's state and the progress of those training.{link}")
+                     f"`--list` gives each run's state and the progress of those still training.{link}")
     lines.append("")
     lines += session_lines(agg.get("sessions", []))
     lines += ["## Per-seed numbers", "",

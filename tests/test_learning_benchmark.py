@@ -204,7 +204,7 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
     assert plateau["erppo"]["verdict"] == "rising"
     assert plateau["erppo"]["slope_per_10pct_budget"] == pytest.approx(0.05, abs=0.01)  # 0.5 over the whole budget
     assert plateau["mappo"]["verdict"] == "flat" and plateau["mappo"]["n_runs"] == 4
-    assert plateau["mappo"]["ci_high"] - plateau["mappo"]["ci_low"] < 2 * agg.FLAT_MARGIN
+    assert -agg.FLAT_MARGIN <= plateau["mappo"]["ci_low"] and plateau["mappo"]["ci_high"] <= agg.FLAT_MARGIN
     # the late spread is the residual SD around the trend: the noise put in (cosine, amplitude 0.01), not the slope
     assert 0.003 < plateau["erppo"]["late_spread"] < 0.012 and 0.003 < plateau["mappo"]["late_spread"] < 0.012
     assert "sac" not in plateau  # no curves, no entry
@@ -215,6 +215,13 @@ def test_plateau_analysis_tells_rising_from_flat_curves():
             r["curve"] = [{**p, "return": 0.2 + sign * 0.3 * p["timesteps"] / 100_000} for p in r["curve"]]
     noisy = agg.plateau_analysis(runs, rows, "continuous")["mappo"]
     assert noisy["ci_low"] < 0 < noisy["ci_high"] and noisy["verdict"] == "undecided"
+    # a slope the CI shows to be above 0 but inside the margin is flat: too small to matter
+    for r in runs:
+        if r["contestant"] == "mappo":
+            r["curve"] = [{**p, "return": 0.2 + 0.02 * p["timesteps"] / 100_000 + 0.001 * math.sin(r["seed"] + i)}
+                          for i, p in enumerate(r["curve"])]
+    tiny = agg.plateau_analysis(runs, rows, "continuous")["mappo"]
+    assert 0 < tiny["ci_low"] and tiny["verdict"] == "flat"
 
 
 def test_seeds_option_splits_a_profile_and_rejects_seeds_outside_it(capsys):
@@ -426,46 +433,85 @@ def test_session_table_lists_every_session_and_the_summary_gives_the_range():
     assert make_report._machines(sessions) == "2 × CPU A (1 session), 2 × CPU B (1 session)"
 
 
-def test_progress_heartbeat_is_throttled_and_list_tells_running_from_stopped(tmp_path, monkeypatch, capsys):
+def _wait_for(predicate, timeout=10.0):
+    import time
+
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def _progress(path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def test_progress_heartbeat_beats_while_training_and_list_tells_running_from_stopped(tmp_path, monkeypatch):
     import socket
     import subprocess
+    import time
 
     task = {"profile": "smoke", "contestant": "random", "action_type": "continuous", "seed": 0, "scenario": "main",
             "reward_check": False, "dir": str(tmp_path / "run")}
-    Path(task["dir"]).mkdir()
+    out = Path(task["dir"])
+    out.mkdir()
+    path = out / learning.PROGRESS_FILE
     with pytest.raises(ValueError, match="total_timesteps must be positive, got 0"):
-        learning.Progress(Path(task["dir"]), 0)
-    progress = learning.Progress(Path(task["dir"]), 1_000, interval_s=3600)
-    progress.update(0, force=True)
-    progress.update(400)  # within the interval: not written
-    saved = json.loads((Path(task["dir"]) / learning.PROGRESS_FILE).read_text())
-    assert saved["timesteps"] == 0 and saved["eta_s"] is None and saved["pid"] == os.getpid()
-    progress.update(400, force=True)
-    saved = json.loads((Path(task["dir"]) / learning.PROGRESS_FILE).read_text())
-    assert saved["fraction"] == 0.4 and saved["eta_s"] == pytest.approx(saved["elapsed_s"] * 1.5)
-    state, detail = learning.run_state(task)  # this process wrote it and is alive
-    assert state == "running" and detail.startswith("40% (400/1000 steps") and "ETA" in detail
+        learning.Progress(out, 0)
+    with pytest.raises(ValueError, match="interval_s must be positive, got 0"):
+        learning.Progress(out, 10, interval_s=0)
+    with learning.Progress(out, 1_000, interval_s=0.02) as progress:
+        first = _progress(path)  # written on entry
+        assert first["timesteps"] == 0 and first["eta_s"] is None and first["pid"] == os.getpid()
+        progress.update(400)  # the thread writes it without another call
+        _wait_for(lambda: (_progress(path) or {}).get("timesteps") == 400)
+        saved = _progress(path)
+        assert saved["fraction"] == 0.4 and saved["eta_s"] == pytest.approx(saved["elapsed_s"] * 1.5)
+        state, detail = learning.run_state(task)  # this process writes it and is alive
+        assert state == "running" and detail.startswith("40% (400/1000 steps") and "training ETA" in detail
+        (out / "error.txt").write_text("RuntimeError: an earlier try\n")  # a retry of a failed run is running
+        assert learning.run_state(task)[0] == "running"
+    assert not path.exists()  # gone with the run
+    assert learning.run_state(task)[0] == "failed"
+    (out / "error.txt").unlink()
 
     dead = subprocess.Popen(["true"])
     dead.wait()
-    path = Path(task["dir"]) / learning.PROGRESS_FILE
+    saved["updated_unix"] = time.time()
     path.write_text(json.dumps({**saved, "pid": dead.pid}))
     state, detail = learning.run_state(task)
     assert state == "stopped" and "ETA" not in detail
+    path.write_text(json.dumps({**saved, "pid": 0}))  # os.kill(0, 0) would succeed: not a live writer
+    assert learning.run_state(task)[0] == "stopped"
     # on another host only the heartbeat's age tells
     path.write_text(json.dumps({**saved, "host": socket.gethostname() + "-other"}))
     assert learning.run_state(task)[0] == "running"
     path.write_text(json.dumps({**saved, "host": "elsewhere", "updated_unix": saved["updated_unix"] - 3600}))
     assert learning.run_state(task)[0] == "stopped"
+    path.write_text(json.dumps({"timesteps": 3}))  # a file without the fields does not break --list
+    assert learning.run_state(task) == ("stopped", "(unreadable progress.json)")
 
-    # a run that ends, however it ends, takes its heartbeat with it
-    def failing_run(task_, out, start):
-        learning.Progress(out, 10).update(1, force=True)
+    # a run that ends, however it ends, takes its heartbeat with it; a killed run's old one goes when it restarts
+    def failing_run(task_, out_, start):
+        assert not path.exists()
+        learning.Progress(out_, 10).write()
         raise RuntimeError("diverged")
 
     monkeypatch.setattr(learning, "_run", failing_run)
     assert learning.run_one(task)["status"] == "failed"
     assert not path.exists() and learning.run_state(task)[0] == "failed"
+
+
+def test_curve_callback_reports_the_timesteps_to_the_heartbeat(tmp_path):
+    from types import SimpleNamespace
+
+    progress = learning.Progress(tmp_path, 1_000)
+    callback = learning.CurveCallback.make(10**9, None, 1, [], 0.0, progress)
+    callback.model = SimpleNamespace(num_timesteps=640)
+    assert callback.on_step() and progress.timesteps == 640
 
 
 def test_list_prints_the_state_and_the_progress_of_each_run(tmp_path, monkeypatch, capsys):
@@ -474,7 +520,9 @@ def test_list_prints_the_state_and_the_progress_of_each_run(tmp_path, monkeypatc
     assert [line.split()[0] for line in capsys.readouterr().out.splitlines()] == ["todo", "todo"]
     folder = tmp_path / "full" / "continuous" / "sac" / "seed_3"
     folder.mkdir(parents=True)
-    learning.Progress(folder, 1_000_000).update(250_000, force=True)
+    progress = learning.Progress(folder, 1_000_000)
+    progress.update(250_000)
+    progress.write()
     assert learning.main(["--profile", "full", "--only", "sac", "--seeds", "2,3", "--list"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("todo ") and lines[1].startswith("running 25% (250000/1000000 steps")
