@@ -521,10 +521,11 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
         done = sum(is_done(t) for t in every)
         page = ROOT / "docs" / f"benchmarks_{name}.md"
         link = f" Its report: [`docs/{page.name}`]({page.name})." if page.exists() else ""
+        command = f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster)"
+        how = (f"Complete; a run whose settings change is redone by {command}" if done == len(every) else
+               f"Resume with {command}; `--list` gives each run's state and the progress of those still training")
         lines.append(f"- `{name}`: {done} of {len(every)} runs finished ({prof.notes}; {len(prof.seeds)} seeds, preset "
-                     f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). Resume with "
-                     f"`python benchmarks/learning.py --profile {name}` (add `--ray-address auto` on a cluster); "
-                     f"`--list` gives each run's state and the progress of those still training.{link}")
+                     f"`{prof.preset}`, {prof.ppo_timesteps} / {prof.off_policy_timesteps} agent-steps). {how}.{link}")
     lines.append("")
     lines += session_lines(agg.get("sessions", []))
     lines += ["## Per-seed numbers", "",
