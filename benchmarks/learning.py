@@ -725,10 +725,10 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     every = max(hp["n_timesteps"] // profile.curve_points, 1)
     next_eval, timesteps, losses = every, 0, []
     exploration_steps = max(float(hp["exploration_fraction"]) * hp["n_timesteps"], 1.0)
+    final_eps = float(hp["exploration_final_eps"])
     with Progress(out, int(hp["n_timesteps"])) as progress:
         obs = venv.reset()
         while timesteps < hp["n_timesteps"]:
-            final_eps = float(hp["exploration_final_eps"])
             eps = max(final_eps, 1.0 - (1.0 - final_eps) * timesteps / exploration_steps)
             actions = greedy(obs)
             explore = rng.random(actions.shape) < eps
