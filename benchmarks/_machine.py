@@ -7,6 +7,7 @@ import os
 import platform
 import subprocess
 import tempfile
+import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,11 @@ def write_json(name: str, payload: dict[str, Any]) -> Path:
         os.fsync(handle.fileno())
     os.replace(handle.name, path)
     return path
+
+
+def utc_now() -> str:
+    """The current UTC time as ``YYYY-MM-DDTHH:MM:SSZ``, the timestamp form of every benchmark file."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 def short_commit(commit: object) -> str:

@@ -285,12 +285,14 @@ class Progress:
             self.write()
 
     def write(self) -> None:
+        from benchmarks._machine import utc_now
+
         elapsed = time.monotonic() - self.start
         timesteps = self.timesteps
         done = min(timesteps, self.total)
         payload = {"timesteps": timesteps, "total_timesteps": self.total, "fraction": done / self.total,
                    "elapsed_s": elapsed, "eta_s": elapsed / done * (self.total - done) if done > 0 else None,
-                   "updated_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "updated_unix": time.time(),
+                   "updated_at": utc_now(), "updated_unix": time.time(),
                    "host": socket.gethostname(), "pid": os.getpid()}
         with contextlib.suppress(OSError):
             write_json_atomic(self.path, payload)
@@ -930,7 +932,7 @@ def main(argv: list[str] | None = None) -> int:
             return False
         return args.retry_failed or not (Path(t["dir"]) / "error.txt").exists()
 
-    from benchmarks._machine import machine_info
+    from benchmarks._machine import machine_info, utc_now
 
     profile_dir = RESULTS_ROOT / profile.name
     # the DSA learner, fitted once per profile and action-type-independent (the survey places cameras itself)
@@ -997,7 +999,7 @@ def main(argv: list[str] | None = None) -> int:
         save_session()
     total = time.perf_counter() - wall
     session.update(state="finished", machine_at_end=machine_info(),
-                   finished_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+                   finished_at=utc_now())
     save_session()
     print(f"profile {profile.name}: {len(outcomes)} outcomes in {total:.0f} s", flush=True)
     ray.shutdown()

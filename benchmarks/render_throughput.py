@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # run from a checkout without installing
 
+from benchmarks._machine import utc_now
 from maritime_env.image_detector import detect_objects
 from maritime_env.rendering import CameraScene, render_camera_frame
 
@@ -172,7 +173,7 @@ def _machine() -> dict:
         "platform": platform.platform(),
         "git_commit": commit,
         "maritime_env_dirty": dirty,
-        "timestamp_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "timestamp_utc": utc_now(),
     }
 
 
