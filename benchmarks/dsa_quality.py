@@ -23,7 +23,7 @@ import numpy as np
 
 from benchmarks._machine import git_commit
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
-from sb3_erppo.plotting import plot_ambiguity_map
+from sb3_erppo.dsa.plotting import plot_ambiguity_map
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 CALM = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0}
@@ -95,7 +95,7 @@ def detector_agreement(scene: np.ndarray, n: int, sigma: float) -> dict:
     image = survey(n, seed=21, detector="image", poses=poses, object_positions=scene, sigma=sigma)
     image_s = time.perf_counter() - t0
     analytic = survey(n, seed=21, detector="analytic", poses=poses, object_positions=scene, sigma=sigma)
-    from sb3_erppo.ambiguity import ambiguity_mask
+    from sb3_erppo.common.ambiguity import ambiguity_mask
 
     n_obj = len(scene)
     a_obj = ambiguity_mask(analytic.confidences[:, :n_obj], sigma)

@@ -182,7 +182,7 @@ PROFILES: dict[str, Profile] = {
 def write_json_atomic(path: Path, payload: dict[str, Any]) -> None:
     """``sb3_erppo.dsa.atomic_write`` of the JSON: a reader sees the old file or the new one, never half of one, and
     a failed write leaves the old file and no temporary."""
-    from sb3_erppo.dsa import atomic_write
+    from sb3_erppo.common.files import atomic_write
 
     text = json.dumps(payload, indent=2, default=_json_default).encode()  # fails before anything is touched
     atomic_write(path, lambda handle: handle.write(text))
@@ -418,7 +418,7 @@ def _wrapper_list(hp: dict[str, Any], learner: Any) -> list[Any]:
         (path, kwargs), = entry.items()
         wrappers.append(partial(_resolve_policy(path), **(kwargs or {})))
     if learner is not None:
-        from sb3_erppo.wrappers import AmbiguityObservation
+        from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
         dsa = hp["dsa"]
         wrappers.append(partial(AmbiguityObservation, learner=learner, neighbourhood=float(dsa.get("neighbourhood", 10.0)),
@@ -450,7 +450,7 @@ class CurveCallback:
              progress: Progress | None = None) -> Any:
         from stable_baselines3.common.callbacks import BaseCallback
 
-        from sb3_erppo.evaluation import evaluate, model_policy, summarize
+        from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
 
         class _Curve(BaseCallback):
             def __init__(self) -> None:
@@ -472,8 +472,8 @@ class CurveCallback:
 def _build_model(contestant: str, hp: dict[str, Any], venv: Any, seed: int) -> Any:
     from stable_baselines3 import PPO, SAC
 
-    from sb3_erppo.baselines import DoubleDQN
-    from sb3_erppo.erppo import ERPPO
+    from sb3_erppo.ddqn.ddqn import DoubleDQN
+    from sb3_erppo.erppo.erppo import ERPPO
 
     algo = CONTESTANTS[contestant]["algo"]
     classes = {"erppo": ERPPO, "ppo": PPO, "sac": SAC, "ddqn": DoubleDQN}
@@ -483,7 +483,7 @@ def _build_model(contestant: str, hp: dict[str, Any], venv: Any, seed: int) -> A
 
 
 def _evaluate_policy(policy: Any, venv: Any, episodes: int) -> list[dict[str, float]]:
-    from sb3_erppo.evaluation import evaluate
+    from sb3_erppo.search.evaluation import evaluate
 
     return evaluate(policy, venv, episodes)
 
@@ -538,8 +538,8 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
-    from sb3_erppo.evaluation import random_policy, summarize
-    from sb3_erppo.search_policies import lawnmower_policy, oracle_policy
+    from sb3_erppo.search.evaluation import random_policy, summarize
+    from sb3_erppo.search.policies import lawnmower_policy, oracle_policy
 
     profile = PROFILES[task["profile"]]
     contestant, action_type, seed = task["contestant"], task["action_type"], int(task["seed"])
@@ -559,7 +559,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         episodes = _evaluate_policy(policy, venv, profile.eval_episodes)
         extra = {}
         if contestant == "lawnmower":
-            from sb3_erppo.search_policies import lawnmower_altitude, vec_env_config
+            from sb3_erppo.search.policies import lawnmower_altitude, vec_env_config
 
             extra["altitude_m"] = policy.altitude
             derivation = lawnmower_altitude(vec_env_config(venv))
@@ -594,7 +594,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         model = _build_model(contestant, hp, venv, seed)
     rows: list[dict[str, Any]] = []
     if task.get("load_from"):  # zero-shot score of the pretrained policy in the new ocean: the curve's first point
-        from sb3_erppo.evaluation import evaluate, model_policy, summarize
+        from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
 
         rows.append({"timesteps": 0, "wall_s": time.perf_counter() - start,
                      **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
@@ -602,7 +602,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     progress = Progress(out, int(hp["n_timesteps"]))
     callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress)]
     if learner is not None:
-        from sb3_erppo.callbacks import DSACallback
+        from sb3_erppo.dsa.callbacks import DSACallback
 
         dsa = hp["dsa"]
         callbacks.append(DSACallback(learner, retrain_freq=int(dsa["retrain_freq"]),
@@ -615,7 +615,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     with progress:
         model.learn(total_timesteps=int(hp["n_timesteps"]), callback=CallbackList(callbacks), reset_num_timesteps=True)
     train_s = time.perf_counter() - train_start
-    from sb3_erppo.evaluation import model_policy
+    from sb3_erppo.search.evaluation import model_policy
 
     ambiguity: list[np.ndarray] = []
 
@@ -623,7 +623,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         if isinstance(obs, dict) and "ambiguity" in obs:
             ambiguity.append(np.asarray(obs["ambiguity"])[:, 0])
 
-    from sb3_erppo.evaluation import evaluate
+    from sb3_erppo.search.evaluation import evaluate
 
     episodes = evaluate(model_policy(model), eval_env, profile.eval_episodes, on_step=record_ambiguity)
     ambiguity_stats = None
@@ -647,7 +647,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
 def _load_model(contestant: str, path: str, venv: Any, hp: dict[str, Any], seed: int) -> Any:
     from stable_baselines3 import PPO
 
-    from sb3_erppo.erppo import ERPPO
+    from sb3_erppo.erppo.erppo import ERPPO
 
     cls = {"erppo": ERPPO, "ppo": PPO}[CONTESTANTS[contestant]["algo"]]
     model = cls.load(path, env=venv, device="cpu")
@@ -679,7 +679,7 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     from torchrl.objectives import SoftUpdate, ValueEstimators
     from torchrl.objectives.multiagent.qmixer import QMixerLoss
 
-    from sb3_erppo.evaluation import evaluate, summarize
+    from sb3_erppo.search.evaluation import evaluate, summarize
 
     hp = load_hyperparameters("ddqn", "discrete")
     hp.update(profile.off_policy_overrides)

@@ -53,7 +53,7 @@ class MemorySampler(BaseCallback):
             self.samples.append((self.num_timesteps, time.time() - self.start, rss_mb()))
             self._next_sample += self.every
         if self.num_timesteps >= self._next_video:
-            from sb3_erppo.enjoy import write_video
+            from sb3_erppo.zoo.enjoy import write_video
 
             frames = [self.training_env.get_images()[0] for _ in range(3)]
             write_video(frames, str(self.video_dir / "soak.gif"))  # overwritten: tests the writer, not the disk
@@ -75,10 +75,10 @@ def main() -> None:
 
     import maritime_env
     from sb3_erppo import ERPPO
-    from sb3_erppo.callbacks import DSACallback
-    from sb3_erppo.checkpoints import AtomicCheckpointCallback
+    from sb3_erppo.dsa.callbacks import DSACallback
+    from sb3_erppo.common.checkpoints import AtomicCheckpointCallback
     from sb3_erppo.dsa import DSALearner, survey
-    from sb3_erppo.wrappers import AmbiguityObservation
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
     work = Path(tempfile.mkdtemp(prefix="sb3_erppo_soak_"))
     learner = DSALearner()

@@ -58,7 +58,7 @@ def make_env(kind: str, n_envs: int, seed: int) -> tuple[VecEnv, str]:
     if kind == "maritime":
         import maritime_env
 
-        from sb3_erppo.wrappers import AmbiguityObservation
+        from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
         venv = AmbiguityObservation(maritime_env.make_vec_env(n_envs, seed=seed, backend="batched"), _fitted_learner())
         return venv, (

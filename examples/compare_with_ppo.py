@@ -6,7 +6,7 @@ import maritime_env
 from stable_baselines3 import PPO
 
 from sb3_erppo import ERPPO
-from sb3_erppo.evaluation import evaluate, model_policy, random_policy, summarize
+from sb3_erppo.search.evaluation import evaluate, model_policy, random_policy, summarize
 
 timesteps = int(os.environ.get("EXAMPLE_TIMESTEPS", 100_000))
 episodes = int(os.environ.get("EXAMPLE_EPISODES", 10))

@@ -5,8 +5,8 @@ import os
 import maritime_env
 from sb3_erppo import ERPPO
 from sb3_erppo.dsa import DSALearner, survey
-from sb3_erppo.plotting import plot_ambiguity_map
-from sb3_erppo.wrappers import AmbiguityObservation
+from sb3_erppo.dsa.plotting import plot_ambiguity_map
+from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
 n_samples = int(os.environ.get("EXAMPLE_SURVEY_SAMPLES", 20_000))
 timesteps = int(os.environ.get("EXAMPLE_TIMESTEPS", 20_000))

@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import maritime_env
 from sb3_erppo import ERPPO
 from sb3_erppo.dsa import DSALearner, survey
-from sb3_erppo.wrappers import AmbiguityObservation
+from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
 pretrain_steps = int(os.environ.get("EXAMPLE_TIMESTEPS", 100_000))
 retrain_steps = int(os.environ.get("EXAMPLE_RETRAIN_TIMESTEPS", pretrain_steps))

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sb3_erppo.ambiguity import PAPER_ENTROPY_MAX, ambiguity_mask, locational_entropy
+from sb3_erppo.common.ambiguity import PAPER_ENTROPY_MAX, ambiguity_mask, locational_entropy
 
 
 def test_binary_entropy_hand_values():

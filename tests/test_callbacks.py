@@ -6,9 +6,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import configure
 
-from sb3_erppo.callbacks import BUFFER_FILE, LEARNER_FILE, DSACallback, RecordBuffer
+from sb3_erppo.dsa.callbacks import BUFFER_FILE, LEARNER_FILE, DSACallback, RecordBuffer
 from sb3_erppo.dsa import DSALearner
-from sb3_erppo.wrappers import AMBIGUITY_KEY, AmbiguityObservation
+from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY, AmbiguityObservation
 from tests.test_wrappers import fitted_learner, make_fake_vec_env
 
 

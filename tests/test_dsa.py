@@ -360,7 +360,7 @@ def test_records_from_infos():
 
 # ---------------------------------------------------------------------------------------------------- survey
 maritime_env = pytest.importorskip("maritime_env")
-from sb3_erppo.ambiguity import ambiguity_mask  # noqa: E402
+from sb3_erppo.common.ambiguity import ambiguity_mask  # noqa: E402
 from sb3_erppo.dsa import survey  # noqa: E402
 
 
@@ -441,7 +441,7 @@ def test_learner_on_small_survey_beats_constant():
 
 
 def test_plots_write_png(tmp_path, fitted):
-    from sb3_erppo.plotting import ambiguity_slices, plot_ambiguity_map, plot_training_history
+    from sb3_erppo.dsa.plotting import ambiguity_slices, plot_ambiguity_map, plot_training_history
 
     _, learner, history = fitted
     values, xs, _ = ambiguity_slices(learner, [20.0, 200.0], WEATHER, resolution=50.0)

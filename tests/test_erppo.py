@@ -325,7 +325,7 @@ def test_custom_rollout_buffer_without_entropy_raises() -> None:
 def test_erppo_centralized_critic_learns_on_the_simulator(action_type: str, backend: str) -> None:
     import maritime_env
     from sb3_erppo.dsa import DSALearner, survey
-    from sb3_erppo.wrappers import AmbiguityObservation
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
     learner = DSALearner()
     learner.fit(survey(n_samples=300, seed=0), epochs=1)

@@ -9,7 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_erppo import ERPPO, CentralizedCriticPolicy
-from sb3_erppo.policies import ValueNormalizer
+from sb3_erppo.erppo.policies import ValueNormalizer
 from tests.dict_envs import AmbiguityDictEnv
 
 

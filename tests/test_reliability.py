@@ -18,7 +18,7 @@ import pytest
 import torch as th
 
 from sb3_erppo import ERPPO
-from sb3_erppo.checkpoints import MANIFEST, AtomicCheckpointCallback, check_model_file, read_manifest
+from sb3_erppo.common.checkpoints import MANIFEST, AtomicCheckpointCallback, check_model_file, read_manifest
 from tests.dict_envs import AmbiguityDictEnv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -88,9 +88,9 @@ def test_sigkill_leaves_a_loadable_checkpoint_and_resume_finishes(tmp_path: Path
 
 def test_resume_continues_step_count_schedules_and_learner(tmp_path: Path) -> None:
     from sb3_erppo.dsa import DSALearner
-    from sb3_erppo.plot import load_curve
-    from sb3_erppo.resume import resume_training
-    from sb3_erppo.train import main
+    from sb3_erppo.zoo.plot import load_curve
+    from sb3_erppo.zoo.resume import resume_training
+    from sb3_erppo.zoo.train import main
 
     main(["-n", "400", "-f", str(tmp_path), *TRAIN_ARGS, "learning_rate:'lin_1e-3'"])
     run_dir = next((tmp_path / "erppo").glob("MaritimeSearch-v0_*"))
@@ -103,7 +103,7 @@ def test_resume_continues_step_count_schedules_and_learner(tmp_path: Path) -> No
     # the linear schedule went on from where it stopped: progress 0.5 at the checkpoint, 0 at the end
     assert model._current_progress_remaining == pytest.approx(1 - (800 - 16 * 5) / 800, abs=0.11)
     assert model.lr_schedule(0.5) == pytest.approx(first.lr_schedule(0.5))
-    from sb3_erppo.wrappers import AmbiguityObservation
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
     env = model.get_env()
     while not isinstance(env, AmbiguityObservation):

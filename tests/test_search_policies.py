@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import maritime_env
-from sb3_erppo.evaluation import evaluate, random_policy, summarize
-from sb3_erppo.search_policies import (
+from sb3_erppo.search.evaluation import evaluate, random_policy, summarize
+from sb3_erppo.search.policies import (
     detection_profile,
     lawnmower_altitude,
     lawnmower_policy,

@@ -138,10 +138,10 @@ def test_minimal_infos_same_trajectory_and_only_sb3_keys(backend):
 
 
 def test_minimal_infos_refused_by_what_reads_the_simulator_keys():
-    from sb3_erppo.callbacks import DSACallback
+    from sb3_erppo.dsa.callbacks import DSACallback
     from sb3_erppo.dsa import DSALearner
-    from sb3_erppo.evaluation import evaluate, random_policy
-    from sb3_erppo.wrappers import AmbiguityObservation
+    from sb3_erppo.search.evaluation import evaluate, random_policy
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
     venv = make_vec_env(1, seed=0, backend="batched", preset="easy", infos="minimal")
     with pytest.raises(ValueError, match=r"AmbiguityObservation.*infos='full'\), got infos='minimal'"):

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from sb3_erppo import ERPPO
-from sb3_erppo.zoo import HYPERPARAMS_DIR, MARITIME_ENV_IDS, install, validate_hyperparameters
+from sb3_erppo.zoo.exp_manager import HYPERPARAMS_DIR, MARITIME_ENV_IDS, install, validate_hyperparameters
 
 ROOT = Path(__file__).resolve().parent.parent
 # Tiny budgets: one small rollout per run (1 ocean x 5 UAVs), a small DSA survey.
@@ -25,7 +25,7 @@ def run_cli(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
 
 
 def train_in_process(tmp_path: Path, algo: str, env_id: str, *params: str, n: int = 80) -> Path:
-    from sb3_erppo.train import main
+    from sb3_erppo.zoo.train import main
 
     main(["--algo", algo, "--env", env_id, "-n", str(n), "--seed", "3", "-f", str(tmp_path), "--eval-freq", "-1",
           "--verbose", "0", "-params", *params])
@@ -84,7 +84,7 @@ def test_schedules_reach_erppo(tmp_path: Path) -> None:
 
 
 def test_save_and_eval_frequencies_count_env_steps(tmp_path: Path) -> None:
-    from sb3_erppo.train import main
+    from sb3_erppo.zoo.train import main
 
     main(["--algo", "mappo", "--env", "MaritimeSearch-v0", "-n", "320", "--seed", "0", "-f", str(tmp_path),
           "--save-freq", "160", "--eval-freq", "160", "--eval-episodes", "5", "--verbose", "0", "-params", *TINY])
@@ -167,7 +167,7 @@ def test_optimize_samplers_are_registered() -> None:
     import optuna
     from rl_zoo3 import hyperparams_opt
 
-    from sb3_erppo.zoo import sample_erppo_params
+    from sb3_erppo.zoo.exp_manager import sample_erppo_params
 
     install()
     assert {"erppo", "mappo", "ddqn"} <= set(hyperparams_opt.HYPERPARAMS_SAMPLER)
@@ -192,7 +192,7 @@ def test_optimize_runs_a_trial(tmp_path: Path) -> None:
 
 
 def test_erppo_on_a_zoo_env_uses_the_zoo_ppo_settings(tmp_path: Path) -> None:
-    from sb3_erppo.zoo import default_config
+    from sb3_erppo.zoo.exp_manager import default_config
 
     assert default_config("erppo", "MaritimeSearch-v0").endswith("sb3_erppo/hyperparams/erppo.yml")
     assert default_config("erppo", "CartPole-v1").endswith("rl_zoo3/hyperparams/ppo.yml")

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_erppo.dsa import DetectionDataset, DSALearner
-from sb3_erppo.wrappers import AMBIGUITY_KEY, AmbiguityObservation, neighbourhood_offsets
+from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY, AmbiguityObservation, neighbourhood_offsets
 
 AREA = 500.0
 MAX_ALT = 500.0

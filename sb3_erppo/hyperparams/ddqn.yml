@@ -1,4 +1,4 @@
-# Double DQN (sb3_erppo.baselines.DoubleDQN) with parameter sharing on the local observation (discrete actions only).
+# Double DQN (sb3_erppo.ddqn.DoubleDQN) with parameter sharing on the local observation (discrete actions only).
 MaritimeSearchDiscrete-v0:
   n_envs: 4
   n_timesteps: !!float 1e6

@@ -2,7 +2,7 @@
 MaritimeSearch-v0: &maritime
   n_envs: 8
   n_timesteps: !!float 2e6
-  policy: sb3_erppo.policies.CentralizedCriticPolicy
+  policy: sb3_erppo.erppo.CentralizedCriticPolicy
   n_steps: 200
   batch_size: 1000
   n_epochs: 10

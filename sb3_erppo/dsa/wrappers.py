@@ -23,7 +23,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa import FEATURE_NAMES, WEATHER_KEYS, DSALearner
+from sb3_erppo.dsa.dataset import FEATURE_NAMES, WEATHER_KEYS
+from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["AMBIGUITY_KEY", "AmbiguityObservation", "neighbourhood_offsets"]
 
@@ -46,7 +47,7 @@ class AmbiguityObservation(VecEnvWrapper):
 
     :param venv: a VecEnv with Dict observations whose infos carry ``"pose"``, ``"step"`` and ``"weather"``
         (the simulator's VecEnvs do, per sub-env, and in ``reset_infos``)
-    :param learner: the :class:`~sb3_erppo.dsa.DSALearner` (shared with a :class:`~sb3_erppo.callbacks.DSACallback`
+    :param learner: the :class:`~sb3_erppo.dsa.DSALearner` (shared with a :class:`~sb3_erppo.dsa.DSACallback`
         that retrains it in place: the wrapper always uses its current weights). Until it is fitted the key holds
         ``default_value``.
     :param neighbourhood: distance [m] of the ±x, ±y, ±z neighbours (default 10 m, ten steps at the paper's

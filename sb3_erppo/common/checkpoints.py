@@ -1,6 +1,6 @@
 """Crash-safe persistence: atomic file writes, checkpoints with a manifest, clear errors for bad files.
 
-Every file is written with :func:`sb3_erppo.dsa.atomic_write`: to a temporary file in the destination folder,
+Every file is written with :func:`sb3_erppo.common.files.atomic_write`: to a temporary file in the destination folder,
 flushed to disk (``fsync``) and renamed over the destination (``os.replace``, atomic on POSIX), so a process
 killed at any moment leaves either the old file or the new one, never half a file. A checkpoint is a set of files
 (model, VecNormalize statistics, DSA learner and its record buffer, the run's configuration); its manifest
@@ -22,7 +22,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from sb3_erppo.dsa import atomic_write  # temp file + fsync + rename (+ directory fsync), one implementation
+from sb3_erppo.common.files import atomic_write, atomic_write_json
 
 MANIFEST = "checkpoint_latest.json"
 MANIFEST_VERSION = 1
@@ -82,15 +82,11 @@ def load_vecnormalize(path: str | os.PathLike, venv: VecEnv) -> VecNormalize:
         raise ValueError(f"VecNormalize statistics {path} are corrupt or incompatible: {problem}") from error
 
 
-def atomic_write_json(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    atomic_write(path, lambda handle: handle.write(json.dumps(payload, indent=2, default=str).encode()))
-
-
 class AtomicCheckpointCallback(BaseCallback):
     """Checkpoints that survive ``SIGKILL``: every ``save_freq`` calls (like SB3's ``CheckpointCallback``), write
 
     ``{name_prefix}_{T}_steps.zip`` (model), ``{name_prefix}_vecnormalize_{T}_steps.pkl`` (if the env is normalized),
-    ``dsa_{T}_steps/`` (the DSA learner and its record buffer, if a :class:`~sb3_erppo.callbacks.DSACallback` is
+    ``dsa_{T}_steps/`` (the DSA learner and its record buffer, if a :class:`~sb3_erppo.dsa.DSACallback` is
     given), ``run_config.json`` (``config``), each atomically, then the manifest ``checkpoint_latest.json``.
 
     :param save_freq: save every this many calls (one call = one VecEnv step)
@@ -197,8 +193,6 @@ __all__ = [
     "AtomicCheckpointCallback",
     "atomic_save_model",
     "atomic_save_vecnormalize",
-    "atomic_write",
-    "atomic_write_json",
     "check_model_file",
     "load_vecnormalize",
     "read_manifest",

@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_erppo.dsa import FEATURE_NAMES, WEATHER_KEYS, DSALearner
+from sb3_erppo.dsa.dataset import FEATURE_NAMES, WEATHER_KEYS
+from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["DEFAULT_WEATHERS", "ambiguity_slices", "plot_ambiguity_map", "plot_training_history"]
 

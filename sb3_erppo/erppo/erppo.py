@@ -17,7 +17,7 @@ Open choices the paper leaves, offered as arguments (and compared in the benchma
 - ``er_gating="batch"`` (as the paper writes it): E[M̂] over the minibatch decides L1 or L2 for the minibatch.
   ``er_gating="sample"``: each sample is penalized with L1 or L2 by its own M̂.
 
-M̂ is element 0 of the Dict observation key ``ambiguity_key`` (added by ``sb3_erppo.wrappers``). When the
+M̂ is element 0 of the Dict observation key ``ambiguity_key`` (added by ``sb3_erppo.dsa.AmbiguityObservation``). When the
 observations have no such key (a Box space, or a Dict without it) every sample counts as non-ambiguous, so the
 term is the L2 penalty everywhere.
 
@@ -44,8 +44,8 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import FloatSchedule, explained_variance, obs_as_tensor
 from torch.nn import functional as F
 
-from sb3_erppo.buffers import ERDictRolloutBuffer, ERRolloutBuffer, _OldEntropyMixin
-from sb3_erppo.policies import CentralizedCriticPolicy, CnnPolicy, MlpPolicy, MultiInputPolicy
+from sb3_erppo.erppo.buffers import ERDictRolloutBuffer, ERRolloutBuffer, _OldEntropyMixin
+from sb3_erppo.erppo.policies import CentralizedCriticPolicy, CnnPolicy, MlpPolicy, MultiInputPolicy
 
 SelfERPPO = TypeVar("SelfERPPO", bound="ERPPO")
 
@@ -213,7 +213,7 @@ class ERPPO(PPO):
         if self.er_entropy == "policy" and not issubclass(self.rollout_buffer_class, _OldEntropyMixin):  # type: ignore[arg-type]
             raise ValueError(
                 f"rollout_buffer_class={self.rollout_buffer_class.__name__} does not store the rollout-time entropy that "
-                "er_entropy='policy' needs; use (a subclass of) sb3_erppo.buffers.ERRolloutBuffer / ERDictRolloutBuffer"
+                "er_entropy='policy' needs; use (a subclass of) sb3_erppo.erppo.ERRolloutBuffer / ERDictRolloutBuffer"
             )
         if self.er_entropy == "detection":
             key = self.detection_entropy_key or self.ambiguity_key
@@ -508,7 +508,7 @@ class ERPPO(PPO):
     ) -> None:
         """SB3's ``save``, written to a temporary file and renamed: a crash never leaves half a model file."""
         if isinstance(path, (str, os.PathLike)):
-            from sb3_erppo.checkpoints import atomic_save_model
+            from sb3_erppo.common.checkpoints import atomic_save_model
 
             atomic_save_model(self, path, exclude=exclude, include=include)
         else:
@@ -527,7 +527,7 @@ class ERPPO(PPO):
     ) -> SelfERPPO:
         """SB3's ``load``; a missing, truncated or foreign file raises an error that names it."""
         if isinstance(path, (str, os.PathLike)):
-            from sb3_erppo.checkpoints import check_model_file
+            from sb3_erppo.common.checkpoints import check_model_file
 
             path = check_model_file(path)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)

@@ -57,4 +57,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from sb3_erppo.zoo.cli import run_command
+
+    run_command("survey", sys.argv[1:])

@@ -5,7 +5,7 @@ Every env step the callback turns the step infos (``self.locals["infos"]``: pose
 probabilities, detections) into DSA records (:func:`sb3_erppo.dsa.records_from_infos`) and appends them to a
 bounded ring buffer (numpy, vectorized: one slice write per step). Every ``retrain_freq`` env steps (once
 ``min_records`` are in the buffer) it refits the learner *in place* on the buffer, so an
-:class:`~sb3_erppo.wrappers.AmbiguityObservation` sharing the learner sees the new weights at the next step.
+:class:`~sb3_erppo.dsa.AmbiguityObservation` sharing the learner sees the new weights at the next step.
 
 Logged (SB3 logger): ``dsa/loss`` (last epoch's training objective), ``dsa/val_loss`` (held-out squared error),
 ``dsa/val_auc`` (held-out ROC AUC, NaN if the held-out part has one class), ``dsa/records`` (records in the buffer),
@@ -28,7 +28,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa import DEFAULT_SIGMA, FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos
+from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, FEATURE_NAMES, DetectionDataset, records_from_infos
+from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["DSACallback", "RecordBuffer"]
 
@@ -105,7 +106,7 @@ class DSACallback(BaseCallback):
     :param val_fraction: held-out fraction for ``dsa/val_loss`` and ``dsa/val_auc``
     :param sigma: ambiguity threshold σ for the labels; default the learner's training σ, else
         :data:`~sb3_erppo.dsa.DEFAULT_SIGMA` (0.8)
-    :param entropy_kind: ``"binary"`` (default) or ``"paper"``, see :mod:`sb3_erppo.ambiguity`
+    :param entropy_kind: ``"binary"`` (default) or ``"paper"``, see :mod:`sb3_erppo.common.ambiguity`
     :param metadata: extra dataset metadata (e.g. ``area_size``, ``max_altitude`` for an unfitted learner's map)
     :param save_path: folder for ``dsa_learner.pt`` and ``dsa_buffer.npz`` (None: no saving)
     :param save_freq: also save every this many calls (``n_calls``, like ``CheckpointCallback``); None: only

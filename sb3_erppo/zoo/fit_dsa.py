@@ -41,10 +41,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     last = {key: round(values[-1], 4) for key, values in history.items() if values}
     print(f"wrote {args.output}; last epoch: {last}")
     if args.plot:
-        from sb3_erppo.plotting import plot_ambiguity_map
+        from sb3_erppo.dsa.plotting import plot_ambiguity_map
 
         print(f"wrote {plot_ambiguity_map(learner, args.plot)}")
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from sb3_erppo.zoo.cli import run_command
+
+    run_command("fit-dsa", sys.argv[1:])

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_erppo.checkpoints import AtomicCheckpointCallback, check_model_file, load_vecnormalize, read_manifest
-from sb3_erppo.dsa import atomic_write
+from sb3_erppo.common.checkpoints import AtomicCheckpointCallback, check_model_file, load_vecnormalize, read_manifest
+from sb3_erppo.common.files import atomic_write
 
 
 def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
@@ -47,7 +47,7 @@ def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = No
     """Continue the run in ``run_dir`` from its last complete checkpoint; returns the trained model."""
     from rl_zoo3.utils import ALGOS, get_wrapper_class
 
-    from sb3_erppo.zoo import install, make_maritime_vec_env
+    from sb3_erppo.zoo.exp_manager import install, make_maritime_vec_env
 
     install()
     run_dir = Path(run_dir)
@@ -75,9 +75,9 @@ def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = No
     callbacks: list[Any] = []
     dsa_callback = None
     if "dsa" in files:
-        from sb3_erppo.callbacks import DSACallback
+        from sb3_erppo.dsa.callbacks import DSACallback
         from sb3_erppo.dsa import DSALearner
-        from sb3_erppo.wrappers import AmbiguityObservation
+        from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
         settings = config["dsa"] or {}
         folder = run_dir / files["dsa"]

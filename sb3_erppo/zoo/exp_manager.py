@@ -18,7 +18,7 @@ Nothing of rl_zoo3 is forked. The launcher (``sb3_erppo.train``):
    - the evaluation env gets its own seed (``seed + 10_000``), so it never replays the training episodes;
    - ``er_coef`` and ``ambiguity_threshold`` accept ``lin_<value>`` schedules like ``learning_rate``;
    - a ``dsa:`` block in the YAML sets up the DSA learner (survey + fit, or a saved learner), the ambiguity
-     observation wrapper and the :class:`~sb3_erppo.callbacks.DSACallback` that retrains it; the learner is saved
+     observation wrapper and the :class:`~sb3_erppo.dsa.DSACallback` that retrains it; the learner is saved
      in the run folder (``dsa_learner.pt``) for ``enjoy`` and for resumed runs;
    - unknown hyperparameters and values of the wrong type fail before anything is built, naming the file, the key
      and what is allowed.
@@ -38,10 +38,10 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.utils import SimpleLinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sb3_erppo.baselines import DoubleDQN
-from sb3_erppo.erppo import ERPPO
+from sb3_erppo.ddqn.ddqn import DoubleDQN
+from sb3_erppo.erppo.erppo import ERPPO
 
-HYPERPARAMS_DIR = os.path.join(os.path.dirname(__file__), "hyperparams")
+HYPERPARAMS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "hyperparams")
 
 #: gymnasium id -> simulator config overrides
 MARITIME_ENV_IDS: dict[str, dict[str, Any]] = {
@@ -101,7 +101,7 @@ def register_envs() -> None:
     """Register the gymnasium ids (idempotent)."""
     for env_id in MARITIME_ENV_IDS:
         if env_id not in gym.envs.registry:
-            gym.register(env_id, entry_point="sb3_erppo.zoo:_not_single_agent")
+            gym.register(env_id, entry_point="sb3_erppo.zoo.exp_manager:_not_single_agent")
 
 
 def sample_erppo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -281,8 +281,8 @@ class MaritimeExperimentManager(ExperimentManager):
         if dsa is not None and self._maritime:
             self.dsa_settings = {**DSA_DEFAULTS, **dsa}
             learner = self._make_dsa_learner(self.dsa_settings)
-            from sb3_erppo.callbacks import DSACallback
-            from sb3_erppo.wrappers import AmbiguityObservation
+            from sb3_erppo.dsa.callbacks import DSACallback
+            from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
             wrapper = partial(
                 AmbiguityObservation,
@@ -364,8 +364,8 @@ class MaritimeExperimentManager(ExperimentManager):
         # buffer and the run's configuration, and a manifest that `--resume` reads.
         from stable_baselines3.common.callbacks import CheckpointCallback
 
-        from sb3_erppo.callbacks import DSACallback
-        from sb3_erppo.checkpoints import AtomicCheckpointCallback
+        from sb3_erppo.dsa.callbacks import DSACallback
+        from sb3_erppo.common.checkpoints import AtomicCheckpointCallback
 
         dsa_callback = next((c for c in self.callbacks if isinstance(c, DSACallback)), None)
         for i, callback in enumerate(self.callbacks):

@@ -1,0 +1,42 @@
+"""The rl_zoo3 workflow: one run builder (:mod:`~sb3_erppo.zoo.run`) and the commands built on it.
+
+=========================================  ======================================================================
+``python -m sb3_erppo.train``              rl_zoo3's train with ERPPO, MAPPO, DDQN and the simulator (:mod:`.train`)
+``python -m sb3_erppo.enjoy``              a trained team: task metrics and a video (:mod:`.enjoy`)
+``python -m sb3_erppo.plot``               learning curves over seeds (:mod:`.plot`)
+``python -m sb3_erppo.demo``               a short training and its pictures (:mod:`.demo`)
+``python -m sb3_erppo.zoo.survey``         survey detections for the DSA learner (:mod:`.survey`)
+``python -m sb3_erppo.zoo.fit_dsa``        fit the DSA learner on a survey (:mod:`.fit_dsa`)
+``sb3-erppo <command>``                    all of them: train, enjoy, plot, demo, survey, fit-dsa (:mod:`.cli`)
+=========================================  ======================================================================
+
+The names of the 0.1 module ``sb3_erppo.zoo`` (``install``, ``MaritimeExperimentManager``, ...) are served from
+:mod:`.exp_manager` on first use, so that the commands that do not need rl_zoo3 do not import it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+_EXP_MANAGER_NAMES = frozenset(
+    {
+        "EVAL_SEED_OFFSET",
+        "MARITIME_ENV_IDS",
+        "MaritimeExperimentManager",
+        "default_config",
+        "install",
+        "is_maritime",
+        "make_maritime_vec_env",
+        "register_algos",
+        "register_envs",
+        "validate_hyperparameters",
+    }
+)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXP_MANAGER_NAMES:
+        from sb3_erppo.zoo import exp_manager
+
+        return getattr(exp_manager, name)
+    raise AttributeError(f"module 'sb3_erppo.zoo' has no attribute {name!r}")

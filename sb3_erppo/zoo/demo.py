@@ -1,0 +1,167 @@
+"""``python -m sb3_erppo.demo``: the main job — a short ERPPO + DSA training on the paper preset, and its results.
+
+It runs the same commands a user would (``sb3_erppo.train`` on rl_zoo3 with the packaged ``erppo.yml``), then writes
+into the output folder:
+
+- ``learning_curve.png``: episode return against environment steps (``sb3_erppo.plot``);
+- ``ambiguity_map.png``: the DSA learner's M̂ by altitude and weather, as trained during the run;
+- ``camera_frame.png``: a camera frame of the trained team, annotated with boxes and ``p(o)`` labels;
+- ``episode.gif`` (or ``.mp4`` with ``--video-format mp4``): an evaluation episode, mission map beside the cameras;
+- ``objects_found.md`` / ``objects_found.json``: objects confirmed per episode, time to confirm and false
+  confirmations of the trained ERPPO team against a random policy and a lawnmower (parallel-sweep) search, on the
+  same evaluation seeds;
+- ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
+
+The default budget (``--timesteps 1500000``) is sized to finish within 10 minutes on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ENV_ID = "MaritimeSearch-v0"
+
+
+def _annotated_best_frame(venv: Any, policy: Any, steps: int) -> np.ndarray | None:
+    """The camera frame with the most confident true detection during one episode, annotated."""
+    from maritime_env import rendering
+
+    core = venv.unwrapped.core
+    best_score, best_frame = -1.0, None
+    obs = venv.reset()
+    for _ in range(steps):
+        obs, _, dones, _ = venv.step(policy(obs))
+        if dones[0]:
+            break
+        confidences = core.detections[0, :, :, 1] * (core.detections[0, :, :, 6] >= 0)
+        uav = int(np.argmax(confidences.max(axis=1)))
+        score = float(confidences[uav].max()) + 0.01 * float((core.detections[0, uav, :, 1] > 0).sum())
+        if score > best_score:
+            import cv2
+
+            frame = rendering.render_camera_frame(core.camera_scene(0, uav), core.display_rng(0, uav))
+            # 3x larger, so that the labels are readable; the boxes are scaled with it
+            frame = cv2.resize(frame, (frame.shape[1] * 3, frame.shape[0] * 3), interpolation=cv2.INTER_CUBIC)
+            detections = core.detections[0, uav].copy()
+            detections[:, 2:6] *= 3
+            best_frame = rendering.annotate_frame(frame, detections, core.config.confirm_threshold)
+            best_score = score
+    return best_frame
+
+
+def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int) -> str:
+    lines = [
+        f"Objects found on the paper preset ({n_episodes} evaluation episodes, same seeds for every policy)",
+        "",
+        "| policy | objects confirmed / episode | fraction | time to confirm [steps] | false confirmations | return |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, row in rows.items():
+        lines.append(
+            f"| {name} | {row['confirmed']:.2f} | {row['confirmed_fraction']:.2f} | {row['time_to_confirm']:.1f} | "
+            f"{row['false_confirmations']:.2f} | {row['return']:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-o", "--output", default="results/demo")
+    parser.add_argument("--timesteps", type=int, default=1_500_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--n-envs", type=int, default=8, help="oceans trained in parallel (x 5 UAVs)")
+    parser.add_argument("--survey-samples", type=int, default=20_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--video-format", choices=["gif", "mp4"], default="gif")
+    args = parser.parse_args(argv)
+    import torch as th
+
+    th.set_num_threads(1)  # small MLPs: one thread is faster than two fighting the simulator for 2 cores
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    logs = out / "logs"
+    start = time.time()
+
+    # 1. Train ERPPO + DSA with the packaged YAML, through rl_zoo3 (as `python -m sb3_erppo.train` would).
+    from sb3_erppo.zoo.train import main as train
+
+    dsa = f"dsa:dict(survey_samples={args.survey_samples},fit_epochs=20,retrain_freq={max(args.timesteps // 3, 1000)})"
+    train(["--algo", "erppo", "--env", ENV_ID, "-n", str(args.timesteps), "--seed", str(args.seed), "-f", str(logs),
+           "--num-threads", "1",
+           "--eval-freq", "-1", "--verbose", "0", "-params", f"n_envs:{args.n_envs}", dsa])
+    run_dir = sorted((logs / "erppo").glob(f"{ENV_ID}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))[-1]
+    print(f"[{time.time() - start:6.0f} s] trained: {run_dir}")
+
+    # 2. Pictures: learning curve and the DSA learner's map.
+    from sb3_erppo.zoo.plot import plot
+
+    plot([str(logs / "erppo")], str(out / "learning_curve.png"), labels=["ERPPO + DSA"],
+         title=f"ERPPO on {ENV_ID} (paper preset, seed {args.seed})")
+    from sb3_erppo.dsa import DSALearner
+    from sb3_erppo.dsa.plotting import plot_ambiguity_map
+
+    plot_ambiguity_map(DSALearner.load(run_dir / "dsa_learner.pt"), out / "ambiguity_map.png",
+                       title="DSA learner: M̂ by altitude (columns) and weather (rows)")
+
+    # 3. Evaluate the trained team against a random policy and a lawnmower sweep on the same seeds.
+    from sb3_erppo.zoo.enjoy import build_env, load_model, load_run_config, write_video
+    from sb3_erppo.search.evaluation import evaluate, model_policy, random_policy, summarize
+
+    config, run_args = load_run_config(run_dir, ENV_ID)
+    eval_seed = args.seed + 20_000
+
+    def fresh_env() -> Any:
+        return build_env(ENV_ID, run_dir, config, run_args, seed=eval_seed)
+
+    venv = fresh_env()
+    model = load_model("erppo", run_dir / f"{ENV_ID}.zip", venv)
+    frames: list[np.ndarray] = []
+
+    def record(env: Any, *_: Any) -> None:
+        if len(frames) <= config_max_steps:
+            frames.append(env.get_images()[0])
+
+    config_max_steps = int(venv.unwrapped.config.max_steps)
+    rows: dict[str, dict[str, float]] = {}
+    episodes = evaluate(model_policy(model), venv, args.eval_episodes, on_step=record)
+    rows["ERPPO + DSA"] = summarize(episodes)
+    write_video(frames[: int(episodes[0]["length"]) + 1], str(out / f"episode.{args.video_format}"))
+    random_env = fresh_env()
+    rows["random"] = summarize(evaluate(random_policy(random_env, seed=args.seed), random_env, args.eval_episodes))
+    try:
+        from sb3_erppo.search.policies import lawnmower_policy
+
+        sweep_env = fresh_env()
+        rows["lawnmower"] = summarize(evaluate(lawnmower_policy(sweep_env), sweep_env, args.eval_episodes))
+    except ImportError as error:
+        print(f"lawnmower baseline unavailable: {error}")
+
+    frame = _annotated_best_frame(fresh_env(), model_policy(model), config_max_steps)
+    if frame is not None:
+        import cv2
+
+        cv2.imwrite(str(out / "camera_frame.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+
+    table = _markdown_table(rows, args.eval_episodes)
+    (out / "objects_found.md").write_text(table)
+    summary = {"timesteps": args.timesteps, "seed": args.seed, "run_dir": str(run_dir), "policies": rows,
+               "wall_clock_s": time.time() - start}
+    (out / "objects_found.json").write_text(json.dumps(summary, indent=2, default=float))
+    print(table)
+    print(f"[{time.time() - start:6.0f} s] results in {out}/: " + ", ".join(sorted(p.name for p in out.iterdir())))
+    return summary
+
+
+if __name__ == "__main__":
+    import sys
+
+    from sb3_erppo.zoo.cli import run_command
+
+    run_command("demo", sys.argv[1:])
