@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from maritime_env import detection, ocean, weather
+from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
@@ -583,8 +583,8 @@ class SimulationCore:
         if busy.size:
             d = det[busy]
             filled = d[..., 1] > 0
-            gsd = detection.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
-                                                     cfg.image_size[0])[:, None]
+            gsd = camera.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
+                                                  cfg.image_size[0], tangent="numpy")[:, None]
             s = np.empty((busy.size, k, 5), dtype=np.float32)
             s[..., 0] = filled & (d[..., 0] == 0)
             s[..., 1] = filled & (d[..., 0] == 1)

@@ -5,8 +5,8 @@ uniform/normal noise), so one call serves a batch of 1 (the ParallelEnv) and of 
 
 The chain, per (env, UAV, object)
 ---------------------------------
-1. Camera geometry (shared interface): GSD = 2 z tan(fov/2) / width [m/px]; the object is in view when its pixel
-   (u, v) = (W/2 + ΔX/GSD, H/2 + ΔY/GSD) lies inside the image.
+1. Camera geometry (:mod:`maritime_env.camera`, shared with the renderer): GSD = 2 z tan(fov/2) / width [m/px];
+   the object is in view when its pixel (u, v) = (W/2 + ΔX/GSD, H/2 + ΔY/GSD) lies inside the image.
 2. Pixels on target (Johnson 1958): N = d_c · f_vis / GSD with the critical dimension d_c = √(length·width) and
    f_vis the fraction not hidden in a wave trough (:func:`maritime_env.ocean.trough_visible_fraction`).
 3. Contrast through the atmosphere (Koschmieder): apparent contrast C = C₀ · exp(-β R) along the slant range R;
@@ -46,6 +46,7 @@ from typing import NamedTuple
 import numpy as np
 
 from maritime_env import ocean, weather
+from maritime_env.camera import ground_sampling_distance
 
 __all__ = [
     "INHERENT_CONTRAST",
@@ -73,11 +74,6 @@ class DetectionResult(NamedTuple):
     locational_probabilities: np.ndarray  # (B, U, O) float32, confidence of a correct-class detection, else 0
     correct: np.ndarray  # (B, U, O) bool, detected with the right class
     n_false_positives: np.ndarray  # (B, U) int64
-
-
-def ground_sampling_distance(altitude: np.ndarray | float, fov_deg: float, width_px: int) -> np.ndarray:
-    """GSD [m/px] = 2 z tan(fov/2) / width."""
-    return 2.0 * np.asarray(altitude) * np.tan(np.deg2rad(fov_deg) / 2.0) / width_px
 
 
 @lru_cache(maxsize=8)
@@ -177,7 +173,7 @@ def analytic_detect(
     n_cand = n_o + n_fp_max
 
     z = uav_positions[..., 2]  # (B, U)
-    gsd = ground_sampling_distance(z, cfg.camera_fov_deg, width)  # (B, U)
+    gsd = ground_sampling_distance(z, cfg.camera_fov_deg, width, tangent="numpy")  # (B, U); numpy: bit-identical physics
     dx = object_positions[:, None, :, 0] - uav_positions[..., 0:1]  # (B, U, O)
     dy = object_positions[:, None, :, 1] - uav_positions[..., 1:2]
     half_w = (0.5 * width) * gsd[..., None]

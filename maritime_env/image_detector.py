@@ -48,7 +48,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, _ensure_opencv_threads, project_to_pixels
+from maritime_env.camera import project_to_pixels
+from maritime_env.rendering import SEA_BASE, SEA_SHADE, WHITECAP_COLOUR, CameraScene, _ensure_opencv_threads
 
 __all__ = ["DETECTION_COLUMNS", "assign_object_ids", "detect_objects", "empty_detections"]
 

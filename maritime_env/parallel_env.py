@@ -6,8 +6,10 @@ Actions             continuous ``Box(-1, 1, (3,))`` or discrete ``Discrete(7)``
 Parallel API        yes (``maritime_env.env()`` is the AEC version)
 Manual control      no
 Agents              ``agents = ["uav_0", …, "uav_{n_uavs-1}"]`` (5 in the paper preset)
-Observation shape   ``Dict(obs=Box(obs_dim,), state=Box(state_dim,))``; 59 and 41 with the paper preset
+Observation shape   ``Dict(obs=Box(obs_dim,), state=Box(state_dim,))``; 59 and 41 with the paper preset;
+                    ``observation_format="flat"``: ``Box(obs_dim + state_dim,)`` (100)
 Observation values  [-1, 1]
+Render modes        ``"human"`` (pygame window, optional extra), ``"rgb_array"``
 State shape         ``(state_dim,)`` (``state()``, identical to every agent's ``obs["state"]``)
 =================== ==========================================================================
 
@@ -43,6 +45,15 @@ last                sensed visibility, log scale: 0 ↔ 50 m, 1 ↔ 20 km
 rain (sliders), wave_length/20000, wave_amplitude/300; wind direction (cos, sin); sensed visibility;
 elapsed time step/max_steps.
 
+Flat observations (``observation_format="flat"``): each agent's observation is one float32
+``Box(-1, 1, (obs_dim + state_dim,))``, ``obs`` then ``state``: exactly
+``gymnasium.spaces.flatten(dict_space, {"obs": …, "state": …})`` of the Dict above, with
+``observation_space(agent) == gymnasium.spaces.flatten_space(dict_space)``, the same order at every step (undo it
+with ``gymnasium.spaces.unflatten``). Use it for wrappers that take Box observations only, such as SuperSuit's
+``black_death_v3`` or ``pad_observations_v0``; the numbers are the Dict format's, and ``state()`` is the same Box
+either way. The SB3 VecEnvs (:func:`maritime_env.make_vec_env`) always use the Dict, which the centralized critic
+needs.
+
 Actions
 -------
 - ``action_type="continuous"``: ``Box(-1, 1, (3,))``, a velocity (vx, vy, vz) × ``max_speed`` m/step; finite values
@@ -70,11 +81,22 @@ object_id -1 = false positive); ``pose`` (3,) float64 metres; ``weather`` {fog, 
 ``step`` int; ``locational_probabilities`` (O,) float32 (0 when not seen, or seen with the wrong class);
 ``n_false_positives`` int.
 
+Rendering
+---------
+``render_mode="rgb_array"``: ``render()`` returns the mission map (footprints, objects, detections) beside every
+UAV's annotated camera frame, RGB uint8. ``render_mode="human"``: ``render()`` shows that picture in a pygame window
+(opened at the first ``render()``, sized to the frame, ``metadata["render_fps"]`` frames per second), returns None,
+and ``close()`` closes the window. pygame is an optional extra (``pip install sb3-erppo[human]``; OpenCV here is
+the headless build): the env is built without it, and ``render()`` then raises ``ImportError`` naming the extra.
+Headless machines: ``SDL_VIDEODRIVER=dummy``.
+
 Arguments
 ---------
-``maritime_env.parallel_env(preset="paper", render_mode=None, **overrides)``: ``preset`` one of
-``maritime_env.PRESETS`` ("paper", "easy", "storm") or a ``MaritimeSearchConfig``; ``overrides`` any config field
-(see ``MaritimeSearchConfig``). ``reset(seed=None, options=None)`` with options
+``maritime_env.parallel_env(preset="paper", render_mode=None, observation_format="dict", **overrides)``:
+``preset`` one of ``maritime_env.PRESETS`` ("paper", "easy", "storm") or a ``MaritimeSearchConfig``;
+``render_mode`` None, "human" or "rgb_array"; ``observation_format`` "dict" or "flat" (see Observations);
+``overrides`` any config field (see ``MaritimeSearchConfig``); ``maritime_env.env(...)`` takes the same
+arguments. ``reset(seed=None, options=None)`` with options
 ``{"weather": {"fog", "rain", "wave_length", "wave_amplitude"}, "uav_positions": (U, 3), "object_positions": (O, 2)}``,
 each optional; values outside their scales or the area raise ``ValueError``.
 
@@ -82,7 +104,7 @@ Version history
 ---------------
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
-  info keys).
+  info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers).
 """
 
 from __future__ import annotations
@@ -94,10 +116,15 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from maritime_env import camera
 from maritime_env.config import MaritimeSearchConfig, make_config
 from maritime_env.core import SimulationCore
+from maritime_env.viewer import HumanViewer, import_pygame
 
-__all__ = ["MaritimeSearchParallelEnv", "build_spaces", "parallel_env"]
+__all__ = ["OBSERVATION_FORMATS", "MaritimeSearchParallelEnv", "build_spaces", "parallel_env"]
+
+#: Allowed values of ``observation_format``: each agent's observation as ``Dict(obs=…, state=…)`` or one flat Box.
+OBSERVATION_FORMATS = ("dict", "flat")
 
 
 def build_spaces(cfg: MaritimeSearchConfig, core: SimulationCore) -> tuple[spaces.Dict, spaces.Space]:
@@ -117,18 +144,30 @@ class MaritimeSearchParallelEnv(ParallelEnv):
     """PettingZoo ParallelEnv over :class:`~maritime_env.core.SimulationCore` with a batch of one."""
 
     metadata: ClassVar[dict[str, Any]] = {
-        "name": "maritime_search_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10,
+        "name": "maritime_search_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True,
+        "render_fps": 10,
     }
 
-    def __init__(self, config: MaritimeSearchConfig, render_mode: str | None = None) -> None:
+    def __init__(self, config: MaritimeSearchConfig, render_mode: str | None = None,
+                 observation_format: str = "dict") -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r}: allowed None or 'rgb_array'")
+            allowed = ", ".join(map(repr, self.metadata["render_modes"]))
+            raise ValueError(f"render_mode={render_mode!r} is unknown: allowed None, {allowed}")
+        if observation_format not in OBSERVATION_FORMATS:
+            raise ValueError(f"observation_format={observation_format!r} is unknown: allowed "
+                             f"{', '.join(map(repr, OBSERVATION_FORMATS))}")
         self.config = config
         self.render_mode = render_mode
+        self.observation_format = observation_format
         self.core = SimulationCore(config, 1)
         self.possible_agents = [f"uav_{i}" for i in range(config.n_uavs)]
         self.agents: list[str] = []
-        self._observation_space, self._action_space = build_spaces(config, self.core)
+        self._dict_observation_space, self._action_space = build_spaces(config, self.core)
+        self._observation_space: spaces.Space = (
+            spaces.flatten_space(self._dict_observation_space) if observation_format == "flat"
+            else self._dict_observation_space
+        )
+        self._viewer: HumanViewer | None = None  # the "human" window, opened at the first render()
         self._has_reset = False
 
     @functools.cache  # noqa: B019 (spaces are cached per agent name, PettingZoo convention)
@@ -177,20 +216,37 @@ class MaritimeSearchParallelEnv(ParallelEnv):
         return self.core.observe()[1][0]
 
     def render(self) -> np.ndarray | None:
+        """``"rgb_array"``: the mission map beside every UAV's annotated camera frame (RGB uint8 (H, W, 3)).
+        ``"human"``: the same picture in a pygame window (opened now if needed, ticking at ``render_fps``); returns
+        None. Without pygame, ``"human"`` raises ``ImportError`` naming the extra (``pip install sb3-erppo[human]``).
+        ``None``: returns None."""
         if self.render_mode is None:
+            return None
+        if self.render_mode == "human":
+            if self._viewer is None:
+                import_pygame()  # fail before drawing a frame nobody can see
+                self._viewer = HumanViewer(self.metadata["name"], self.metadata["render_fps"])
+            self._viewer.show(render_rgb(self.core, 0))
             return None
         return render_rgb(self.core, 0)
 
     def close(self) -> None:
-        pass
+        """Close the ``"human"`` window, if one is open."""
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
 
     # ------------------------------------------------------------------ helpers
     def camera_scene(self, agent: str):
         """The :class:`~maritime_env.rendering.CameraScene` of ``agent`` at the current step."""
         return self.core.camera_scene(0, self.possible_agents.index(agent))
 
-    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+    def _observations(self) -> dict[str, Any]:
         obs, state = self.core.observe()
+        if self.observation_format == "flat":  # the Dict's parts in the Dict space's order, as spaces.flatten does
+            parts = {"obs": obs[0], "state": np.broadcast_to(state[0], (len(self.possible_agents), state.shape[1]))}
+            flat = np.concatenate([parts[key] for key in self._dict_observation_space.spaces], axis=1)
+            return dict(zip(self.possible_agents, flat, strict=True))
         return {a: {"obs": obs[0, i], "state": state[0].copy()} for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
@@ -211,9 +267,8 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
                   for u in range(core.n_uavs)]
     annotated = [rendering.annotate_frame(f.copy(), core.detections[b, u], cfg.confirm_threshold)
                  for u, f in enumerate(frames)]
-    width, height = cfg.image_size
-    gsd = 2.0 * core.uav_positions[b, :, 2] * np.tan(np.deg2rad(cfg.camera_fov_deg) / 2.0) / width
-    footprints = np.stack([gsd * width, gsd * height], axis=1)
+    height = cfg.image_size[1]
+    footprints = camera.footprint_size(core.uav_positions[b, :, 2], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
     mission = rendering.render_mission_map(
         cfg.area_size, core.uav_positions[b], footprints, core.object_positions[b], core.object_classes,
         core.confirmed[b], [core.detections[b, u] for u in range(core.n_uavs)], 2 * height * 2,
@@ -223,6 +278,11 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
 
 
 def parallel_env(preset: str | MaritimeSearchConfig = "paper", render_mode: str | None = None,
-                 **overrides: Any) -> MaritimeSearchParallelEnv:
-    """Create the ParallelEnv of a preset (``maritime_env.PRESETS``) with config ``overrides``."""
-    return MaritimeSearchParallelEnv(make_config(preset, **overrides), render_mode=render_mode)
+                 observation_format: str = "dict", **overrides: Any) -> MaritimeSearchParallelEnv:
+    """Create the ParallelEnv of a preset (``maritime_env.PRESETS``) with config ``overrides``.
+
+    :param render_mode: None, ``"human"`` (a pygame window: ``pip install sb3-erppo[human]``) or ``"rgb_array"``.
+    :param observation_format: ``"dict"`` (default) or ``"flat"`` (one Box per agent; module docstring).
+    """
+    return MaritimeSearchParallelEnv(make_config(preset, **overrides), render_mode=render_mode,
+                                     observation_format=observation_format)

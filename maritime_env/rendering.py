@@ -3,10 +3,10 @@
 This module draws what a UAV's downward-looking camera sees over the open sea: a wave field with
 slope shading, sun glint, whitecaps, a ship with its wake, persons in water (orange life jackets),
 then the atmosphere (fog as Koschmieder airlight along the per-pixel slant range) and rain
-(streaks and a contrast loss). It imports only numpy and OpenCV, so it works without the rest of
-``maritime_env``.
+(streaks and a contrast loss). It imports only numpy, OpenCV and :mod:`maritime_env.camera`, so it
+works without the rest of ``maritime_env`` (no simulator, no detector).
 
-Camera model (fixed for the whole project, see ``notes/common.md``): nadir camera at
+Camera model (fixed for the whole project, defined in :mod:`maritime_env.camera`): nadir camera at
 ``(x, y, z)`` (metres, ``z`` = altitude above sea), horizontal field of view ``fov``, image
 ``(w, h)`` pixels, square pixels::
 
@@ -42,8 +42,8 @@ Public API
 - :func:`render_camera_frame`: the RGB uint8 camera frame.
 - :func:`annotate_frame`: boxes and ``p(o)=0.80`` labels, green above a threshold, red below.
 - :func:`render_mission_map`, :func:`compose_render`: the top-down map and the composite view.
-- :func:`ground_sampling_distance`, :func:`project_to_pixels`: the camera model.
-- :func:`make_demo_images`: regenerates the pictures in ``docs/images/``.
+- :func:`ground_sampling_distance`, :func:`project_to_pixels`: the camera model, re-exported from
+  :mod:`maritime_env.camera`.
 - :func:`configure_opencv_threads`: the first render or detection sets OpenCV single-threaded for
   the process (faster at these image sizes); call this first to choose otherwise.
 """
@@ -59,6 +59,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from maritime_env import camera
+from maritime_env.camera import ground_sampling_distance, project_to_pixels
+
 __all__ = [
     "CLASS_NAMES",
     "CameraScene",
@@ -66,7 +69,6 @@ __all__ = [
     "compose_render",
     "configure_opencv_threads",
     "ground_sampling_distance",
-    "make_demo_images",
     "project_to_pixels",
     "render_camera_frame",
     "render_mission_map",
@@ -246,24 +248,6 @@ class CameraScene:
         return float(ground_sampling_distance(self.uav_position[2], self.fov_deg, self.image_size[0]))
 
 
-# --- camera model --------------------------------------------------------------------------
-
-
-def ground_sampling_distance(altitude: float | np.ndarray, fov_deg: float, width_px: int) -> float | np.ndarray:
-    """GSD [m/px] = 2 z tan(fov/2) / width (the project's fixed nadir camera model)."""
-    return 2.0 * np.asarray(altitude) * math.tan(math.radians(fov_deg) / 2.0) / width_px
-
-
-def project_to_pixels(
-    points_xy: np.ndarray, uav_position: np.ndarray, fov_deg: float, image_size: tuple[int, int]
-) -> np.ndarray:
-    """World ``(X, Y)`` points (N, 2) to pixel ``(u, v)`` (N, 2): u = w/2 + (X-x)/GSD, v = h/2 + (Y-y)/GSD."""
-    w, h = image_size
-    gsd = ground_sampling_distance(uav_position[2], fov_deg, w)
-    pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
-    return np.stack([w / 2.0 + (pts[:, 0] - uav_position[0]) / gsd, h / 2.0 + (pts[:, 1] - uav_position[1]) / gsd], axis=1)
-
-
 class _Geometry:
     """Per-(image_size, fov) grids and textures, computed once (see :func:`_geometry`).
 
@@ -274,8 +258,8 @@ class _Geometry:
 
     def __init__(self, width: int, height: int, fov_deg: float) -> None:
         self.width, self.height = width, height
-        self.tan_half = math.tan(math.radians(fov_deg) / 2.0)
-        self.tau = 2.0 * self.tan_half / width  # GSD / z
+        self.tan_half = camera.tan_half_fov(fov_deg)
+        self.tau = camera.gsd_per_altitude(fov_deg, width)  # GSD / z
         # full-resolution slant-range factor (for objects): R = z * slant_factor
         du = np.arange(width) + 0.5 - width / 2.0
         dv = np.arange(height) + 0.5 - height / 2.0
@@ -1072,98 +1056,3 @@ def compose_render(mission_map: np.ndarray, camera_frames: Sequence[np.ndarray])
             grid, f"uav_{idx}", (x0 + 3, y0 + cell_h - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA
         )
     return np.concatenate([mission_map.astype(np.uint8), grid], axis=1)
-
-
-def make_demo_images(out_dir: str = "docs/images", seed: int = 7) -> list[str]:
-    """Regenerate the README pictures: an annotated camera frame and a mission-map composite.
-
-    ``python -c "from maritime_env.rendering import make_demo_images; make_demo_images()"`` (or
-    ``benchmarks/make_readme_images.py``) rewrites ``docs/images/camera_frame_annotated.png`` and
-    ``docs/images/mission_map_composite.png``. Returns the paths written.
-    """
-    import os
-
-    from maritime_env.image_detector import detect_objects
-
-    os.makedirs(out_dir, exist_ok=True)
-    rng = np.random.default_rng(seed)
-    paths = []
-
-    # 1) close-up at 42 m: the ship and a swimmer are clear (green); a second swimmer almost hidden in a
-    #    wave trough (visible fraction 0.07) is a low-confidence detection (red)
-    scene = CameraScene(
-        uav_position=np.array([250.0, 250.0, 42.0]),
-        fov_deg=80.0,
-        image_size=(512, 288),
-        object_positions=np.array([[244.0, 249.0], [259.0, 255.0], [272.0, 243.0]]),
-        object_classes=np.array([1, 0, 0]),
-        object_sizes=np.array([[24.0, 7.0], [0.7, 0.5], [0.7, 0.5]]),
-        object_headings=np.array([0.35, 0.0, 1.0]),
-        object_visible_fraction=np.array([1.0, 1.0, 0.07]),
-        wave_length=1800.0,
-        wave_amplitude=25.0,
-        time_s=3.0,
-        extinction_per_m=0.004,
-        whitecap_fraction=0.0,
-        glint_strength=0.12,
-        sun_azimuth=0.9,
-        sun_elevation=1.0,
-    )
-    frame = render_camera_frame(scene, rng)
-    dets = detect_objects(frame, scene, max_detections=8)
-    path = os.path.join(out_dir, "camera_frame_annotated.png")
-    # sea clutter (wake fragments, glint) below 0.33 is left undrawn so the labels stay readable
-    cv2.imwrite(path, cv2.cvtColor(annotate_frame(frame, dets, min_confidence=0.33), cv2.COLOR_RGB2BGR))
-    paths.append(path)
-
-    # 2) a mission: five UAVs at different altitudes over the 500 m x 500 m area, light fog (beta 0.003/m)
-    area = 500.0
-    objects = np.array([[150.0, 310.0], [335.0, 140.0], [162.0, 322.0]])
-    classes = np.array([0, 0, 1])
-    sizes = np.array([[0.7, 0.5], [0.7, 0.5], [30.0, 8.0]])
-    uavs = np.array(
-        [[158.0, 312.0, 45.0], [340.0, 150.0, 110.0], [90.0, 90.0, 260.0], [400.0, 400.0, 160.0], [250.0, 240.0, 70.0]]
-    )
-    frames, all_dets, feet = [], [], []
-    for i, pose in enumerate(uavs):
-        sc = CameraScene(
-            uav_position=pose,
-            fov_deg=80.0,
-            image_size=(256, 144),
-            object_positions=objects,
-            object_classes=classes,
-            object_sizes=sizes,
-            object_headings=np.array([0.0, 0.0, 2.2]),
-            object_visible_fraction=np.array([0.9, 0.8, 1.0]),
-            wave_length=2200.0,
-            wave_amplitude=30.0,
-            time_s=5.0 + i,
-            extinction_per_m=0.003,
-            whitecap_fraction=0.002,
-            glint_strength=0.3,
-            sun_azimuth=0.9,
-            sun_elevation=0.75,
-        )
-        f = render_camera_frame(sc, rng)
-        d = detect_objects(f, sc)
-        frames.append(annotate_frame(f, d, min_confidence=0.2))
-        all_dets.append(d)
-        feet.append([256 * sc.gsd, 144 * sc.gsd])
-    confirmed = np.array([True, False, True])
-    mission = render_mission_map(
-        area,
-        uavs,
-        np.array(feet),
-        objects,
-        classes,
-        confirmed,
-        all_dets,
-        size_px=400,
-        fov_deg=80.0,
-        image_size=(256, 144),
-        min_confidence=0.2,
-    )
-    path = os.path.join(out_dir, "mission_map_composite.png")
-    cv2.imwrite(path, cv2.cvtColor(compose_render(mission, frames), cv2.COLOR_RGB2BGR))
-    paths.append(path)
-    return paths

@@ -63,6 +63,7 @@ from maritime_env._buffers import BufferRing
 from maritime_env.config import MaritimeSearchConfig, make_config
 from maritime_env.core import SimulationCore
 from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, render_rgb
+from maritime_env.viewer import HumanViewer, import_pygame
 
 __all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "make_vec_env", "require_full_infos"]
 
@@ -133,14 +134,17 @@ class BatchedMaritimeVecEnv(VecEnv):
     :param config: the environment configuration.
     :param n_envs: number of environment copies B; ``num_envs = n_envs · n_uavs``.
     :param seed: base seed (copy b gets ``seed + b`` at the first reset); None draws one from OS entropy.
-    :param render_mode: None or ``"rgb_array"`` (renders copy 0).
+    :param render_mode: None, ``"rgb_array"`` or ``"human"`` (copy 0's picture in a pygame window; needs
+        ``pip install sb3-erppo[human]`` at the first ``render()``, not here).
     :param infos: ``"full"`` (the simulator's keys in every info) or ``"minimal"`` (SB3's keys only; module docs).
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int, seed: int | None = None,
                  render_mode: str | None = None, infos: str = "full") -> None:
-        if render_mode is not None and render_mode != "rgb_array":
-            raise ValueError(f"render_mode={render_mode!r}: allowed None or 'rgb_array'")
+        modes = MaritimeSearchParallelEnv.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode={render_mode!r} is unknown: allowed None, {', '.join(map(repr, modes))}")
+        self._viewer: HumanViewer | None = None
         self.infos_mode = _check_infos_mode(infos)
         self.config = config
         self.core = SimulationCore(config, n_envs)
@@ -237,7 +241,9 @@ class BatchedMaritimeVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ VecEnv plumbing
     def close(self) -> None:
-        pass
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
 
     @property
     def render_mode(self) -> str | None:  # type: ignore[override]
@@ -276,7 +282,21 @@ class BatchedMaritimeVecEnv(VecEnv):
         return [render_rgb(self.core, 0)]
 
     def render(self, mode: str | None = None) -> np.ndarray | None:
+        """Copy 0's picture (mission map and camera frames): returned as RGB uint8 in ``"rgb_array"`` mode, shown in a
+        pygame window in ``"human"`` mode (returns None). ``mode`` overrides ``render_mode`` for this call (SB3's
+        ``render(mode="human")`` on an ``"rgb_array"`` env shows the frame, as SB3 does with OpenCV)."""
         if self._render_mode is None and mode is None:
+            return None
+        mode = mode or self._render_mode
+        modes = MaritimeSearchParallelEnv.metadata["render_modes"]
+        if mode not in modes:
+            raise ValueError(f"mode={mode!r} is unknown: allowed None, {', '.join(map(repr, modes))}")
+        if mode == "human":
+            if self._viewer is None:
+                import_pygame()  # fail before drawing a frame nobody can see
+                self._viewer = HumanViewer(MaritimeSearchParallelEnv.metadata["name"],
+                                           MaritimeSearchParallelEnv.metadata["render_fps"])
+            self._viewer.show(render_rgb(self.core, 0))
             return None
         return render_rgb(self.core, 0)
 

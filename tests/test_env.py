@@ -40,7 +40,7 @@ def test_aec_api():
 def test_metadata_and_cached_spaces():
     env = maritime_env.parallel_env()
     assert env.metadata["name"] == "maritime_search_v0"
-    assert env.metadata["render_modes"] == ["rgb_array"]
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
     assert env.metadata["is_parallelizable"]
     assert env.possible_agents == [f"uav_{i}" for i in range(5)]
     assert env.observation_space("uav_0") is env.observation_space("uav_0")

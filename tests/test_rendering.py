@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from benchmarks.make_readme_images import make_demo_images
 from maritime_env.rendering import (
     CameraScene,
     annotate_frame,
     compose_render,
     ground_sampling_distance,
-    make_demo_images,
     project_to_pixels,
     render_camera_frame,
     render_mission_map,
@@ -82,6 +82,53 @@ def test_camera_model():
     assert gsd == pytest.approx(1.0)
     uv = project_to_pixels(np.array([[250.0, 250.0], [260.0, 245.0]]), np.array([250.0, 250.0, 100.0]), 90.0, (200, 100))
     np.testing.assert_allclose(uv, [[100.0, 50.0], [110.0, 45.0]])
+
+
+def test_one_camera_model_for_physics_and_renderer():
+    import math
+
+    from maritime_env import camera, detection, rendering
+
+    # the old names are the camera module's functions, not copies
+    assert detection.ground_sampling_distance is rendering.ground_sampling_distance is camera.ground_sampling_distance
+    assert rendering.project_to_pixels is camera.project_to_pixels
+    # scalars and arrays, with the formulas of the module docstring
+    z = np.array([[10.0, 50.0], [120.0, 400.0]])
+    t = math.tan(math.radians(80.0) / 2.0)
+    gsd = camera.ground_sampling_distance(z, 80.0, 256)
+    assert gsd.shape == z.shape and np.array_equal(gsd, 2.0 * z * t / 256)
+    assert camera.ground_sampling_distance(50.0, 80.0, 256) == gsd[0, 1]
+    assert np.array_equal(camera.footprint_half_width(z, 80.0), z * t)
+    assert np.array_equal(camera.footprint_width(z, 80.0), 2.0 * z * t)
+    np.testing.assert_allclose(camera.footprint_size(z, 80.0, (256, 144)), np.stack([2 * z * t, 2 * z * t * 144 / 256], -1))
+    assert camera.gsd_per_altitude(80.0, 256) == 2.0 * t / 256
+    np.testing.assert_array_equal(camera.tan_half_fov(np.array([80.0, 80.0])), [t, t])
+    # the renderer, its scenes and the physics agree (the physics keeps NumPy's tan: module docstring)
+    scene = make_scene()
+    assert scene.gsd == camera.ground_sampling_distance(40.0, 80.0, 256)
+    assert rendering._geometry(256, 144, 80.0).tau * 40.0 == pytest.approx(scene.gsd, rel=1e-15)
+    np.testing.assert_allclose(camera.ground_sampling_distance(z, 80.0, 256, tangent="numpy"), gsd, rtol=1e-15)
+    # a float32 altitude stays float32 with libm's tangent (a Python float), as the inline copies did
+    assert camera.ground_sampling_distance(z.astype(np.float32), 80.0, 256).dtype == np.float32
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (lambda c: c.ground_sampling_distance(10.0, 0.0, 256), "fov_deg=0.0"),
+        (lambda c: c.ground_sampling_distance(10.0, 180.0, 256), "fov_deg=180.0"),
+        (lambda c: c.ground_sampling_distance(10.0, float("nan"), 256), "fov_deg=nan"),
+        (lambda c: c.tan_half_fov(np.array([80.0, 190.0])), "fov_deg="),
+        (lambda c: c.ground_sampling_distance(10.0, 80.0, 0), "width_px=0"),
+        (lambda c: c.ground_sampling_distance(10.0, 80.0, 256, tangent="fast"), "tangent='fast'"),
+        (lambda c: c.project_to_pixels(np.zeros((1, 2)), np.array([0.0, 0.0, 10.0]), 80.0, (256,)), "image_size"),
+    ],
+)
+def test_camera_model_rejects_bad_input(call, match):
+    from maritime_env import camera
+
+    with pytest.raises(ValueError, match=match):
+        call(camera)
 
 
 def _orange_excess(scene: CameraScene, seed: int = 0) -> float:
