@@ -75,12 +75,17 @@ def test_every_yaml_entry_builds_and_trains(tmp_path: Path, algo: str, env_id: s
 
 
 def test_schedules_reach_erppo(tmp_path: Path) -> None:
-    run = train_in_process(tmp_path, "mappo", "MaritimeSearch-v0", *TINY, "er_coef:'lin_0.5'",
+    run = train_in_process(tmp_path, "erppo", "MaritimeSearch-v0", *TINY, TINY_DSA, "er_coef:'lin_0.5'",
                            "ambiguity_threshold:'lin_0.8'")
     model = ERPPO.load(run / "MaritimeSearch-v0.zip", device="cpu")
     assert model.er_coef_schedule(1.0) == pytest.approx(0.5)
     assert model.er_coef_schedule(0.5) == pytest.approx(0.25)
     assert model.ambiguity_threshold_schedule(0.5) == pytest.approx(0.4)
+
+
+def test_mappo_refuses_a_term(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=r"--algo mappo is ERPPO with the entropy term off, but er_coef='lin_0.5'"):
+        train_in_process(tmp_path, "mappo", "MaritimeSearch-v0", *TINY, "er_coef:'lin_0.5'")
 
 
 def test_save_and_eval_frequencies_count_env_steps(tmp_path: Path) -> None:
@@ -200,3 +205,10 @@ def test_erppo_on_a_zoo_env_uses_the_zoo_ppo_settings(tmp_path: Path) -> None:
     run = train_in_process(tmp_path, "erppo", "CartPole-v1", "n_envs:2", "n_steps:16", "batch_size:32", n=64)
     model = ERPPO.load(run / "CartPole-v1.zip", device="cpu")
     assert model.num_timesteps >= 64 and model.er_coef == 1.0
+
+
+def test_mappo_on_a_zoo_env_has_the_term_off(tmp_path: Path) -> None:
+    # rl_zoo3's ppo.yml has no er_coef: ERPPO's default of 1.0 must not make "MAPPO" run with the term on
+    run = train_in_process(tmp_path, "mappo", "CartPole-v1", "n_envs:2", "n_steps:16", "batch_size:32", n=64)
+    model = ERPPO.load(run / "CartPole-v1.zip", device="cpu")
+    assert model.er_coef == 0.0

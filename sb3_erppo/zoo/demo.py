@@ -94,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     dsa = f"dsa:dict(survey_samples={args.survey_samples},fit_epochs=20,retrain_freq={max(args.timesteps // 3, 1000)})"
     train(["--algo", "erppo", "--env", ENV_ID, "-n", str(args.timesteps), "--seed", str(args.seed), "-f", str(logs),
-           "--num-threads", "1",
+           "--num-threads", "1", "--progress",
            "--eval-freq", "-1", "--verbose", "0", "-params", f"n_envs:{args.n_envs}", dsa])
     run_dir = sorted((logs / "erppo").glob(f"{ENV_ID}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))[-1]
     print(f"[{time.time() - start:6.0f} s] trained: {run_dir}")

@@ -1,13 +1,18 @@
 """``python -m sb3_erppo.enjoy``: run a trained agent on the maritime simulator, print the task metrics, record a video.
 
-It finds the run as rl_zoo3 does (``-f LOG_FOLDER --algo ALGO --env ENV_ID --exp-id N``, 0 = latest) or takes
-``--model PATH.zip``; rebuilds the training env from the run's saved config (simulator overrides, wrappers, the
-DSA learner ``dsa_learner.pt``, VecNormalize statistics) and runs ``--n-episodes`` episodes. With ``--video PATH``
-(``.mp4`` or ``.gif``) it writes the first episode: the mission map beside every UAV's annotated camera frame.
+It finds the run as rl_zoo3's ``enjoy`` does (``-f LOG_FOLDER --algo ALGO --env ENV_ID --exp-id N``: 0 = the latest
+run, -1 = ``LOG_FOLDER/ALGO`` itself) or takes ``--model PATH.zip``; rebuilds the run's env stack with the run builder
+(:mod:`sb3_erppo.zoo.run`: the saved hyperparameters and simulator overrides, the DSA learner ``dsa_learner.pt``,
+VecNormalize statistics) and plays ``--n-episodes`` episodes, or ``-n/--n-timesteps`` steps of one ocean rounded
+up to whole episodes. rl_zoo3's flags keep their meaning: ``--load-best`` (``best_model.zip``),
+``--load-checkpoint N`` (``rl_model_N_steps.zip``, with the DSA learner saved beside it), ``--load-last-checkpoint``,
+``--deterministic`` (the default, as in the zoo) or ``--stochastic``, and ``--no-render`` (no video). With
+``--video PATH`` (``.mp4`` or ``.gif``) it writes the first episode: the mission map beside every UAV's annotated
+camera frame.
 
 Example::
 
-    python -m sb3_erppo.enjoy --algo erppo --env MaritimeSearch-v0 -f logs --n-episodes 5 --video erppo.gif
+    python -m sb3_erppo.enjoy --algo erppo --env MaritimeSearch-v0 -f logs -n 1000 --video erppo.gif
 """
 
 from __future__ import annotations
@@ -28,6 +33,10 @@ from sb3_erppo.search.evaluation import METRIC_NAMES, evaluate, model_policy, su
 
 def find_run(log_folder: str, algo: str, env_id: str, exp_id: int) -> Path:
     base = Path(log_folder) / algo
+    if exp_id == -1:
+        if not base.is_dir():
+            raise FileNotFoundError(f"run folder {base} does not exist")
+        return base
     if exp_id == 0:
         runs = sorted(
             (p for p in glob.glob(str(base / f"{env_id}_*")) if p.rsplit("_", 1)[-1].isdigit()),
@@ -59,36 +68,31 @@ def load_run_config(run_dir: Path, env_id: str) -> tuple[dict[str, Any], dict[st
     return config, args
 
 
-def build_env(env_id: str, run_dir: Path | None, config: dict[str, Any], args: dict[str, Any], seed: int, n_envs: int = 1):
-    from rl_zoo3.utils import get_wrapper_class
-    from stable_baselines3.common.vec_env import VecNormalize
+def run_spec(algo: str, env_id: str, config: dict[str, Any], args: dict[str, Any], seed: int) -> Any:
+    """The run spec of a saved zoo run: its hyperparameters (``config.yml``) and simulator overrides (``args.yml``)."""
+    from sb3_erppo.zoo.run import RunSpec
 
-    from sb3_erppo.zoo.exp_manager import make_maritime_vec_env
+    hyperparams = {k: v for k, v in config.items() if k != "n_timesteps"}
+    return RunSpec.from_hyperparams(algo, env_id, hyperparams, env_kwargs=args.get("env_kwargs") or {}, seed=seed,
+                                    source=f"saved run ({algo} on {env_id})")
 
-    env_kwargs = dict(config.get("env_kwargs") or {})
-    env_kwargs.update(args.get("env_kwargs") or {})
-    venv = make_maritime_vec_env(env_id, n_envs, seed, env_kwargs)
-    wrapper = get_wrapper_class(dict(config), "vec_env_wrapper")
-    if wrapper is not None:
-        venv = wrapper(venv)
-    learner_path = None if run_dir is None else run_dir / "dsa_learner.pt"
-    if learner_path is not None and learner_path.is_file():
-        from sb3_erppo.dsa import DSALearner
-        from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
-        dsa = {**(config.get("dsa") or {})}
-        venv = AmbiguityObservation(
-            venv,
-            DSALearner.load(learner_path),
-            neighbourhood=float(dsa.get("neighbourhood", 10.0)),
-            default_value=float(dsa.get("default_value", 0.5)),
-        )
+def build_env(env_id: str, run_dir: Path | None, config: dict[str, Any], args: dict[str, Any], seed: int, n_envs: int = 1,
+              algo: str | None = None, learner_path: Path | None = None):
+    """The evaluation env of a saved run: the run builder's stack with the run's DSA learner and VecNormalize
+    statistics (frozen), seeded ``seed``."""
+    from sb3_erppo.dsa import DSALearner
+
+    algo = algo or str(args.get("algo") or "erppo")
+    spec = run_spec(algo, env_id, config, args, seed)
+    if learner_path is None and run_dir is not None:
+        learner_path = run_dir / "dsa_learner.pt"
+    learner = None
+    if spec.dsa is not None and learner_path is not None and learner_path.is_file():
+        learner = DSALearner.load(learner_path)
     stats = None if run_dir is None else run_dir / env_id / "vecnormalize.pkl"
-    if stats is not None and stats.is_file():
-        venv = VecNormalize.load(str(stats), venv)
-        venv.training = False
-        venv.norm_reward = False
-    return venv
+    return spec.make_vec_env(n_envs, seed=seed, learner=learner, eval_env=True,
+                             normalize_stats=stats if stats is not None and stats.is_file() else None)
 
 
 def write_video(
@@ -166,54 +170,90 @@ def load_model(algo: str, model_path: Path, venv: Any) -> Any:
         raise ValueError(f"cannot load model {model_path}: the file is corrupt or not an SB3 model ({error})") from error
 
 
+def _checkpoint(run_dir: Path, steps: int | None) -> tuple[Path, Path | None]:
+    """The model file of checkpoint ``steps`` (None: the last one) and its DSA learner, if it has one."""
+    import re
+
+    found = {int(m.group(1)): p for p in run_dir.glob("rl_model_*_steps.zip") if (m := re.search(r"_(\d+)_steps", p.name))}
+    if not found:
+        raise FileNotFoundError(f"no checkpoint (rl_model_<steps>_steps.zip) in {run_dir}")
+    if steps is None:
+        steps = max(found)
+    if steps not in found:
+        raise FileNotFoundError(f"no checkpoint at {steps} steps in {run_dir}; there are {sorted(found)}")
+    learner = run_dir / f"dsa_{steps}_steps" / "dsa_learner.pt"
+    return found[steps], learner if learner.is_file() else None
+
+
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--algo", default="erppo")
     parser.add_argument("--env", default="MaritimeSearch-v0")
     parser.add_argument("-f", "--folder", default="logs", help="log folder of the zoo runs")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: latest)")
+    parser.add_argument("--exp-id", type=int, default=0, help="run number (0: latest, -1: FOLDER/ALGO itself)")
     parser.add_argument("--model", default=None, help="path of a model .zip (instead of -f/--exp-id)")
-    parser.add_argument("--load-best", action="store_true", help="use best_model.zip of the run")
-    parser.add_argument("--n-episodes", type=int, default=5)
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--load-best", action="store_true", help="use best_model.zip of the run")
+    which.add_argument("--load-checkpoint", type=int, default=None, metavar="STEPS",
+                       help="use the checkpoint rl_model_STEPS_steps.zip (and its DSA learner)")
+    which.add_argument("--load-last-checkpoint", action="store_true", help="use the run's last checkpoint")
+    length = parser.add_mutually_exclusive_group()
+    length.add_argument("--n-episodes", type=int, default=None, help="episodes to play (default 5)")
+    length.add_argument("-n", "--n-timesteps", type=int, default=None,
+                        help="steps of one ocean to play, rounded up to whole episodes (rl_zoo3's flag)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the mode")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--deterministic", action="store_true", help="the policy's mode (the default, as in rl_zoo3)")
+    mode.add_argument("--stochastic", action="store_true", help="sample actions instead of the mode")
+    parser.add_argument("--no-render", action="store_true", help="render nothing (no video even with --video)")
     parser.add_argument("--video", default=None, help="write the first episode to this .mp4 or .gif")
     parser.add_argument("--fps", type=int, default=10)
     parser.add_argument("--baselines", action="store_true", help="also evaluate a random policy for reference")
     args = parser.parse_args(argv)
-    if args.n_episodes < 1:
+    if args.n_episodes is not None and args.n_episodes < 1:
         parser.error(f"--n-episodes={args.n_episodes} must be >= 1")
+    if args.n_timesteps is not None and args.n_timesteps < 1:
+        parser.error(f"-n/--n-timesteps={args.n_timesteps} must be >= 1")
+    video = None if args.no_render else args.video
 
     run_dir: Path | None
+    learner_path = None
     if args.model is not None:
         model_path = Path(args.model)
         run_dir = model_path.parent if (model_path.parent / args.env).is_dir() else None
     else:
         run_dir = find_run(args.folder, args.algo, args.env, args.exp_id)
-        model_path = run_dir / ("best_model.zip" if args.load_best else f"{args.env}.zip")
+        if args.load_checkpoint is not None or args.load_last_checkpoint:
+            model_path, learner_path = _checkpoint(run_dir, args.load_checkpoint)
+        else:
+            model_path = run_dir / ("best_model.zip" if args.load_best else f"{args.env}.zip")
     config, run_args = load_run_config(run_dir, args.env) if run_dir is not None else ({}, {})
-    venv = build_env(args.env, run_dir, config, run_args, seed=args.seed)
+    venv = build_env(args.env, run_dir, config, run_args, seed=args.seed, algo=args.algo, learner_path=learner_path)
     model = load_model(args.algo, model_path, venv)
+    if args.n_episodes is not None:
+        n_episodes = args.n_episodes
+    elif args.n_timesteps is not None:
+        n_episodes = -(-args.n_timesteps // int(venv.unwrapped.config.max_steps))
+    else:
+        n_episodes = 5
 
     frames: list[np.ndarray] = []
-    recording = {"on": args.video is not None}
 
     def record(env: Any, _obs: Any, _actions: Any, _infos: Any) -> None:
-        if recording["on"]:
-            frames.append(env.get_images()[0])
+        frames.append(env.get_images()[0])
 
-    episodes = evaluate(model_policy(model, deterministic=not args.stochastic), venv, args.n_episodes,
-                        on_step=record if args.video else None)
+    episodes = evaluate(model_policy(model, deterministic=not args.stochastic), venv, n_episodes,
+                        on_step=record if video else None)
     rows = {args.algo: summarize(episodes)}
     if args.baselines:
         from sb3_erppo.search.evaluation import random_policy
 
-        rows["random"] = summarize(evaluate(random_policy(venv, seed=args.seed), venv, args.n_episodes))
+        rows["random"] = summarize(evaluate(random_policy(venv, seed=args.seed), venv, n_episodes))
     print(format_table(rows))
-    if args.video is not None:
+    if video is not None:
         length = int(episodes[0]["length"])
-        write_video(frames[: length + 1], args.video, fps=args.fps)
-        print(f"wrote {args.video} ({min(len(frames), length + 1)} frames)")
+        write_video(frames[: length + 1], video, fps=args.fps)
+        print(f"wrote {video} ({min(len(frames), length + 1)} frames)")
     venv.close()
     return rows
 

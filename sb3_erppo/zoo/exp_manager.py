@@ -3,91 +3,50 @@
 Nothing of rl_zoo3 is forked. The launcher (``sb3_erppo.train``):
 
 1. registers the algorithms in ``rl_zoo3.utils.ALGOS`` (the dict that both ``rl_zoo3.train`` and the experiment
-   manager read): ``erppo`` and ``mappo`` (both :class:`~sb3_erppo.ERPPO`; ``mappo`` is the term-off configuration
-   with the MAPPO recipe, set in ``hyperparams/mappo.yml``) and ``ddqn`` (:class:`~sb3_erppo.baselines.DoubleDQN`);
+   manager read): ``erppo`` and ``mappo`` (both :class:`~sb3_erppo.ERPPO`; ``mappo`` is ERPPO with the term off, on
+   any env) and ``ddqn`` (:class:`~sb3_erppo.ddqn.DoubleDQN`);
 2. registers the gymnasium ids ``MaritimeSearch-v0`` (continuous actions) and ``MaritimeSearchDiscrete-v0``
    (discrete), so that rl_zoo3's id check and ``--env`` work;
-3. replaces ``rl_zoo3.train.ExperimentManager`` by :class:`MaritimeExperimentManager`, a subclass that fixes what the
-   zoo cannot know about a parameter-sharing multi-agent env:
+3. replaces ``rl_zoo3.train.ExperimentManager`` by :class:`MaritimeExperimentManager`, a subclass that hands the
+   maritime envs to the run builder (:mod:`sb3_erppo.zoo.run`), the one place where every command builds a run:
 
-   - the VecEnv is ``maritime_env.make_vec_env`` (one sub-env per UAV, ``num_envs = n_envs × n_uavs``), wrapped in a
-     ``VecMonitor`` (monitor files in the run folder, as the zoo's plots expect); the YAML/CLI ``env_kwargs`` are
-     simulator config overrides, plus ``backend`` (``"batched"`` by default, or ``"supersuit"``);
-   - ``--eval-freq`` / ``--save-freq`` are environment steps as SB3 counts them (``num_timesteps``), so the zoo's
-     division by ``n_envs`` becomes a division by ``n_envs × n_uavs``;
-   - the evaluation env gets its own seed (``seed + 10_000``), so it never replays the training episodes;
-   - ``er_coef`` and ``ambiguity_threshold`` accept ``lin_<value>`` schedules like ``learning_rate``;
-   - a ``dsa:`` block in the YAML sets up the DSA learner (survey + fit, or a saved learner), the ambiguity
-     observation wrapper and the :class:`~sb3_erppo.dsa.DSACallback` that retrains it; the learner is saved
-     in the run folder (``dsa_learner.pt``) for ``enjoy`` and for resumed runs;
-   - unknown hyperparameters and values of the wrong type fail before anything is built, naming the file, the key
-     and what is allowed.
+   - the hyperparameters become a :class:`~sb3_erppo.zoo.run.RunSpec` (``n_envs`` counts oceans; ``--algo mappo``
+     means ``er_coef = 0``; unknown keys and values of the wrong type fail before anything is built, naming the
+     file, the key and what is allowed), and the model's constructor arguments are the spec's;
+   - the env stack is the spec's (simulator → ambiguity observation → ``VecMonitor`` → ``vec_env_wrapper`` →
+     ``VecNormalize``), with monitor files in the run folder as the zoo's plots expect; evaluation envs are seeded
+     ``seed + EVAL_SEED_OFFSET``;
+   - a ``dsa:`` block sets up the DSA learner (survey + fit, or a saved learner; saved in the run folder as
+     ``dsa_learner.pt``) and the :class:`~sb3_erppo.dsa.DSACallback` that retrains it;
+   - ``--eval-freq`` / ``--save-freq`` are agent-steps as SB3 counts them (``num_timesteps``): the zoo divides them by
+     its ``n_envs`` (oceans), and the callbacks here divide them by the VecEnv's sub-envs instead;
+   - checkpoints are atomic and carry the DSA learner, its buffer and the run spec, for ``--resume``.
 """
 
 from __future__ import annotations
 
-import inspect
 import os
-from collections.abc import Callable
-from functools import partial
 from typing import Any
 
 import gymnasium as gym
 from rl_zoo3 import utils as zoo_utils
 from rl_zoo3.exp_manager import ExperimentManager
-from rl_zoo3.utils import SimpleLinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sb3_erppo.ddqn.ddqn import DoubleDQN
-from sb3_erppo.erppo.erppo import ERPPO
-
-HYPERPARAMS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "hyperparams")
-
-#: gymnasium id -> simulator config overrides
-MARITIME_ENV_IDS: dict[str, dict[str, Any]] = {
-    "MaritimeSearch-v0": {"action_type": "continuous"},
-    "MaritimeSearchDiscrete-v0": {"action_type": "discrete"},
-}
-
-#: seeds of evaluation envs are offset by this, so evaluation never replays training episodes
-EVAL_SEED_OFFSET = 10_000
-
-#: hyperparameter keys that rl_zoo3 consumes itself (not constructor arguments of the algorithm)
-ZOO_KEYS = frozenset(
-    {
-        "n_envs",
-        "n_timesteps",
-        "policy",
-        "normalize",
-        "env_wrapper",
-        "vec_env_wrapper",
-        "callback",
-        "frame_stack",
-        "monitor_kwargs",
-        "env_kwargs",
-        "dsa",
-    }
+from sb3_erppo.ddqn import DoubleDQN
+from sb3_erppo.erppo import ERPPO
+from sb3_erppo.zoo.run import (
+    EVAL_SEED_OFFSET,
+    HYPERPARAMS_DIR,
+    MARITIME_ENV_IDS,
+    RunSpec,
+    check_term_off,
+    convert_schedules,
+    default_config,
+    is_maritime,
+    maritime_vec_env,
+    validate_hyperparameters,
 )
-
-#: keys of the YAML ``dsa:`` block and their defaults
-DSA_DEFAULTS: dict[str, Any] = {
-    "learner": None,  # path to a saved DSALearner; None: survey + fit at the start of the run
-    "survey_samples": 20_000,
-    "survey_seed": 0,
-    "detector": "analytic",
-    "hidden_sizes": (128, 128),
-    "fit_epochs": 30,
-    "fit_batch_size": 1024,
-    "weight_decay": 1e-5,
-    "neighbourhood": 10.0,
-    "default_value": 0.5,
-    "retrain_freq": 50_000,
-    "retrain_epochs": 2,
-    "buffer_size": 200_000,
-    "min_records": 1_000,
-}
-
-SCHEDULE_KEYS = ("er_coef", "ambiguity_threshold")
 
 
 def _not_single_agent(**kwargs: Any) -> gym.Env:
@@ -130,19 +89,6 @@ def register_algos() -> None:
         hyperparams_opt.HYPERPARAMS_CONVERTER[algo] = hyperparams_opt.HYPERPARAMS_CONVERTER[like]
 
 
-def is_maritime(env_id: str) -> bool:
-    return env_id in MARITIME_ENV_IDS
-
-
-def n_uavs_of(env_kwargs: dict[str, Any] | None) -> int:
-    """Number of UAVs (sub-envs per env) for these simulator overrides."""
-    import maritime_env
-
-    config_kwargs = {k: v for k, v in (env_kwargs or {}).items() if k != "backend"}
-    preset = config_kwargs.pop("preset", "paper")
-    return int(maritime_env.make_config(preset, **config_kwargs).n_uavs)
-
-
 def make_maritime_vec_env(
     env_id: str,
     n_envs: int,
@@ -151,261 +97,131 @@ def make_maritime_vec_env(
     monitor_dir: str | None = None,
     monitor_name: str = "vec",
 ) -> VecEnv:
-    """The parameter-sharing VecEnv for a registered maritime id, with a VecMonitor (``<monitor_name>.monitor.csv``)."""
-    import maritime_env
-
-    kwargs = {**MARITIME_ENV_IDS[env_id], **(env_kwargs or {})}
-    backend = kwargs.pop("backend", "batched")
-    venv = maritime_env.make_vec_env(n_envs, seed=seed, backend=backend, **kwargs)
+    """The bare maritime VecEnv in a ``VecMonitor`` (the 0.1 helper; runs use :meth:`RunSpec.make_vec_env`)."""
     filename = None
     if monitor_dir is not None:
         os.makedirs(monitor_dir, exist_ok=True)
         filename = os.path.join(monitor_dir, monitor_name)
-    return VecMonitor(venv, filename=filename)
-
-
-def _allowed_type(default: Any, key: str, value: Any) -> str | None:
-    """None if ``value`` fits the constructor default's type, else a description of what is allowed."""
-    if default is inspect.Parameter.empty or default is None or value is None:
-        return None
-    if isinstance(default, bool):
-        return None if isinstance(value, bool) else "a boolean"
-    if isinstance(default, int):
-        return None if isinstance(value, int) and not isinstance(value, bool) else "an integer"
-    if isinstance(default, float):
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return None
-        if isinstance(value, str) and value.startswith("lin_"):
-            try:
-                float(value.split("_", 1)[1])
-                return None
-            except ValueError:
-                pass
-        if callable(value):
-            return None
-        return "a number (or a 'lin_<number>' schedule)"
-    if isinstance(default, str):
-        return None if isinstance(value, str) else "a string"
-    return None
-
-
-def validate_hyperparameters(algo_class: type, hyperparams: dict[str, Any], source: str) -> None:
-    """Raise ``ValueError`` for an unknown key or a value of the wrong type, naming the file and the key."""
-    signature = inspect.signature(algo_class.__init__)
-    parameters = {name: p for name, p in signature.parameters.items() if name not in ("self", "env", "_init_setup_model")}
-    allowed = sorted(set(parameters) | ZOO_KEYS)
-    for key, value in hyperparams.items():
-        if key in ZOO_KEYS:
-            continue
-        if key not in parameters:
-            raise ValueError(
-                f"{source}: unknown hyperparameter {key!r} for {algo_class.__name__}; allowed keys are {allowed}"
-            )
-        problem = _allowed_type(parameters[key].default, key, value)
-        if problem is not None:
-            raise ValueError(f"{source}: hyperparameter {key!r}={value!r} has the wrong type; it must be {problem}")
-    dsa = hyperparams.get("dsa")
-    if dsa is not None:
-        if not isinstance(dsa, dict):
-            raise ValueError(f"{source}: 'dsa' must be a mapping with keys {sorted(DSA_DEFAULTS)}, got {dsa!r}")
-        unknown = sorted(set(dsa) - set(DSA_DEFAULTS))
-        if unknown:
-            raise ValueError(f"{source}: unknown key(s) {unknown} in 'dsa'; allowed keys are {sorted(DSA_DEFAULTS)}")
-
-
-#: for an env id our YAMLs do not cover, ERPPO/MAPPO start from rl_zoo3's PPO entry and DDQN from its DQN entry
-ZOO_FALLBACK = {"erppo": "ppo", "mappo": "ppo", "ddqn": "dqn"}
-
-
-def default_config(algo: str, env_id: str) -> str | None:
-    """The packaged YAML of ``algo`` if it has an entry for ``env_id``, else rl_zoo3's YAML of the algorithm ERPPO,
-    MAPPO or DDQN extends (so ``--algo erppo --env CartPole-v1`` trains with the zoo's tuned PPO settings and the
-    ER term on), else None (rl_zoo3's own default)."""
-    import yaml
-    from rl_zoo3 import exp_manager
-
-    packaged = os.path.join(HYPERPARAMS_DIR, f"{algo}.yml")
-    if os.path.exists(packaged):
-        with open(packaged) as handle:
-            if env_id in (yaml.safe_load(handle) or {}):
-                return packaged
-    if algo in ZOO_FALLBACK:
-        zoo_file = os.path.join(os.path.dirname(exp_manager.__file__), "hyperparams", f"{ZOO_FALLBACK[algo]}.yml")
-        if os.path.exists(zoo_file):
-            return zoo_file
-    return packaged if os.path.exists(packaged) else None
-
-
-def _chain(first: Callable[[VecEnv], VecEnv] | None, second: Callable[[VecEnv], VecEnv]) -> Callable[[VecEnv], VecEnv]:
-    if first is None:
-        return second
-    return lambda venv: second(first(venv))
+    return VecMonitor(maritime_vec_env(env_id, n_envs, seed, env_kwargs), filename=filename)
 
 
 class MaritimeExperimentManager(ExperimentManager):
-    """rl_zoo3's ExperimentManager, taught about the parameter-sharing maritime VecEnv and the DSA learner."""
+    """rl_zoo3's ExperimentManager, building the maritime runs with :mod:`sb3_erppo.zoo.run`."""
 
     def __init__(self, args: Any, algo: str, env_id: str, *positional: Any, **kwargs: Any) -> None:
         if kwargs.get("config") is None:
             kwargs["config"] = default_config(algo, env_id)
         super().__init__(args, algo, env_id, *positional, **kwargs)
-        self.dsa_settings: dict[str, Any] | None = None
+        self.run_spec: RunSpec | None = None
         self.dsa_learner: Any = None
 
     @property
     def _maritime(self) -> bool:
         return is_maritime(self.env_name.gym_id)
 
+    @property
+    def _source(self) -> str:
+        return f"{self.config} [{self.env_name.gym_id}]"
+
     # --- hyperparameters ------------------------------------------------------------------------------------
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         hyperparams, saved_hyperparams = super().read_hyperparameters()
-        self.raw_hyperparams = dict(saved_hyperparams)
-        validate_hyperparameters(zoo_utils.ALGOS[self.algo], hyperparams, f"{self.config} [{self.env_name.gym_id}]")
+        check_term_off(self.algo, hyperparams, self._source)  # on every env: rl_zoo3's ppo.yml knows no er_coef
+        validate_hyperparameters(zoo_utils.ALGOS[self.algo], hyperparams, self._source)
+        if hyperparams.get("dsa") is not None and not self._maritime:
+            raise ValueError(f"{self._source}: a 'dsa' block needs a maritime env ({sorted(MARITIME_ENV_IDS)})")
         return hyperparams, saved_hyperparams
 
     @staticmethod
     def _preprocess_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
-        hyperparams = ExperimentManager._preprocess_schedules(hyperparams)
-        for key in SCHEDULE_KEYS:
-            value = hyperparams.get(key)
-            if isinstance(value, str):
-                kind, _, initial = value.partition("_")
-                if kind != "lin":
-                    raise ValueError(f"hyperparameter {key!r}={value!r}: the only schedule is 'lin_<initial value>'")
-                hyperparams[key] = SimpleLinearSchedule(float(initial))
-        return hyperparams
+        return convert_schedules(hyperparams)  # the zoo's, and ERPPO's coefficients too (e.g. on CartPole)
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[no-untyped-def]
-        dsa = hyperparams.pop("dsa", None)
-        hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
-        if dsa is not None and self._maritime:
-            self.dsa_settings = {**DSA_DEFAULTS, **dsa}
-            learner = self._make_dsa_learner(self.dsa_settings)
-            from sb3_erppo.dsa.callbacks import DSACallback
-            from sb3_erppo.dsa.wrappers import AmbiguityObservation
+        if not self._maritime:
+            hyperparams.pop("dsa", None)
+            return super()._preprocess_hyperparams(hyperparams)
+        from rl_zoo3.utils import get_callback_list
 
-            wrapper = partial(
-                AmbiguityObservation,
-                learner=learner,
-                neighbourhood=float(self.dsa_settings["neighbourhood"]),
-                default_value=float(self.dsa_settings["default_value"]),
-            )
-            vec_env_wrapper = _chain(vec_env_wrapper, wrapper)
-            callbacks.append(
-                DSACallback(
-                    learner,
-                    retrain_freq=int(self.dsa_settings["retrain_freq"]),
-                    buffer_size=int(self.dsa_settings["buffer_size"]),
-                    epochs=int(self.dsa_settings["retrain_epochs"]),
-                    min_records=int(self.dsa_settings["min_records"]),
-                    save_path=self.save_path,  # dsa_learner.pt and dsa_buffer.npz next to the model
-                    seed=int(self.seed),
-                    verbose=self.verbose,
-                )
-            )
-        return hyperparams, env_wrapper, callbacks, vec_env_wrapper
-
-    def _make_dsa_learner(self, settings: dict[str, Any]) -> Any:
-        from sb3_erppo.dsa import DSALearner, survey
-
-        if settings["learner"]:
-            learner = DSALearner.load(settings["learner"])
-            print(f"DSA: loaded learner {settings['learner']}")
-        else:
-            # The survey places the cameras itself: the action type does not matter to it.
-            config = {k: v for k, v in (self.env_kwargs or {}).items() if k not in ("backend", "action_type")}
-            preset = config.pop("preset", "paper")
-            print(f"DSA: surveying {settings['survey_samples']} poses ({settings['detector']} detector)")
-            dataset = survey(
-                n_samples=int(settings["survey_samples"]),
-                preset=preset,
-                detector=settings["detector"],
-                seed=int(settings["survey_seed"]),
-                progress=self.verbose > 0,
-                **config,
-            )
-            learner = DSALearner(hidden_sizes=tuple(settings["hidden_sizes"]))
-            history = learner.fit(
-                dataset,
-                epochs=int(settings["fit_epochs"]),
-                batch_size=int(settings["fit_batch_size"]),
-                weight_decay=float(settings["weight_decay"]),
-            )
-            last = {k: v[-1] for k, v in history.items() if isinstance(v, list) and v}
-            print(f"DSA: fitted on {len(dataset)} records: {last}")
-        os.makedirs(self.save_path, exist_ok=True)
-        learner.save(os.path.join(self.save_path, "dsa_learner.pt"))
-        self.dsa_learner = learner
-        return learner
+        env_kwargs = {**(hyperparams.get("env_kwargs") or {}), **(self.env_kwargs or {})}
+        spec = RunSpec.from_hyperparams(self.algo, self.env_name.gym_id, hyperparams, env_kwargs=env_kwargs,
+                                        seed=self.seed, n_timesteps=self.n_timesteps, source=self._source)
+        self.run_spec = spec
+        self.n_envs, self.n_timesteps, self.env_kwargs = spec.n_envs, spec.n_timesteps, spec.env_kwargs
+        if getattr(self, "_eval_env_kwargs_args", None) is None:
+            self.eval_env_kwargs = spec.env_kwargs
+        self.normalize = spec.normalize_kwargs() is not None  # save_trained_model then saves the statistics
+        if self.verbose > 0:
+            print(f"Using {spec.n_envs} oceans x {spec.n_uavs} UAVs = {spec.num_envs} sub-envs")
+        callbacks = get_callback_list(hyperparams)
+        self.specified_callbacks = hyperparams.get("callback")
+        if spec.dsa is not None:
+            progress = bool(self.show_progress or self.verbose > 0)
+            self.dsa_learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=self.verbose)
+            os.makedirs(self.save_path, exist_ok=True)
+            self.dsa_learner.save(os.path.join(self.save_path, "dsa_learner.pt"))
+            # dsa_learner.pt and dsa_buffer.npz are then rewritten next to the model after each retraining
+            callbacks.append(spec.dsa.make_callback(self.dsa_learner, self.save_path, self.seed, self.verbose))
+        return spec.model_kwargs(), None, callbacks, None
 
     # --- environments and callbacks --------------------------------------------------------------------------
     def create_envs(self, n_envs: int, eval_env: bool = False, no_log: bool = False) -> VecEnv:
         if not self._maritime:
             return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
-        log_dir = None if eval_env or no_log else self.save_path
-        env_kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
-        seed = None if self.seed is None else int(self.seed) + (EVAL_SEED_OFFSET if eval_env else 0)
-        venv = make_maritime_vec_env(self.env_name.gym_id, n_envs, seed, env_kwargs, monitor_dir=log_dir)
-        if self.vec_env_wrapper is not None:
-            venv = self.vec_env_wrapper(venv)
-        return self._maybe_normalize(venv, eval_env)
+        assert self.run_spec is not None, "create_envs runs after the hyperparameters are read"
+        spec = self.run_spec
+        if eval_env and self.eval_env_kwargs != spec.env_kwargs:
+            spec = spec.replace(env_kwargs=dict(self.eval_env_kwargs or {}))
+        stats = os.path.join(os.path.dirname(self.trained_agent), self.env_name.gym_id, "vecnormalize.pkl")
+        return spec.make_vec_env(n_envs, learner=self.dsa_learner, eval_env=eval_env,
+                                 monitor_dir=None if eval_env or no_log else self.save_path,
+                                 normalize_stats=stats if self.trained_agent and os.path.exists(stats) else None)
 
     def create_callbacks(self) -> None:
         if not self._maritime:
             return super().create_callbacks()
-        # The zoo divides eval/save frequencies by n_envs; our VecEnv steps n_envs × n_uavs sub-envs at once.
-        n_envs = self.n_envs
-        self.n_envs = n_envs * n_uavs_of(self.env_kwargs)
-        try:
-            super().create_callbacks()
-        finally:
-            self.n_envs = n_envs
-        # SB3's CheckpointCallback writes files in place; ours writes them atomically, with the DSA learner and
-        # buffer and the run's configuration, and a manifest that `--resume` reads.
-        from stable_baselines3.common.callbacks import CheckpointCallback
+        from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 
-        from sb3_erppo.dsa.callbacks import DSACallback
         from sb3_erppo.common.checkpoints import AtomicCheckpointCallback
+        from sb3_erppo.dsa import DSACallback
 
+        assert self.run_spec is not None
+        # the zoo turns the agent-step frequencies into calls by dividing by its n_envs (oceans); one call of this
+        # VecEnv is num_envs = n_envs x n_uavs agent-steps, so the callbacks it made get the calls recomputed
+        save_freq, eval_freq = self.save_freq, self.eval_freq
+        super().create_callbacks()
+        num_envs = self.run_spec.num_envs
         dsa_callback = next((c for c in self.callbacks if isinstance(c, DSACallback)), None)
         for i, callback in enumerate(self.callbacks):
             if isinstance(callback, CheckpointCallback):
-                self.callbacks[i] = AtomicCheckpointCallback(
-                    save_freq=callback.save_freq,
-                    save_path=callback.save_path,
-                    name_prefix=callback.name_prefix,
-                    dsa_callback=dsa_callback,
-                    config=self.run_config(callback.save_freq),
-                    verbose=callback.verbose,
-                )
+                # SB3's CheckpointCallback writes files in place; ours writes them atomically, with the DSA learner
+                # and buffer and the run spec, and a manifest that `--resume` reads
+                calls = max(save_freq // num_envs, 1)
+                self.callbacks[i] = AtomicCheckpointCallback(save_freq=calls, save_path=callback.save_path,
+                                                             name_prefix=callback.name_prefix, dsa_callback=dsa_callback,
+                                                             config=self.run_config(calls), verbose=callback.verbose)
+            elif isinstance(callback, EvalCallback):
+                callback.eval_freq = max(eval_freq // num_envs, 1)
         return None
 
     def objective(self, trial: Any) -> float:
         if not self._maritime:
             return super().objective(trial)
-        # The zoo derives the evaluation interval as n_timesteps / n_evaluations / n_envs VecEnv steps; scaling
-        # n_evaluations by the UAVs per env makes it count env steps as SB3 does (see create_callbacks).
+        assert self.run_spec is not None
+        # rl_zoo3's objective derives its evaluation interval inside the method as n_timesteps / n_evaluations /
+        # n_envs VecEnv calls, with no hook; scaling n_evaluations by the UAVs per ocean for the trial makes that
+        # interval count agent-steps, as the callbacks above do
         n_evaluations = self.n_evaluations
-        self.n_evaluations = int(n_evaluations) * n_uavs_of(self.env_kwargs)
+        self.n_evaluations = int(n_evaluations) * self.run_spec.n_uavs
         try:
             return super().objective(trial)
         finally:
             self.n_evaluations = n_evaluations
 
     def run_config(self, save_freq: int) -> dict[str, Any]:
-        """What ``--resume`` needs to rebuild the run (JSON-serializable)."""
-        return {
-            "algo": self.algo,
-            "env_id": self.env_name.gym_id,
-            "n_envs": self.n_envs,
-            "seed": self.seed,
-            "n_timesteps": self.n_timesteps,
-            "env_kwargs": dict(self.env_kwargs or {}),
-            "hyperparams": dict(self.raw_hyperparams),
-            "dsa": self.dsa_settings,
-            "save_freq": save_freq,
-            "tensorboard_log": self.tensorboard_log,
-        }
+        """What ``--resume`` needs to rebuild the run (JSON-serializable): the run spec, the checkpoint interval in
+        calls and the TensorBoard folder."""
+        assert self.run_spec is not None
+        return {**self.run_spec.to_dict(), "save_freq": save_freq, "tensorboard_log": self.tensorboard_log}
 
 
 def install() -> None:
@@ -418,6 +234,8 @@ def install() -> None:
 
 
 __all__ = [
+    "EVAL_SEED_OFFSET",
+    "HYPERPARAMS_DIR",
     "MARITIME_ENV_IDS",
     "MaritimeExperimentManager",
     "install",
@@ -425,5 +243,6 @@ __all__ = [
     "make_maritime_vec_env",
     "register_algos",
     "register_envs",
+    "sample_erppo_params",
     "validate_hyperparameters",
 ]

@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_erppo.common.checkpoints import AtomicCheckpointCallback, check_model_file, load_vecnormalize, read_manifest
+from sb3_erppo.common.checkpoints import AtomicCheckpointCallback, check_model_file, read_manifest
 from sb3_erppo.common.files import atomic_write
+from sb3_erppo.zoo.run import RunSpec
 
 
 def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
@@ -45,9 +46,8 @@ def _trim_monitor_files(run_dir: Path, num_timesteps: int) -> None:
 
 def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = None, verbose: int = 1) -> Any:
     """Continue the run in ``run_dir`` from its last complete checkpoint; returns the trained model."""
-    from rl_zoo3.utils import ALGOS, get_wrapper_class
-
-    from sb3_erppo.zoo.exp_manager import install, make_maritime_vec_env
+    from sb3_erppo.dsa import DSALearner
+    from sb3_erppo.zoo.exp_manager import install
 
     install()
     run_dir = Path(run_dir)
@@ -58,56 +58,41 @@ def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = No
     config_path = run_dir / files["config"]
     try:
         config = json.loads(config_path.read_text())
-    except (OSError, json.JSONDecodeError) as error:
+        spec = RunSpec.from_dict(config)
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as error:
         raise ValueError(f"run configuration {config_path} is unreadable or corrupt: {error}") from error
     steps = int(manifest["num_timesteps"])
-    total = int(total_timesteps if total_timesteps is not None else config["n_timesteps"])
+    total = int(total_timesteps if total_timesteps is not None else spec.n_timesteps)
     if total <= steps:
         raise ValueError(f"the checkpoint in {run_dir} is at {steps} steps: nothing to do for a total of {total}")
 
     _trim_monitor_files(run_dir, steps)
-    seed = None if config["seed"] is None else int(config["seed"]) + steps
-    venv = make_maritime_vec_env(config["env_id"], int(config["n_envs"]), seed, config["env_kwargs"],
-                                 monitor_dir=str(run_dir), monitor_name=f"resumed_{steps}")
-    wrapper = get_wrapper_class(dict(config["hyperparams"]), "vec_env_wrapper")
-    if wrapper is not None:
-        venv = wrapper(venv)
-    callbacks: list[Any] = []
+    # new episodes, seeded from the run's seed and the checkpoint's step count
+    seed = None if spec.seed is None else int(spec.seed) + steps
+    learner = None
     dsa_callback = None
+    callbacks: list[Any] = []
     if "dsa" in files:
-        from sb3_erppo.dsa.callbacks import DSACallback
-        from sb3_erppo.dsa import DSALearner
-        from sb3_erppo.dsa.wrappers import AmbiguityObservation
-
-        settings = config["dsa"] or {}
+        if spec.dsa is None:
+            raise ValueError(f"the checkpoint in {run_dir} has a DSA learner but its run configuration no 'dsa' block")
         folder = run_dir / files["dsa"]
         learner = DSALearner.load(folder / "dsa_learner.pt")
-        venv = AmbiguityObservation(venv, learner, neighbourhood=float(settings.get("neighbourhood", 10.0)),
-                                    default_value=float(settings.get("default_value", 0.5)))
-        dsa_callback = DSACallback.resume(
-            folder,
-            learner=learner,
-            retrain_freq=int(settings.get("retrain_freq", 50_000)),
-            epochs=int(settings.get("retrain_epochs", 2)),
-            min_records=int(settings.get("min_records", 1_000)),
-            seed=int(config["seed"] or 0),
-            verbose=verbose,
-        )
+        dsa_callback = spec.dsa.resume_callback(folder, learner, spec.seed, verbose)
         dsa_callback.save_path = str(run_dir)  # the latest learner lives next to the model, as in the first run
         callbacks.append(dsa_callback)
-    if "vecnormalize" in files:
-        venv = load_vecnormalize(run_dir / files["vecnormalize"], venv)
-
+    stats = run_dir / files["vecnormalize"] if "vecnormalize" in files else None
+    venv = spec.make_vec_env(seed=seed, learner=learner, monitor_dir=str(run_dir), monitor_name=f"resumed_{steps}",
+                             normalize_stats=stats)
     model_file = check_model_file(run_dir / files["model"])
-    model = ALGOS[config["algo"]].load(model_file, env=venv, device="cpu")
+    model = spec.algo_class.load(model_file, env=venv, device="cpu")
     if model.num_timesteps != steps:
         raise ValueError(f"{model_file} holds {model.num_timesteps} steps but the manifest says {steps}")
     callbacks.append(AtomicCheckpointCallback(int(config["save_freq"]), run_dir, dsa_callback=dsa_callback,
                                               config=config, verbose=verbose))
     if verbose:
-        print(f"Resuming {config['algo']} on {config['env_id']} from {steps} steps to {total} ({run_dir})")
+        print(f"Resuming {spec.algo} on {spec.env_id} from {steps} steps to {total} ({run_dir})")
     model.learn(total - steps, callback=callbacks, reset_num_timesteps=False)
-    model.save(run_dir / f"{config['env_id']}.zip")
+    model.save(run_dir / f"{spec.env_id}.zip")
     return model
 
 
