@@ -91,9 +91,8 @@ sys.path.insert(0, str(ROOT))
 
 RESULTS_ROOT = ROOT / "benchmarks" / "results" / "learning"
 HYPERPARAMS_DIR = ROOT / "sb3_erppo" / "hyperparams"
+from sb3_erppo.zoo.run import EVAL_SEED_OFFSET  # noqa: E402  (evaluation never replays training episodes)
 ENV_IDS = {"continuous": "MaritimeSearch-v0", "discrete": "MaritimeSearchDiscrete-v0"}
-#: evaluation envs never replay training episodes (same offset as the zoo workflow)
-EVAL_SEED_OFFSET = 10_000
 
 CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {}},
@@ -102,7 +101,7 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo_noamb": {"yaml": "erppo", "algo": "erppo", "dsa": False, "overrides": {}},
     "erppo_sigma": {"yaml": "erppo", "algo": "erppo", "dsa": True,
                     "overrides": {"er_gating": "sample", "ambiguity_threshold": 0.1}},
-    "mappo": {"yaml": "mappo", "algo": "erppo", "dsa": False, "overrides": {}},
+    "mappo": {"yaml": "mappo", "algo": "mappo", "dsa": False, "overrides": {}},
     "ippo": {"yaml": "ppo", "algo": "ppo", "dsa": False, "overrides": {}},
     "sac": {"yaml": "sac", "algo": "sac", "dsa": False, "overrides": {}, "action_types": ("continuous",)},
     "ddqn": {"yaml": "ddqn", "algo": "ddqn", "dsa": False, "overrides": {}, "action_types": ("discrete",)},
@@ -342,7 +341,7 @@ def run_state(task: dict[str, Any]) -> tuple[str, str]:
     return "todo", ""
 
 
-# ====================================================================== hyperparameters
+# ====================================================================== runs: the users' run builder
 def load_hyperparameters(yaml_name: str, action_type: str) -> dict[str, Any]:
     """The packaged YAML's entry for the action type's env id (merge keys resolved)."""
     import yaml
@@ -355,45 +354,38 @@ def load_hyperparameters(yaml_name: str, action_type: str) -> dict[str, Any]:
     return dict(table[env_id])
 
 
+def contestant_spec(contestant: str, action_type: str, profile: Profile, seed: int = 0,
+                    config: dict[str, Any] | None = None, timesteps: int | None = None) -> Any:
+    """The :class:`~sb3_erppo.zoo.run.RunSpec` of a learner: its packaged YAML, with the contestant's variant and the
+    profile's budget overrides applied as ``-params`` would apply them, on the simulator config ``config``."""
+    from sb3_erppo.zoo.run import RunSpec
+
+    spec = CONTESTANTS[contestant]
+    overrides: dict[str, Any] = dict(spec["overrides"])
+    if spec["algo"] in OFF_POLICY:
+        overrides.update(profile.off_policy_overrides)
+        budget = profile.off_policy_timesteps
+    else:
+        budget = profile.ppo_timesteps
+    if profile.n_envs is not None:
+        overrides["n_envs"] = profile.n_envs
+    if spec.get("dsa"):
+        overrides["dsa"] = {**(load_hyperparameters(spec["yaml"], action_type).get("dsa") or {}), **profile.dsa_overrides}
+    else:
+        overrides["dsa"] = None
+    return RunSpec.from_config(spec["algo"], ENV_IDS[action_type], config=HYPERPARAMS_DIR / f"{spec['yaml']}.yml",
+                               overrides=overrides, env_kwargs=config or env_config(profile, action_type), seed=seed,
+                               n_timesteps=timesteps or budget)
+
+
 def effective_hyperparameters(contestant: str, action_type: str, profile: Profile, timesteps: int | None = None
                               ) -> dict[str, Any]:
-    """YAML hyperparameters with the contestant's variant and the profile's budget overrides applied."""
-    spec = CONTESTANTS[contestant]
-    hp = load_hyperparameters(spec["yaml"], action_type)
-    hp.update(spec["overrides"])
-    if spec["algo"] in OFF_POLICY:
-        hp.update(profile.off_policy_overrides)
-        hp["n_timesteps"] = profile.off_policy_timesteps
-    else:
-        hp["n_timesteps"] = profile.ppo_timesteps
-    if timesteps is not None:
-        hp["n_timesteps"] = timesteps
-    if profile.n_envs is not None:
-        hp["n_envs"] = profile.n_envs
-    if spec.get("dsa"):
-        hp["dsa"] = {**hp.get("dsa", {}), **profile.dsa_overrides}
-    else:
-        hp.pop("dsa", None)
+    """The hyperparameters a learner trains with, as a YAML entry writes them (recorded in ``result.json``)."""
+    spec = contestant_spec(contestant, action_type, profile, timesteps=timesteps)
+    hp = {**spec.hyperparams, "n_envs": spec.n_envs, "n_timesteps": spec.n_timesteps}
+    if spec.dsa is not None:
+        hp["dsa"] = spec.dsa.to_dict()
     return hp
-
-
-def _resolve_policy(name: str) -> Any:
-    if "." in name:
-        import importlib
-
-        module, _, attr = name.rpartition(".")
-        return getattr(importlib.import_module(module), attr)
-    return name
-
-
-def _policy_kwargs(value: Any) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if isinstance(value, dict):
-        return value
-    import torch
-
-    return eval(value, {"dict": dict, "nn": torch.nn, "th": torch, "torch": torch})  # the zoo's convention
 
 
 # ====================================================================== environments
@@ -401,42 +393,22 @@ def env_config(profile: Profile, action_type: str, ocean: dict[str, Any] | None 
     return {"preset": profile.preset, "action_type": action_type, **profile.env_config, **(ocean or {})}
 
 
-def make_env(config: dict[str, Any], n_envs: int, seed: int, wrappers: list[Any]) -> Any:
-    import maritime_env
+def make_env(config: dict[str, Any], n_envs: int, seed: int) -> Any:
+    """The bare simulator of a reference or of QMIX (the learners' stacks come from their run spec)."""
+    from sb3_erppo.zoo.run import maritime_vec_env
 
-    venv = maritime_env.make_vec_env(n_envs, seed=seed, backend="batched", **config)
-    for wrap in wrappers:
-        venv = wrap(venv)
-    return venv
+    return maritime_vec_env(ENV_IDS[config["action_type"]], n_envs, seed, config)
 
 
-def _wrapper_list(hp: dict[str, Any], learner: Any) -> list[Any]:
-    from functools import partial
-
-    wrappers: list[Any] = []
-    for entry in hp.get("vec_env_wrapper") or []:
-        (path, kwargs), = entry.items()
-        wrappers.append(partial(_resolve_policy(path), **(kwargs or {})))
-    if learner is not None:
-        from sb3_erppo.dsa.wrappers import AmbiguityObservation
-
-        dsa = hp["dsa"]
-        wrappers.append(partial(AmbiguityObservation, learner=learner, neighbourhood=float(dsa.get("neighbourhood", 10.0)),
-                                default_value=float(dsa.get("default_value", 0.5))))
-    return wrappers
-
-
-def fit_dsa_learner(profile: Profile, hp_dsa: dict[str, Any], path: Path, config: dict[str, Any]) -> Any:
-    """Survey + fit once per profile (shared by all ERPPO runs, which then keep retraining their own copy)."""
-    from sb3_erppo.dsa import DSALearner, survey
+def fit_dsa_learner(profile: Profile, path: Path) -> Any:
+    """Survey + fit once per profile with the ERPPO run spec's DSA settings (shared by all ERPPO runs, which then keep
+    retraining their own copy)."""
+    from sb3_erppo.dsa import DSALearner
 
     if path.exists():
         return DSALearner.load(path)
-    sim_config = {k: v for k, v in config.items() if k not in ("preset", "action_type", "reward")}
-    dataset = survey(n_samples=int(hp_dsa.get("survey_samples", 20_000)), preset=config["preset"],
-                     detector=hp_dsa.get("detector", "analytic"), seed=0, **sim_config)
-    learner = DSALearner(hidden_sizes=tuple(hp_dsa.get("hidden_sizes", (128, 128))))
-    learner.fit(dataset, epochs=int(hp_dsa.get("fit_epochs", 30)))
+    spec = contestant_spec("erppo", "continuous", profile)
+    learner = spec.dsa.make_learner(spec.survey_config())
     learner.save(path)  # atomic
     return learner
 
@@ -469,17 +441,22 @@ class CurveCallback:
         return _Curve()
 
 
-def _build_model(contestant: str, hp: dict[str, Any], venv: Any, seed: int) -> Any:
-    from stable_baselines3 import PPO, SAC
+def build_learner_run(task: dict[str, Any], out: Path) -> Any:
+    """A learner's run, built by the run builder of ``python -m sb3_erppo.train`` (:func:`sb3_erppo.zoo.run.build_run`)
+    from its contestant spec; the DSA learner is the profile's shared one (or, for a retraining run, the one its
+    pretraining run kept retraining)."""
+    from sb3_erppo.zoo.run import build_run
 
-    from sb3_erppo.ddqn.ddqn import DoubleDQN
-    from sb3_erppo.erppo.erppo import ERPPO
+    profile = PROFILES[task["profile"]]
+    config = env_config(profile, task["action_type"], task.get("ocean"))
+    spec = contestant_spec(task["contestant"], task["action_type"], profile, int(task["seed"]), config, task.get("timesteps"))
+    learner = None
+    if spec.dsa is not None:
+        from sb3_erppo.dsa import DSALearner
 
-    algo = CONTESTANTS[contestant]["algo"]
-    classes = {"erppo": ERPPO, "ppo": PPO, "sac": SAC, "ddqn": DoubleDQN}
-    kwargs = {k: v for k, v in hp.items() if k not in ("n_envs", "n_timesteps", "policy", "vec_env_wrapper", "dsa")}
-    kwargs["policy_kwargs"] = _policy_kwargs(kwargs.get("policy_kwargs"))
-    return classes[algo](_resolve_policy(hp["policy"]), venv, seed=seed, verbose=0, device="cpu", **kwargs)
+        pretrained = Path(task["load_from"]).parent / "dsa_learner.pt" if task.get("load_from") else None
+        learner = DSALearner.load(pretrained if pretrained is not None and pretrained.exists() else task["dsa_learner"])
+    return build_run(spec, save_path=out, learner=learner, device="cpu", monitor=False, load_model=task.get("load_from"))
 
 
 def _evaluate_policy(policy: Any, venv: Any, episodes: int) -> list[dict[str, float]]:
@@ -553,7 +530,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     if spec["algo"] == "qmix":
         return {**base, **_run_qmix(task, profile, config, seed, start, out)}
     if spec["algo"] == "reference":
-        venv = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+        venv = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
         policy = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
                   "oracle": oracle_policy}[contestant](venv)
         episodes = _evaluate_policy(policy, venv, profile.eval_episodes)
@@ -568,7 +545,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             extra["altitudes_m"] = policy.altitudes
         if task.get("reward_check"):
             detection_config = {**config, "reward": "detections"}
-            venv2 = make_env(detection_config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+            venv2 = make_env(detection_config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
             policy2 = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
                        "oracle": oracle_policy}[contestant](venv2)
             extra["detection_reward"] = summarize(_evaluate_policy(policy2, venv2, profile.eval_episodes))
@@ -576,22 +553,9 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
                 "summary": summarize(episodes), **extra}
 
     # --- a learner
-    timesteps = task.get("timesteps")
-    hp = effective_hyperparameters(contestant, action_type, profile, timesteps)
-    learner = None
-    if spec.get("dsa"):
-        from sb3_erppo.dsa import DSALearner
-
-        # the retraining run continues from the learner its pretraining run kept retraining, when there is one
-        pretrained = Path(task["load_from"]).parent / "dsa_learner.pt" if task.get("load_from") else None
-        learner = DSALearner.load(pretrained if pretrained is not None and pretrained.exists() else task["dsa_learner"])
-    wrappers = _wrapper_list(hp, learner)
-    venv = make_env(config, int(hp["n_envs"]), seed, wrappers)
-    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, wrappers)
-    if task.get("load_from"):
-        model = _load_model(contestant, task["load_from"], venv, hp, seed)
-    else:
-        model = _build_model(contestant, hp, venv, seed)
+    hp = effective_hyperparameters(contestant, action_type, profile, task.get("timesteps"))
+    run = build_learner_run(task, out)
+    model, eval_env = run.model, run.make_eval_env(profile.eval_envs)
     rows: list[dict[str, Any]] = []
     if task.get("load_from"):  # zero-shot score of the pretrained policy in the new ocean: the curve's first point
         from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
@@ -600,15 +564,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
                      **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
     every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
     progress = Progress(out, int(hp["n_timesteps"]))
-    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress)]
-    if learner is not None:
-        from sb3_erppo.dsa.callbacks import DSACallback
-
-        dsa = hp["dsa"]
-        callbacks.append(DSACallback(learner, retrain_freq=int(dsa["retrain_freq"]),
-                                     buffer_size=int(dsa.get("buffer_size", 200_000)),
-                                     epochs=int(dsa.get("retrain_epochs", 2)),
-                                     min_records=int(dsa.get("min_records", 1_000)), save_path=str(out), seed=seed))
+    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress), *run.callbacks]
     from stable_baselines3.common.callbacks import CallbackList
 
     train_start = time.perf_counter()
@@ -629,7 +585,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     ambiguity_stats = None
     if ambiguity:  # how often the ER term's gate could open (M̂ >= ambiguity_threshold) on the evaluation episodes
         values = np.concatenate(ambiguity)
-        threshold = float(hp.get("ambiguity_threshold", 0.5))
+        threshold = float(getattr(model, "ambiguity_threshold", 0.5))
         ambiguity_stats = {"mean": float(values.mean()), "max": float(values.max()), "threshold": threshold,
                            "fraction_at_or_above_threshold": float(np.mean(values >= threshold))}
     if task.get("save_model"):
@@ -642,17 +598,6 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
             "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
             "load_from": task.get("load_from"), "ambiguity_on_evaluation": ambiguity_stats}
-
-
-def _load_model(contestant: str, path: str, venv: Any, hp: dict[str, Any], seed: int) -> Any:
-    from stable_baselines3 import PPO
-
-    from sb3_erppo.erppo.erppo import ERPPO
-
-    cls = {"erppo": ERPPO, "ppo": PPO}[CONTESTANTS[contestant]["algo"]]
-    model = cls.load(path, env=venv, device="cpu")
-    model.set_random_seed(seed)
-    return model
 
 
 def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], seed: int, start: float, out: Path
@@ -688,13 +633,13 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     n_envs = int(hp["n_envs"] if profile.n_envs is None else profile.n_envs)
-    venv = make_env(config, n_envs, seed, [])
-    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET, [])
+    venv = make_env(config, n_envs, seed)
+    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
     n_u = venv.get_attr("config", [0])[0].n_uavs
     obs_dim = venv.observation_space["obs"].shape[0]
     state_dim = venv.observation_space["state"].shape[0]
     n_actions = int(venv.action_space.n)
-    hidden = _policy_kwargs(hp.get("policy_kwargs")).get("net_arch", [128, 128])
+    hidden = contestant_spec("ddqn", "discrete", profile).model_kwargs().get("policy_kwargs", {}).get("net_arch", [128, 128])
 
     net = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=n_actions, n_agents=n_u, centralised=False,
                         share_params=True, device="cpu", depth=len(hidden), num_cells=hidden[0], activation_class=nn.ReLU)
@@ -943,9 +888,8 @@ def main(argv: list[str] | None = None) -> int:
     if needs_dsa:
         with _locked(dsa_path):  # a process sharing the folder may be fitting it right now: fit it once
             if not dsa_path.exists():
-                hp_dsa = {**load_hyperparameters("erppo", "continuous").get("dsa", {}), **profile.dsa_overrides}
                 t0 = time.perf_counter()
-                fit_dsa_learner(profile, hp_dsa, dsa_path, env_config(profile, "continuous"))
+                fit_dsa_learner(profile, dsa_path)
                 print(f"DSA learner fitted in {time.perf_counter() - t0:.0f} s -> {dsa_path}", flush=True)
     for t in tasks + [t for c in chains for t in c]:
         t["dsa_learner"] = str(dsa_path)

@@ -6,11 +6,13 @@ batched; analytic and image detector; render + image detection), ``train_through
 Then it writes ``throughput_report.json`` and ``throughput_report.md`` with the headline numbers against the
 issues' targets, the load average around each run, and the machine.
 
-It also rewrites the README's performance table (between ``<!-- performance:start ... -->`` and
-``<!-- performance:end -->``) from ``throughput_report.json`` and ``soak.json``, so no number there is typed by hand.
+It also rewrites the performance table of ``docs/benchmarks.md``, the one page of generated results (between
+``<!-- performance:start ... -->`` and ``<!-- performance:end -->``), from ``throughput_report.json`` and
+``soak.json``, so no number there is typed by hand; ``benchmarks/make_report.py`` writes the same table when it
+rewrites that page.
 
 Run: ``python benchmarks/throughput_report.py`` (about 10 minutes on 2 cores; ``--quick`` for a short smoke run;
-``--readme-only`` rewrites the README table from the committed JSON without running anything).
+``--table-only`` rewrites the table from the committed JSON without running anything).
 """
 
 from __future__ import annotations
@@ -143,15 +145,18 @@ def _shown(value: Any) -> str:
     return f"{value:,.0f}" if abs(value) >= 100 else f"{value:.3g}" if abs(value) < 10 else f"{value:.1f}"
 
 
-def readme_performance_block(report: dict[str, Any], soak: dict[str, Any] | None) -> str:
-    """The README's performance table: every row of ``throughput_report.json`` (and the soak run)."""
+def performance_block(report: dict[str, Any], soak: dict[str, Any] | None, link_prefix: str = "") -> str:
+    """The performance table: every row of ``throughput_report.json`` (and the soak run), between its markers.
+
+    :param link_prefix: the way from the page that shows the table to the repository root (``"../"`` in ``docs/``).
+    """
     machine = report["machine"]
     lines = [
         PERF_START_TEXT,
         "",
         f"Measured by `python benchmarks/throughput_report.py` on {machine['cpu_model']} ({machine['cpu_count']} cores), "
         f"commit `{short_commit(machine['git_commit'])}`; the load around each run is in "
-        "[`benchmarks/results/throughput_report.md`](benchmarks/results/throughput_report.md).",
+        f"[`benchmarks/results/throughput_report.md`]({link_prefix}benchmarks/results/throughput_report.md).",
         "",
         "| what | measured | target | met |",
         "| --- | --- | --- | --- |",
@@ -179,37 +184,48 @@ def readme_performance_block(report: dict[str, Any], soak: dict[str, Any] | None
     return "\n".join(lines)
 
 
-def write_readme_performance(readme: Path = ROOT / "README.md") -> bool:
+def performance_block_from_results(link_prefix: str = "") -> str:
+    """:func:`performance_block` of the committed ``throughput_report.json`` and ``soak.json``."""
     report = load("throughput_report.json")
     soak_path = RESULTS_DIR / "soak.json"
     soak = json.loads(soak_path.read_text()) if soak_path.exists() else None
-    text = readme.read_text()
+    return performance_block(report, soak, link_prefix=link_prefix)
+
+
+#: The page that shows the performance table (``benchmarks/make_report.py`` writes the rest of it).
+PERFORMANCE_PAGE = ROOT / "docs" / "benchmarks.md"
+
+
+def write_performance_table(page: Path = PERFORMANCE_PAGE, link_prefix: str = "../") -> bool:
+    """Rewrite the table between the performance markers of ``page``; False (nothing written) without markers."""
+    text = page.read_text()
     start = PERF_START.search(text)
     end = text.find(PERF_END)
     if start is None or end < start.start():
         return False
-    readme.write_text(text[:start.start()] + readme_performance_block(report, soak) + text[end + len(PERF_END):])
+    block = performance_block_from_results(link_prefix=link_prefix)
+    page.write_text(text[:start.start()] + block + text[end + len(PERF_END):])
     return True
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="short runs (smoke test), written under *_quick names")
-    parser.add_argument("--readme-only", action="store_true",
-                        help="only rewrite the README's performance table from the committed JSON")
+    parser.add_argument("--table-only", "--readme-only", dest="table_only", action="store_true",
+                        help="only rewrite the performance table of docs/benchmarks.md from the committed JSON")
     parser.add_argument("--rebuild", action="store_true",
                         help="recompute the report's rows from the committed benchmark JSONs (no new measurement: "
-                             "the runs, machine and commit of the last session are kept), then the README table")
+                             "the runs, machine and commit of the last session are kept), then the table")
     args = parser.parse_args()
-    if args.readme_only:
-        print("README performance table", "rewritten" if write_readme_performance() else "markers not found")
+    if args.table_only:
+        print(f"performance table of {PERFORMANCE_PAGE}", "rewritten" if write_performance_table() else "markers not found")
         return
     if args.rebuild:
         previous = load("throughput_report.json")
         rows = headline(load("env_throughput.json"), load("train_throughput.json"), load("dsa_throughput.json"))
         write_json("throughput_report.json", {**previous, "rows": rows})
         (RESULTS_DIR / "throughput_report.md").write_text(markdown(rows, previous["runs"], previous["machine"]))
-        print("rebuilt the report;", "README table rewritten" if write_readme_performance() else "no README markers")
+        print("rebuilt the report;", "table rewritten" if write_performance_table() else "no table markers")
         return
     suffix = "_quick" if args.quick else ""
     commands = [
@@ -231,8 +247,8 @@ def main() -> None:
                                                    "machine": machine})
     (RESULTS_DIR / f"throughput_report{suffix}.md").write_text(markdown(rows, runs, machine))
     print(markdown(rows, runs, machine))
-    if not args.quick and write_readme_performance():
-        print("rewrote the README's performance table")
+    if not args.quick and write_performance_table():
+        print(f"rewrote the performance table of {PERFORMANCE_PAGE}")
 
 
 if __name__ == "__main__":

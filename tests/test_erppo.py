@@ -243,11 +243,29 @@ def test_detection_entropy_variant_uses_importance_ratio() -> None:
 
 
 def test_no_ambiguity_key_means_all_clear() -> None:
-    with pytest.warns(UserWarning, match="non-ambiguous"):
+    with pytest.warns(UserWarning, match="non-ambiguous"):  # the key was named: its absence is a mistake
         model = RecordingERPPO("MultiInputPolicy", dict_venv(with_ambiguity=False), n_steps=32, batch_size=16,
-                               n_epochs=1, seed=0, ambiguity_threshold=0.0)
+                               n_epochs=1, seed=0, ambiguity_threshold=0.0, ambiguity_key="ambiguity")
     model.learn(64)
     assert all(r["train/er_l1_fraction"] == 0.0 for r in model.records)
+
+
+def test_a_plain_env_is_as_quiet_as_ppo(recwarn: pytest.WarningsRecorder, capsys: pytest.CaptureFixture) -> None:
+    """SB3's own test_vec_monitor_ppo with ERPPO swapped in for PPO: verbose 1, zero warnings."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    warnings.filterwarnings(action="ignore", category=DeprecationWarning, module=r".*passive_env_checker")
+    env = DummyVecEnv([lambda: gym.make("CartPole-v1")])
+    env.seed(seed=0)
+    monitor_env = VecMonitor(env)
+    model = ERPPO("MlpPolicy", monitor_env, verbose=1, n_steps=64, device="cpu")
+    model.learn(total_timesteps=250)
+    evaluate_policy(model, monitor_env)
+    assert len(recwarn) == 0, f"{[str(warning) for warning in recwarn]}"
+    assert "no key 'ambiguity'" not in capsys.readouterr().out
+    ERPPO("MlpPolicy", monitor_env, verbose=2, n_steps=64, device="cpu")  # at verbose 2 the fact is logged
+    assert "no key 'ambiguity'" in capsys.readouterr().out
 
 
 def test_logs_er_metrics() -> None:

@@ -24,11 +24,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepR
 
 from maritime_env.vec_env import require_full_infos
 from sb3_erppo.dsa.dataset import FEATURE_NAMES, WEATHER_KEYS
+from sb3_erppo.erppo.erppo import DEFAULT_AMBIGUITY_KEY
 from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["AMBIGUITY_KEY", "AmbiguityObservation", "neighbourhood_offsets"]
 
-AMBIGUITY_KEY = "ambiguity"
+AMBIGUITY_KEY = DEFAULT_AMBIGUITY_KEY  # the key ERPPO reads M̂ from by default
 
 
 def neighbourhood_offsets(neighbourhood: float) -> np.ndarray:

@@ -47,6 +47,9 @@ from torch.nn import functional as F
 from sb3_erppo.erppo.buffers import ERDictRolloutBuffer, ERRolloutBuffer, _OldEntropyMixin
 from sb3_erppo.erppo.policies import CentralizedCriticPolicy, CnnPolicy, MlpPolicy, MultiInputPolicy
 
+#: the observation key of M̂ that :class:`~sb3_erppo.dsa.AmbiguityObservation` adds (the default ``ambiguity_key``)
+DEFAULT_AMBIGUITY_KEY = "ambiguity"
+
 SelfERPPO = TypeVar("SelfERPPO", bound="ERPPO")
 
 ER_GATINGS = ("batch", "sample")
@@ -90,8 +93,11 @@ class ERPPO(PPO):
     :param ambiguity_threshold: σ in [0, 1] (float or schedule): M̂ ≥ σ counts as ambiguous (L1 penalty).
     :param er_gating: ``"batch"`` (E[M̂] over the minibatch decides, the paper's form) or ``"sample"``.
     :param er_entropy: ``"policy"`` (action entropy) or ``"detection"`` (paper Eq. (exp_entropy)).
-    :param ambiguity_key: Dict observation key carrying M̂ (element 0 is used). Values must lie in [0, 1]
-        (exclude the key from ``VecNormalize``'s ``norm_obs_keys``). Missing key: every sample non-ambiguous.
+    :param ambiguity_key: Dict observation key carrying M̂ (element 0 is used); None: ``"ambiguity"``, the key
+        :class:`~sb3_erppo.dsa.AmbiguityObservation` adds. Values must lie in [0, 1] (exclude the key from
+        ``VecNormalize``'s ``norm_obs_keys``). Missing key: every sample non-ambiguous, the L2 branch everywhere.
+        That warns only when the key was passed explicitly; on a plain env (as PPO's drop-in) it is logged at
+        ``verbose >= 2``.
     :param detection_entropy_key: Dict key whose element 0 is the per-state detection entropy H_det for
         ``er_entropy="detection"``; ``None`` uses M̂ from ``ambiguity_key`` as the estimate of it.
     :param value_loss: ``"mse"`` (PPO) or ``"huber"`` (the MAPPO recipe)
@@ -138,7 +144,7 @@ class ERPPO(PPO):
         ambiguity_threshold: float | Schedule = 0.5,
         er_gating: str = "batch",
         er_entropy: str = "policy",
-        ambiguity_key: str = "ambiguity",
+        ambiguity_key: str | None = None,
         detection_entropy_key: str | None = None,
         value_loss: str = "mse",
         huber_delta: float = 10.0,
@@ -153,8 +159,8 @@ class ERPPO(PPO):
         _check_choice("value_loss", value_loss, VALUE_LOSSES)
         if not (np.isfinite(huber_delta) and huber_delta > 0):
             raise ValueError(f"huber_delta={huber_delta!r} must be a finite number > 0")
-        if not isinstance(ambiguity_key, str) or not ambiguity_key:
-            raise ValueError(f"ambiguity_key={ambiguity_key!r} must be a non-empty string (a Dict observation key)")
+        if ambiguity_key is not None and (not isinstance(ambiguity_key, str) or not ambiguity_key):
+            raise ValueError(f"ambiguity_key={ambiguity_key!r} must be a non-empty string (a Dict observation key) or None")
 
         super().__init__(
             policy,
@@ -188,7 +194,8 @@ class ERPPO(PPO):
         self.ambiguity_threshold = ambiguity_threshold
         self.er_gating = er_gating
         self.er_entropy = er_entropy
-        self.ambiguity_key = ambiguity_key
+        self.ambiguity_key = DEFAULT_AMBIGUITY_KEY if ambiguity_key is None else ambiguity_key
+        self.ambiguity_key_explicit = ambiguity_key is not None
         self.detection_entropy_key = detection_entropy_key
         self.value_loss = value_loss
         self.huber_delta = float(huber_delta)
@@ -227,12 +234,16 @@ class ERPPO(PPO):
             raise ValueError(f"detection_entropy_key={self.detection_entropy_key!r} is not an observation key; keys: {keys}")
         er_on = callable(self.er_coef) or float(self.er_coef) > 0  # type: ignore[arg-type]
         if er_on and self.ambiguity_key not in keys and self.er_entropy == "policy":
-            warnings.warn(
+            message = (
                 f"ERPPO: the observations have no key {self.ambiguity_key!r}, so every sample counts as non-ambiguous "
                 "and the entropy term is the L2 penalty everywhere. Wrap the env with sb3_erppo's ambiguity "
-                "observation to gate it by M̂.",
-                stacklevel=4,
+                "observation to gate it by M̂."
             )
+            # a drop-in for PPO on a plain env is as quiet as PPO; a key the user named and forgot is a mistake
+            if self.ambiguity_key_explicit:
+                warnings.warn(message, stacklevel=4)
+            elif self.verbose >= 2:
+                print(message)
 
     # --- helpers used by train() ------------------------------------------------------------------------------
     def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:

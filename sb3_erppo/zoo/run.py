@@ -383,6 +383,11 @@ class RunSpec:
             raise ValueError(f"{self.source}: n_envs={self.n_envs!r} must be >= 1 (oceans)")
         self.n_envs = int(self.n_envs)
         self.n_timesteps = int(self.n_timesteps)
+        action_type = self.env_kwargs.get("action_type", MARITIME_ENV_IDS[self.env_id]["action_type"])
+        if action_type != MARITIME_ENV_IDS[self.env_id]["action_type"]:
+            raise ValueError(f"{self.source}: env_kwargs action_type={action_type!r} contradicts {self.env_id}, whose "
+                             f"actions are {MARITIME_ENV_IDS[self.env_id]['action_type']!r}; choose the env id instead")
+        self.env_kwargs = {k: v for k, v in self.env_kwargs.items() if k != "action_type"}  # the env id says it
         check_term_off(self.algo, self.hyperparams, self.source)
         if self.dsa is not None and not issubclass(cls, _erppo_class()):
             raise ValueError(f"{self.source}: a 'dsa' block needs ERPPO (--algo erppo), not {self.algo!r}")
@@ -617,6 +622,7 @@ def build_run(
     tensorboard_log: str | None = None,
     monitor: bool = True,
     progress: bool = False,
+    load_model: str | os.PathLike | None = None,
 ) -> Run:
     """The env stack, the model, the DSA learner and its callback of ``spec``.
 
@@ -625,14 +631,20 @@ def build_run(
     :param learner: a DSA learner to start from instead of the one :attr:`RunSpec.dsa` loads or fits
     :param monitor: write the training monitor file into ``save_path``
     :param progress: progress bars for the survey and the fit
+    :param load_model: start from this saved model (its weights and step count) instead of a new one; its random
+        generators are reseeded with the spec's seed
     """
     if learner is None and spec.dsa is not None:
         learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=verbose)
     if learner is not None and save_path is not None:
         learner.save(os.path.join(save_path, "dsa_learner.pt"))
     env = spec.make_vec_env(learner=learner, monitor_dir=save_path if monitor else None)
-    model = spec.algo_class(env=env, seed=spec.seed, verbose=verbose, device=device, tensorboard_log=tensorboard_log,
-                            **spec.model_kwargs())
+    if load_model is not None:
+        model = spec.algo_class.load(load_model, env=env, device=device)
+        model.set_random_seed(spec.seed)
+    else:
+        model = spec.algo_class(env=env, seed=spec.seed, verbose=verbose, device=device, tensorboard_log=tensorboard_log,
+                                **spec.model_kwargs())
     callbacks: list[BaseCallback] = []
     if learner is not None:
         assert spec.dsa is not None  # make_vec_env raised otherwise
