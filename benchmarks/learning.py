@@ -14,14 +14,14 @@ Contestants (names used in the result files)
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
-``ddqn``           hyperparams/ddqn.yml (discrete only), :class:`sb3_erppo.baselines.DoubleDQN`
+``ddqn``           hyperparams/ddqn.yml (discrete only), :class:`sb3_erppo.ddqn.DoubleDQN`
 ``qmix``           discrete only, optional extra: TorchRL's QMixer/QMixerLoss/SoftUpdate/replay buffer on the same
                    batched VecEnv (ddqn.yml's replay and exploration settings); without TorchRL the run records why.
                    BenchMARL is not used: ``pip install --dry-run benchmarl`` (1.5.2) pins torchrl<0.12, which pulls
                    torch 2.14.1 + CUDA wheels over the pinned CPU torch 2.13.0; torchrl 0.14.1 alone keeps it
 ``random``         uniform random actions
-``lawnmower``      :func:`sb3_erppo.search_policies.lawnmower_policy` (parallel sweep, search-theory altitude)
-``oracle``         :func:`sb3_erppo.search_policies.oracle_policy` (knows the true positions; normalization)
+``lawnmower``      :func:`sb3_erppo.search.policies.lawnmower_policy` (parallel sweep, search-theory altitude)
+``oracle``         :func:`sb3_erppo.search.policies.oracle_policy` (knows the true positions; normalization)
 =================  ====================================================================================
 
 The hyperparameters are read from the packaged YAMLs (``sb3_erppo/hyperparams``); a profile only overrides the

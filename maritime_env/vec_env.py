@@ -34,8 +34,8 @@ the same seed and actions (tested).
     In the batched backend, building one dict of seven entries per sub-env and step costs about as much as the
     physics at n_envs = 1024, and plain PPO/MAPPO training needs none of them (the SuperSuit backend builds the full
     infos anyway and only filters them). What reads the simulator's keys
-    (:class:`~sb3_erppo.wrappers.AmbiguityObservation`, :class:`~sb3_erppo.callbacks.DSACallback`,
-    :func:`~sb3_erppo.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
+    (:class:`~sb3_erppo.dsa.AmbiguityObservation`, :class:`~sb3_erppo.dsa.DSACallback`,
+    :func:`~sb3_erppo.search.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
 
 Arrays handed out
     Observations, states and the infos' arrays stay as they were for as long as anything holds them (the array, a

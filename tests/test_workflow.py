@@ -121,6 +121,41 @@ def test_train_enjoy_plot_end_to_end(tmp_path: Path) -> None:
     assert curves.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_enjoy_takes_rl_zoo3_flags(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    train = run_cli("-m", "sb3_erppo.train", "--algo", "erppo", "--env", "MaritimeSearch-v0", "-n", "160", "--seed", "2",
+                    "-f", str(logs), "--eval-freq", "-1", "--save-freq", "80", "--env-kwargs", "max_steps:20",
+                    "-params", *TINY, TINY_DSA)
+    assert train.returncode == 0, train.stderr[-3000:]
+    video = tmp_path / "never.gif"
+    # -n counts steps of one ocean and rounds up to whole episodes (max_steps 20: 30 steps -> 2 episodes)
+    enjoy = run_cli("-m", "sb3_erppo.enjoy", "--algo", "erppo", "--env", "MaritimeSearch-v0", "-f", str(logs),
+                    "--exp-id", "1", "-n", "30", "--load-checkpoint", "80", "--deterministic", "--no-render",
+                    "--video", str(video))
+    assert enjoy.returncode == 0, enjoy.stderr[-3000:]
+    row = next(line for line in enjoy.stdout.splitlines() if line.startswith("erppo"))
+    assert float(row.split()[1]) == 2.0  # the "episodes" column
+    assert not video.exists()
+    last = run_cli("-m", "sb3_erppo.enjoy", "--algo", "erppo", "--env", "MaritimeSearch-v0", "-f", str(logs),
+                   "--load-last-checkpoint", "--n-episodes", "1")
+    assert last.returncode == 0, last.stderr[-3000:]
+    missing = run_cli("-m", "sb3_erppo.enjoy", "--algo", "erppo", "--env", "MaritimeSearch-v0", "-f", str(logs),
+                      "--load-checkpoint", "999")
+    assert missing.returncode == 2 and "no checkpoint at 999 steps" in missing.stderr and "[80, 160]" in missing.stderr
+    both = run_cli("-m", "sb3_erppo.enjoy", "-f", str(logs), "--deterministic", "--stochastic")
+    assert both.returncode == 2 and "not allowed with argument" in both.stderr
+
+
+def test_demo_shows_progress(tmp_path: Path) -> None:
+    demo = run_cli("-m", "sb3_erppo.demo", "-o", str(tmp_path / "demo"), "--timesteps", "400", "--survey-samples", "400",
+                   "--n-envs", "1", "--eval-episodes", "1")
+    assert demo.returncode == 0, demo.stderr[-3000:]
+    output = demo.stdout + demo.stderr
+    assert "100%" in output and "1,000/400" in output  # the training's progress bar (one rollout of 5 x 200 steps)
+    assert "DSA fit" in output and "DSA survey" in output  # the survey's and the fit's
+    assert (tmp_path / "demo" / "objects_found.md").is_file()
+
+
 def test_console_script_dispatches() -> None:
     result = run_cli("-m", "sb3_erppo.cli", "nonsense")
     assert result.returncode == 2 and "unknown command 'nonsense'" in result.stderr

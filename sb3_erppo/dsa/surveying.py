@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import math
+
+from maritime_env import camera
 from collections.abc import Mapping
 from typing import Any
 
@@ -81,7 +83,7 @@ def _sample_poses(
     if n_o and near.any():
         which = rng.integers(0, n_o, (n_b, n_u))
         target = np.take_along_axis(object_positions, which[..., None], axis=1)  # (B, U, 2)
-        half_w = z * math.tan(math.radians(cfg.camera_fov_deg) / 2.0)
+        half_w = camera.footprint_half_width(z, cfg.camera_fov_deg)
         half = np.stack([half_w, half_w * cfg.image_size[1] / cfg.image_size[0]], axis=-1)
         offset = rng.uniform(-1.0, 1.0, (n_b, n_u, 2)) * half
         xy = np.where(near[..., None], target + offset, xy)
@@ -312,7 +314,7 @@ def survey(
         if missed_in_view and core.n_objects:
             width, height = cfg.image_size
             pos = core.uav_positions
-            gsd = (2.0 * pos[..., 2] * math.tan(math.radians(cfg.camera_fov_deg) / 2.0) / width)[..., None]
+            gsd = camera.ground_sampling_distance(pos[..., 2], cfg.camera_fov_deg, width)[..., None]
             u_px = width / 2.0 + (core.object_positions[:, None, :, 0] - pos[..., 0:1]) / gsd
             v_px = height / 2.0 + (core.object_positions[:, None, :, 1] - pos[..., 1:2]) / gsd
             in_view = (u_px >= 0) & (u_px < width) & (v_px >= 0) & (v_px < height)  # (B, U, O)

@@ -1,4 +1,4 @@
-"""Non-learning search references for :func:`sb3_erppo.evaluation.evaluate`: a lawnmower search and an oracle.
+"""Non-learning search references for :func:`sb3_erppo.search.evaluation.evaluate`: a lawnmower search and an oracle.
 
 Both are callables ``obs -> actions`` for *every* sub-env of a maritime parameter-sharing VecEnv (sub-env ``i`` is
 UAV ``i % n_uavs`` of copy ``i // n_uavs``), for continuous and discrete actions. They read only the observation
@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from maritime_env import camera
 from maritime_env.config import MaritimeSearchConfig
 from maritime_env.core import SimulationCore
 
@@ -90,7 +91,7 @@ def _detection_profile_cached(cfg: MaritimeSearchConfig, object_class: int, alti
     centre = np.array([a / 2.0, a / 2.0])
     # the other objects far from the probed one (corners), so they never share its frames' top-k slots
     corners = np.array([[0.0, 0.0], [a, 0.0], [0.0, a], [a, a]])
-    tan_half = np.tan(np.deg2rad(cfg.camera_fov_deg) / 2.0)
+    tan_half = camera.tan_half_fov(cfg.camera_fov_deg, tangent="numpy")
     width, height = cfg.image_size
     options, seeds = [], []
     for i, z in enumerate(np.repeat(altitudes_arr, n_weather)):
@@ -151,7 +152,7 @@ def lawnmower_altitude(config: MaritimeSearchConfig, n_samples: int = 256, seed:
     z = profile["altitude"]
     p = profile["p_confirm"]
     width, height = cfg.image_size
-    tan_half = np.tan(np.deg2rad(cfg.camera_fov_deg) / 2.0)
+    tan_half = camera.tan_half_fov(cfg.camera_fov_deg, tangent="numpy")
     footprint_w = 2.0 * z * tan_half
     footprint_l = footprint_w * height / width
     frames = np.maximum(footprint_l / cfg.max_speed, 1.0)
@@ -269,7 +270,7 @@ def lawnmower_policy(venv: Any, altitude: float | None = None) -> Policy:
     z_sweep = float(lawnmower_altitude(cfg)["altitude"] if altitude is None else altitude)
     if not cfg.min_altitude <= z_sweep <= cfg.max_altitude:
         raise ValueError(f"altitude={z_sweep!r}: allowed [{cfg.min_altitude}, {cfg.max_altitude}] m")
-    spacing = 2.0 * z_sweep * np.tan(np.deg2rad(cfg.camera_fov_deg) / 2.0)
+    spacing = camera.footprint_width(z_sweep, cfg.camera_fov_deg, tangent="numpy")
     plans: list[list[np.ndarray]] = [[] for _ in range(n_copies)]
     progress = np.zeros((n_copies, n_u), dtype=np.int64)
 

@@ -1,7 +1,7 @@
 """Resume a training run from its last complete checkpoint (``python -m sb3_erppo.train --resume RUN_DIR``).
 
 A run trained with ``--save-freq`` keeps, next to its model checkpoints, a manifest of the last complete one
-(:mod:`sb3_erppo.checkpoints`). Resuming restores, from that checkpoint, the model with its step count, update
+(:mod:`sb3_erppo.common.checkpoints`). Resuming restores, from that checkpoint, the model with its step count, update
 count, hyperparameters and schedules (their progress continues where it stopped), the VecNormalize statistics,
 and the DSA learner with its record buffer and retrain counters; then it trains up to the run's total budget
 (or ``-n``), writing checkpoints into the same folder.
