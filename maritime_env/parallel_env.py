@@ -78,8 +78,9 @@ Infos (per agent)
 -----------------
 ``detections`` (k, 7) float32 rows ``class_id, confidence, u, v, w, h, object_id`` (confidence 0 = empty slot,
 object_id -1 = false positive); ``pose`` (3,) float64 metres; ``weather`` {fog, rain, wave_length, wave_amplitude};
-``step`` int; ``locational_probabilities`` (O,) float32 (0 when not seen, or seen with the wrong class);
-``n_false_positives`` int.
+``step`` int; ``locational_probabilities`` (O,) float32 (0 when not seen, or seen with the wrong class; ground
+truth: nothing that runs in flight may read it, nor ``object_id``); ``n_false_positives`` int; ``sun_elevation``
+float degrees (the episode's sun, which a UAV knows from the time and its position: it sets the glint).
 
 Rendering
 ---------
@@ -104,7 +105,8 @@ Version history
 ---------------
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
-  info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers).
+  info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers); the info
+  key ``sun_elevation`` (same trajectories).
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import configure
 
 from sb3_erppo.dsa.callbacks import BUFFER_FILE, LEARNER_FILE, DSACallback, RecordBuffer
-from sb3_erppo.dsa import DSALearner
+from sb3_erppo.dsa import FEATURE_NAMES, DSALearner
+from sb3_erppo.erppo.erppo import UNKNOWN_AMBIGUITY
 from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY, AmbiguityObservation
 from tests.test_wrappers import fitted_learner, make_fake_vec_env
 
@@ -47,7 +48,8 @@ def test_callback_retrains_learner_during_learn(tmp_path):
     model.learn(96, callback=callback)
     assert callback.n_retrains >= 1
     assert not np.array_equal(before, learner.parameters_vector())
-    assert len(callback.buffer) == 96  # 3 sub-envs x 32 steps: one record per UAV frame
+    # 3 sub-envs x 32 steps: one record per UAV frame with a detection (the others are not in flight-knowable)
+    assert 0 < len(callback.buffer) < 96
     log = (tmp_path / "log" / "progress.csv").read_text().splitlines()[0].split(",")
     for key in ("dsa/loss", "dsa/val_auc", "dsa/records"):
         assert key in log
@@ -59,12 +61,13 @@ def test_callback_fits_unfitted_learner_and_obs_change():
     learner = DSALearner(hidden_sizes=(8,))
     model = make_model(learner)
     obs_before = model.get_env().reset()[AMBIGUITY_KEY].copy()
-    assert np.all(obs_before == 0.5)
+    assert np.all(obs_before == UNKNOWN_AMBIGUITY)  # not fitted: unknown, masked by ERPPO
     callback = DSACallback(learner, retrain_freq=48, min_records=30, epochs=1,
                            metadata={"area_size": 500.0, "max_altitude": 500.0})
     model.learn(48, callback=callback)
     assert learner.is_fitted and learner.metadata["area_size"] == 500.0
-    assert not np.all(model.get_env().reset()[AMBIGUITY_KEY] == 0.5)
+    after = model.get_env().reset()[AMBIGUITY_KEY]
+    assert np.all((after >= 0) & (after <= 1))
 
 
 def test_callback_save_and_resume(tmp_path):
@@ -75,6 +78,7 @@ def test_callback_save_and_resume(tmp_path):
                            save_with_steps=True)
     checkpoint = CheckpointCallback(save_freq=16, save_path=str(folder))
     model.learn(96, callback=CallbackList([checkpoint, callback]))
+    recorded = len(callback.buffer)
     files = set(os.listdir(folder))
     assert {LEARNER_FILE, BUFFER_FILE, "rl_model_96_steps.zip", "dsa_learner_96_steps.pt"} <= files
     assert not [f for f in files if f.endswith(".tmp")]
@@ -94,7 +98,7 @@ def test_callback_save_and_resume(tmp_path):
     assert model2.num_timesteps == 144
     assert resumed.n_retrains == callback.n_retrains + 1
     assert not np.array_equal(before, new_learner.parameters_vector())
-    assert len(resumed.buffer) == 96 + 48
+    assert len(resumed.buffer) > recorded
     # a step-stamped learner matches the checkpoint of the same step
     at96 = DSACallback.resume(folder, steps=96)
     np.testing.assert_array_equal(at96.learner.parameters_vector(), before)
@@ -120,8 +124,42 @@ def test_callback_on_the_simulator():
     venv = AmbiguityObservation(maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy"), learner)
     model = PPO("MultiInputPolicy", venv, n_steps=8, batch_size=48, n_epochs=1, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [16]})
-    callback = DSACallback(learner, retrain_freq=48, min_records=40, epochs=1,
+    callback = DSACallback(learner, retrain_freq=48, min_records=5, epochs=1,
                            metadata={"area_size": 150.0, "max_altitude": 150.0})
     model.learn(96, callback=callback)
-    assert learner.is_fitted and callback.n_retrains >= 1 and len(callback.buffer) == 96
-    assert callback.buffer.confidences.shape[1] == 2 + 8  # easy preset: 1 person + 1 ship, 8 detection slots
+    assert learner.is_fitted and callback.n_retrains >= 1 and 0 < len(callback.buffer) <= 96
+    assert callback.buffer.confidences.shape[1] == 8  # the detection slots alone: no true object's probability
+    assert learner.feature_names == FEATURE_NAMES
+
+
+def test_online_records_use_only_what_a_uav_knows_in_flight():
+    """Scrambling the ground truth (true objects' probabilities, detections' object ids) changes no record."""
+    maritime_env = pytest.importorskip("maritime_env")
+    venv = maritime_env.make_vec_env(4, seed=3, backend="batched", preset="easy")
+    venv.reset()
+    infos = []
+    for _ in range(30):
+        _, _, _, step_infos = venv.step(np.stack([venv.action_space.sample() for _ in range(venv.num_envs)]))
+        infos.extend(step_infos)
+    callback = DSACallback(DSALearner(hidden_sizes=(4,)))
+    callback.set_env_config(venv.unwrapped.config)
+    callback.add_infos(infos)
+    honest = callback.buffer.to_dataset()
+    scrambled = []
+    for info in infos:
+        info = dict(info)
+        info["locational_probabilities"] = np.random.default_rng(0).random(len(info["locational_probabilities"]))
+        detections = info["detections"].copy()
+        detections[:, 6] = 99
+        info["detections"] = detections
+        scrambled.append(info)
+    other = DSACallback(DSALearner(hidden_sizes=(4,)))
+    other.set_env_config(venv.unwrapped.config)
+    other.add_infos(scrambled)
+    np.testing.assert_array_equal(honest.features, other.buffer.to_dataset().features)
+    np.testing.assert_array_equal(honest.labels, other.buffer.to_dataset().labels)
+    # a frame is recorded when it has a detection, and is ambiguous when one stayed below the confirmation threshold
+    seen = [info["detections"][:, 1] for info in infos if (info["detections"][:, 1] > 0).any()]
+    threshold = venv.unwrapped.config.confirm_threshold
+    expected = [int(((c > 0) & (c < threshold)).any()) for c in seen]
+    assert len(honest) == len(seen) and honest.labels.tolist() == expected

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from sb3_erppo.dsa import FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos, roc_auc
+from sb3_erppo.dsa import LEGACY_FEATURE_NAMES, DetectionDataset, DSALearner, records_from_infos, roc_auc
 
 WEATHER = {"fog": 0.1, "rain": 0.5, "wave_length": 1000.0, "wave_amplitude": 20.0}
 
@@ -221,7 +221,7 @@ def test_predict_map_matches_predict(fitted):
     xs, ys, zs = learner.map_axes(50.0)
     assert xs[0] == 25.0 and zs[-1] == 475.0
     grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
-    weather = [WEATHER[k] for k in FEATURE_NAMES[4:]]
+    weather = [WEATHER[k] for k in LEGACY_FEATURE_NAMES[4:]]  # the fixture's learner has the 0.1 columns
     feats = np.column_stack([grid, np.full((len(grid), 1), 10.0), np.tile(weather, (len(grid), 1))])
     np.testing.assert_allclose(learner.predict(feats).reshape(m.shape), m, atol=2e-6)
     # small chunks give the same map
@@ -365,10 +365,11 @@ from sb3_erppo.dsa import survey  # noqa: E402
 
 
 def test_survey_deterministic_and_well_formed():
-    a = survey(3000, seed=7, n_envs=8)
-    b = survey(3000, seed=7, n_envs=8)
-    c = survey(3000, seed=8, n_envs=8)
-    assert len(a) == 3000 and a.features.shape == (3000, 8) and a.confidences.shape == (3000, 3 + 8)
+    # the paper's survey: one fixed scene, every frame labelled with the entropy mask
+    a = survey(3000, seed=7, n_envs=8, label="entropy", scene="fixed")
+    b = survey(3000, seed=7, n_envs=8, label="entropy", scene="fixed")
+    c = survey(3000, seed=8, n_envs=8, label="entropy", scene="fixed")
+    assert len(a) == 3000 and a.features.shape == (3000, 11) and a.confidences.shape == (3000, 3 + 8)
     np.testing.assert_array_equal(a.features, b.features)
     np.testing.assert_array_equal(a.confidences, b.confidences)
     np.testing.assert_array_equal(a.labels, b.labels)
@@ -389,7 +390,7 @@ def test_survey_deterministic_and_well_formed():
 
 def test_survey_poses_and_weather_options():
     poses = np.array([[100.0, 120.0, 30.0], [400.0, 50.0, 300.0]])
-    ds = survey(6, seed=0, poses=poses, weather={"fog": 0.25, "rain": 0.0}, max_steps=5, n_uavs=2)
+    ds = survey(6, seed=0, poses=poses, weather={"fog": 0.25, "rain": 0.0}, max_steps=5, n_uavs=2, label="entropy")
     np.testing.assert_allclose(ds.features[:, :3], np.resize(poses, (6, 3)), atol=1e-3)
     np.testing.assert_allclose(ds.features[:, 5], 0.25, atol=1e-6)  # fog column
     np.testing.assert_allclose(ds.features[:, 4], 0.0)
@@ -397,7 +398,7 @@ def test_survey_poses_and_weather_options():
 
 
 def test_survey_grid_mode_covers_cells():
-    ds = survey(None, mode="grid", resolution=125.0, seed=0)
+    ds = survey(None, mode="grid", resolution=125.0, seed=0, label="entropy")
     # 4 x 4 cells horizontally; altitude centres 62.5 … 437.5 all inside the band [10, 500]
     assert len(ds) == 4 * 4 * 4
     cells = {tuple(r) for r in ds.features[:, :3].round(3).tolist()}
@@ -423,8 +424,8 @@ def test_survey_bad_input():
 
 
 def test_survey_missed_in_view_adds_failures():
-    plain = survey(2000, seed=3)
-    missed = survey(2000, seed=3, missed_in_view=True)
+    plain = survey(2000, seed=3, label="entropy")
+    missed = survey(2000, seed=3, label="entropy", missed_in_view=True)
     np.testing.assert_array_equal(plain.features, missed.features)
     assert np.all(missed.labels >= plain.labels) and missed.labels.sum() > plain.labels.sum()
 

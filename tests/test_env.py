@@ -12,7 +12,7 @@ from pettingzoo.test import api_test, parallel_api_test
 import maritime_env
 from maritime_env import PRESETS, MaritimeSearchConfig
 
-INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives"}
+INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives", "sun_elevation"}
 HAS_RENDERING = importlib.util.find_spec("cv2") is not None and importlib.util.find_spec("maritime_env.rendering")
 
 
@@ -124,6 +124,8 @@ def test_observations_infos_and_state():
             lp = info["locational_probabilities"]
             assert lp.shape == (n_objects,) and lp.dtype == np.float32 and np.all((lp >= 0) & (lp <= 1))
             assert isinstance(info["n_false_positives"], int)
+            low, high = env.unwrapped.config.sun_elevation_range if hasattr(env, "unwrapped") else (0.0, 90.0)
+            assert isinstance(info["sun_elevation"], float) and low - 1e-9 <= info["sun_elevation"] <= high + 1e-9
             det = info["detections"]
             empty = det[:, 1] == 0
             assert np.all(det[empty, 6] == -1) and np.all(det[empty, :6] == 0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import warnings
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -12,10 +13,13 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_erppo import ERPPO
+from sb3_erppo.erppo.buffers import ERRolloutBuffer, zero_critic_returns
+from sb3_erppo.erppo.erppo import UNKNOWN_AMBIGUITY, parse_quantile
 from tests.dict_envs import AmbiguityDictEnv
 
 
@@ -202,44 +206,257 @@ def test_sample_gating_mixes_l1_and_l2() -> None:
     assert 0.0 < np.mean(fractions) < 1.0
 
 
+class _Data:
+    """A minibatch as _er_term reads it."""
+
+    def __init__(self, ambiguity, old_entropy=None, detection_return=None):
+        n = len(ambiguity)
+        self.observations = {"ambiguity": th.tensor([[m, 0.0, 0.0] for m in ambiguity])}
+        self.old_entropy = th.ones(n) if old_entropy is None else th.as_tensor(old_entropy, dtype=th.float32)
+        self.detection_return = th.zeros(n) if detection_return is None else th.as_tensor(detection_return).float()
+
+
+def _term(model, data, new_entropy, threshold, ratio=None):
+    n = len(new_entropy)
+    ratio = th.ones(n) if ratio is None else ratio
+    term = model._er_term(data, ratio, th.zeros(n), th.as_tensor(new_entropy, dtype=th.float32), threshold)
+    known = float(term.known_count)
+    return {"loss": float(term.loss), "l1_fraction": float(term.l1_count) / known if known else 0.0,
+            "change": float(term.change_sum) / known if known else 0.0, "known": known,
+            "unknown": float(term.unknown_count), "ambiguity_mean": float(term.ambiguity_sum) / known if known else 0.0}
+
+
 def test_er_term_values_by_hand() -> None:
-    """The penalty itself: |ΔH| where ambiguous, ½ΔH² otherwise, per gating mode."""
+    """The penalty itself: |ΔH| where ambiguous, ½ΔH² otherwise, per gating mode and batch statistic."""
     model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, seed=0, ambiguity_threshold=0.5)
-    obs = {"ambiguity": th.tensor([[0.9, 0, 0], [0.1, 0, 0], [0.8, 0, 0], [0.0, 0, 0]])}
-
-    class Data:
-        observations = obs
-        old_entropy = th.tensor([1.0, 1.0, 1.0, 1.0])
-
-    new_entropy = th.tensor([1.5, 0.5, 1.0, 3.0])
-    ratio = th.ones(4)
+    data = _Data([0.9, 0.1, 0.8, 0.0])
+    new_entropy = [1.5, 0.5, 1.0, 3.0]  # ΔH = 0.5, -0.5, 0, 2
     model.er_gating = "sample"
-    loss, l1_fraction, change, amb_mean = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5))
-    assert loss == pytest.approx((0.5 + 0.5 * 0.25 + 0.0 + 0.5 * 4.0) / 4)
-    assert l1_fraction == 0.5 and change == pytest.approx(0.5) and amb_mean == pytest.approx(0.45)
-    model.er_gating = "batch"  # E[M̂] = 0.45 < 0.5: L2 on the mean change
-    loss, l1_fraction, change, _ = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.5))
-    assert loss == pytest.approx(0.5 * 0.5**2) and l1_fraction == 0.0
-    loss, l1_fraction, _, _ = map(float, model._er_term(Data, ratio, th.zeros(4), new_entropy, 0.4))  # now L1
-    assert loss == pytest.approx(0.5) and l1_fraction == 1.0
+    out = _term(model, data, new_entropy, 0.5)
+    assert out["loss"] == pytest.approx((0.5 + 0.5 * 0.25 + 0.0 + 0.5 * 4.0) / 4)
+    assert out["l1_fraction"] == 0.5 and out["change"] == pytest.approx(0.5) and out["ambiguity_mean"] == pytest.approx(0.45)
+    model.er_gating = "batch"
+    model.er_batch_statistic = "mean"  # the paper's E[M̂] = 0.45 < 0.5: L2 on the mean change
+    out = _term(model, data, new_entropy, 0.5)
+    assert out["loss"] == pytest.approx(0.5 * 0.5**2) and out["l1_fraction"] == 0.0
+    out = _term(model, data, new_entropy, 0.4)  # now L1
+    assert out["loss"] == pytest.approx(0.5) and out["l1_fraction"] == 1.0
+    model.er_batch_statistic = "q0.9"  # the 90th percentile, 0.87, opens the gate the mean keeps closed
+    out = _term(model, data, new_entropy, 0.5)
+    assert out["loss"] == pytest.approx(0.5) and out["l1_fraction"] == 1.0
+    out = _term(model, data, new_entropy, 0.9)
+    assert out["l1_fraction"] == 0.0
 
 
-def test_detection_entropy_variant_uses_importance_ratio() -> None:
-    model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, seed=0, er_entropy="detection",
-                  er_gating="sample")
-    obs = {"ambiguity": th.tensor([[0.9, 0, 0], [0.2, 0, 0]])}
+def test_default_batch_statistic_is_a_quantile() -> None:
+    model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, seed=0)
+    assert (model.er_gating, model.er_batch_statistic) == ("batch", "q0.9")
 
-    class Data:
-        observations = obs
-        old_entropy = th.zeros(2)
 
-    ratio = th.tensor([1.2, 0.5])
-    loss, _, change, _ = map(float, model._er_term(Data, ratio, th.zeros(2), None, 0.5))
-    # ΔH_i = (ratio_i - 1) · H_det_i ; sample 0 ambiguous (L1), sample 1 clear (L2)
-    assert change == pytest.approx(((0.2 * 0.9) + (-0.5 * 0.2)) / 2)
-    assert loss == pytest.approx((0.18 + 0.5 * 0.1**2) / 2)
-    model.learn(16)  # and it trains
-    assert model._n_updates > 0
+@pytest.mark.parametrize("gating, statistic", [("sample", "q0.9"), ("batch", "mean"), ("batch", "q0.5")])
+def test_unknown_ambiguity_is_on_neither_branch(gating: str, statistic: str) -> None:
+    """UNKNOWN_AMBIGUITY samples leave the term: it averages over the known ones, and counts the unknown."""
+    model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, seed=0, er_gating=gating,
+                  er_batch_statistic=statistic)
+    # two known samples (ambiguous 0.9 with ΔH 0.5, clear 0.1 with ΔH -0.5), two unknown with a huge ΔH
+    data = _Data([UNKNOWN_AMBIGUITY, 0.9, 0.1, UNKNOWN_AMBIGUITY])
+    out = _term(model, data, [100.0, 1.5, 0.5, -50.0], 0.5)
+    assert (out["known"], out["unknown"]) == (2.0, 2.0)
+    assert out["ambiguity_mean"] == pytest.approx(0.5) and out["change"] == pytest.approx(0.0)
+    if gating == "sample":
+        assert out["loss"] == pytest.approx((0.5 + 0.5 * 0.25) / 2) and out["l1_fraction"] == 0.5
+    else:  # statistic of the known M̂ only: mean 0.5, median 0.5 >= σ: L1 on the known mean change 0
+        assert out["loss"] == pytest.approx(0.0) and out["l1_fraction"] == 1.0
+    none_known = _term(model, _Data([UNKNOWN_AMBIGUITY] * 3), [5.0, 5.0, 5.0], 0.0)
+    assert none_known["loss"] == 0.0 and none_known["known"] == 0.0 and none_known["l1_fraction"] == 0.0
+
+
+def test_all_unknown_ambiguity_trains_like_er_coef_zero() -> None:
+    """An unfitted learner (every M̂ unknown) puts no sample on a branch: the update is the term-off update."""
+    def run(er_coef: float):
+        return RecordingERPPO("MultiInputPolicy", dict_venv(seed=4, ambiguity_value=UNKNOWN_AMBIGUITY), n_steps=32,
+                              batch_size=16, n_epochs=2, seed=4, er_coef=er_coef, ambiguity_threshold=0.0).learn(128)
+
+    masked, off = run(5.0), run(0.0)
+    assert_same_parameters(masked, off)
+    for record in masked.records:
+        assert record["train/ambiguity_unknown_fraction"] == 1.0
+        assert record["train/er_l1_fraction"] == 0.0 and record["train/er_loss"] == 0.0
+
+
+def test_unknown_fraction_is_logged_and_zero_when_known() -> None:
+    model = RecordingERPPO("MultiInputPolicy", dict_venv(ambiguity_value=0.3), n_steps=16, batch_size=16,
+                           n_epochs=1, seed=0).learn(32)
+    assert model.records[-1]["train/ambiguity_unknown_fraction"] == 0.0
+
+
+@pytest.mark.parametrize("value", [-0.5, -1.0001, -2.0])
+def test_negative_ambiguity_other_than_unknown_raises(value: float) -> None:
+    model = ERPPO("MultiInputPolicy", dict_venv(ambiguity_value=value), n_steps=16, batch_size=16, seed=0)
+    with pytest.raises(ValueError, match=r"'ambiguity' must hold values in \[0, 1\].*UNKNOWN_AMBIGUITY=-1.0"):
+        model.learn(32)
+
+
+# --- sigma from data ------------------------------------------------------------------------------------------
+
+
+def test_quantile_threshold_is_the_rollout_quantile_of_known_values() -> None:
+    model = RecordingERPPO("MultiInputPolicy", dict_venv(ambiguity_value=None), n_steps=32, batch_size=16,
+                           n_epochs=1, seed=0, ambiguity_threshold="q0.8", er_gating="sample").learn(64)
+    assert model.ambiguity_threshold_quantile == 0.8 and model.ambiguity_threshold_schedule is None
+    values = model.rollout_buffer.observations["ambiguity"][:, 0]  # the latest rollout (order does not matter)
+    assert model.records[-1]["train/ambiguity_threshold"] == pytest.approx(np.quantile(values, 0.8))
+    assert model.records[-1]["train/er_l1_fraction"] == pytest.approx(0.2, abs=0.05)  # M̂ ≥ its 80th percentile
+    # unknown values are left out of the quantile
+    buffer = model.rollout_buffer
+    buffer.observations["ambiguity"] = np.zeros((buffer.buffer_size, buffer.n_envs, 3), np.float32)
+    buffer.observations["ambiguity"][:, 0, 0] = UNKNOWN_AMBIGUITY
+    buffer.observations["ambiguity"][:, 1, 0] = np.linspace(0.0, 1.0, buffer.buffer_size)
+    assert model._threshold() == pytest.approx(np.quantile(np.linspace(0.0, 1.0, buffer.buffer_size), 0.8))
+    buffer.observations["ambiguity"][...] = UNKNOWN_AMBIGUITY
+    assert np.isnan(model._threshold())
+
+
+def test_quantile_threshold_survives_save_load(tmp_path) -> None:
+    model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=16, batch_size=16, seed=0, ambiguity_threshold="q0.7",
+                  er_batch_statistic="mean").learn(32)
+    model.save(tmp_path / "model.zip")
+    loaded = ERPPO.load(tmp_path / "model.zip", env=dict_venv())
+    assert (loaded.ambiguity_threshold, loaded.ambiguity_threshold_quantile, loaded.er_batch_statistic) == ("q0.7", 0.7,
+                                                                                                             "mean")
+    loaded.learn(32, reset_num_timesteps=False)
+
+
+def test_threshold_schedule_leaving_unit_interval_raises() -> None:
+    model = ERPPO("MultiInputPolicy", dict_venv(), n_steps=16, batch_size=16, seed=0,
+                  ambiguity_threshold=lambda progress: 1.5 + progress)
+    with pytest.raises(ValueError, match=r"ambiguity_threshold \(schedule value\)=[0-9.]+ is not allowed.*\[0, 1\]"):
+        model.learn(32)
+
+
+def test_parse_quantile() -> None:
+    assert parse_quantile("q0.8") == 0.8 and parse_quantile(0.8) is None and parse_quantile("lin_0.5") is None
+    with pytest.raises(ValueError, match=r"ambiguity_threshold='q1' .*strictly between 0 and 1"):
+        parse_quantile("q1")
+
+
+# --- the detection variant ------------------------------------------------------------------------------------
+
+
+class NextStateAmbiguityEnv(gym.Env):
+    """Action 1 moves the agent into an ambiguous state (M̂ = 0.5, H_b = 1 bit), action 0 into a clear one (M̂ = 0).
+
+    With ``action_dependent=False`` the next state's M̂ is drawn at random, whatever the action.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": []}
+
+    def __init__(self, action_dependent: bool = True, max_steps: int = 10) -> None:
+        super().__init__()
+        self.observation_space = spaces.Dict({"obs": spaces.Box(-1.0, 1.0, (2,), np.float32),
+                                              "ambiguity": spaces.Box(0.0, 1.0, (1,), np.float32)})
+        self.action_space = spaces.Discrete(2)
+        self.action_dependent = action_dependent
+        self.max_steps = max_steps
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        return {"obs": np.array([self._t / self.max_steps, self._m], np.float32), "ambiguity": np.array([self._m], np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._t, self._m = 0, 0.0
+        return self._obs(), {}
+
+    def step(self, action):
+        self._t += 1
+        ambiguous = int(action) == 1 if self.action_dependent else bool(self.np_random.integers(2))
+        self._m = 0.5 if ambiguous else 0.0
+        return self._obs(), 0.0, False, self._t >= self.max_steps, {}
+
+
+def _detection_change(action_dependent: bool, p_ambiguous: float) -> tuple[float, ERPPO]:
+    """ΔH estimated on a rollout of the uniform policy, for the policy that picks action 1 with p_ambiguous."""
+    venv = make_vec_env(NextStateAmbiguityEnv, n_envs=4, seed=0, env_kwargs={"action_dependent": action_dependent})
+    model = ERPPO("MultiInputPolicy", venv, n_steps=256, batch_size=1024, seed=0, er_entropy="detection",
+                  er_batch_statistic="mean")
+    action_net = model.policy.action_net
+    with th.no_grad():  # the rollout policy: uniform
+        action_net.weight.zero_()
+        action_net.bias.zero_()
+    _, callback = model._setup_learn(1024, None)
+    callback.on_training_start(locals(), globals())
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+    model._store_detection_return()
+    with th.no_grad():  # the moved policy
+        action_net.bias.copy_(th.tensor([0.0, float(np.log(p_ambiguous / (1 - p_ambiguous)))]))
+    data = next(model.rollout_buffer.get(None))
+    _, log_prob, entropy = model.policy.evaluate_actions(data.observations, data.actions.long().flatten())
+    ratio = th.exp(log_prob - data.old_log_prob)
+    term = model._er_term(data, ratio, log_prob, entropy, 0.5)
+    return float(term.change_sum / term.known_count), model
+
+
+def test_detection_change_follows_a_move_toward_ambiguous_states() -> None:
+    """E[(ratio − 1)·Â^H] = Σ_a (π_θ − π_θk)(a)·Q^H(a) = p − 0.5 here: the policy moved toward ambiguous states."""
+    change, _ = _detection_change(action_dependent=True, p_ambiguous=0.8)
+    assert change == pytest.approx(0.3, abs=0.1)
+    away, _ = _detection_change(action_dependent=True, p_ambiguous=0.2)
+    assert away == pytest.approx(-0.3, abs=0.1)
+
+
+def test_detection_change_is_zero_when_actions_do_not_move_ambiguity() -> None:
+    change, _ = _detection_change(action_dependent=False, p_ambiguous=0.8)
+    assert abs(change) < 0.08
+
+
+def test_detection_change_is_zero_at_the_old_policy_and_has_a_gradient() -> None:
+    _, model = _detection_change(action_dependent=True, p_ambiguous=0.8)
+    data = next(model.rollout_buffer.get(None))
+    _, log_prob, entropy = model.policy.evaluate_actions(data.observations, data.actions.long().flatten())
+    ratio = th.exp(log_prob - log_prob.detach())  # exactly 1: θ = θ_k
+    for gating in ("batch", "sample"):
+        model.er_gating = gating
+        term = model._er_term(data, ratio, log_prob, entropy, 0.0)  # L1: |ΔH|
+        assert float(term.change_sum) == 0.0 and float(term.loss.detach()) == 0.0
+    model.er_gating = "batch"
+    model.policy.zero_grad()
+    change = model._er_term(data, ratio, log_prob, entropy, 0.0).change_sum  # detached: recompute with grad
+    returns = data.detection_return
+    surrogate = ((ratio - 1.0) * (returns - returns.mean())).mean()
+    assert float(surrogate.detach()) == 0.0 and float(change) == 0.0
+    surrogate.backward()
+    assert model.policy.action_net.bias.grad.abs().sum() > 0  # ∝ the policy gradient of J_H
+
+
+def test_detection_returns_respect_episode_starts_and_layout() -> None:
+    """r_t = H_det(s_{t+1}) within the episode, SB3's (n_steps, n_envs) layout, the next rollout's first state."""
+    buffer = ERRolloutBuffer(4, spaces.Box(-1, 1, (1,)), spaces.Discrete(2), n_envs=2)
+    buffer.reset()
+    buffer.episode_starts[:] = np.array([[1, 1], [0, 0], [1, 0], [0, 0]], np.float32)  # env 0: new episode at t=2
+    entropy = np.array([[0.1, 0.5], [0.2, 0.6], [0.3, np.nan], [0.4, 0.8]])
+    buffer.compute_detection_return(entropy, np.array([0.9, 1.0]), np.array([0.0, 1.0]), discount=0.5)
+    fill = np.nanmean(np.concatenate([entropy.ravel(), [0.9, 1.0]]))
+    # env 0: r = [0.2, fill (episode ends after t=1), 0.4, 0.9]; env 1: r = [0.6, fill (unknown), 0.8, fill (end)]
+    expected = zero_critic_returns(np.array([[0.2, 0.6], [fill, fill], [0.4, 0.8], [0.9, fill]]),
+                                   np.array([[0, 0], [1, 0], [0, 0], [0, 1]]), 0.5)
+    assert np.allclose(buffer.detection_return, expected)
+    assert buffer.detection_return[0, 0] == pytest.approx(0.2 + 0.5 * fill)  # cut at the episode's end
+    assert buffer.detection_return[2, 0] == pytest.approx(0.4 + 0.5 * 0.9)
+    buffer.log_probs[:] = np.arange(8, dtype=np.float32).reshape(4, 2)  # marks each sample (t, env) as 2t + env
+    buffer.full, buffer.pos = True, buffer.buffer_size
+    sample = next(buffer.get(None))  # flattened and shuffled with SB3's fields: each sample keeps its own return
+    marks = sample.old_log_prob.numpy().astype(int)
+    assert np.allclose(sample.detection_return.numpy(), expected[marks // 2, marks % 2])
+
+
+def test_detection_variant_trains_and_uses_binary_entropy_of_ambiguity() -> None:
+    model = RecordingERPPO("MultiInputPolicy", dict_venv(ambiguity_value=0.5), n_steps=16, batch_size=16, seed=0,
+                           er_entropy="detection", er_gating="sample")
+    model.learn(32)
+    assert model._n_updates > 0 and np.isfinite(model.records[-1]["train/er_loss"])
+    # constant M̂ = 0.5: H_det = 1 bit everywhere; with the zero critic the returns are the discounted sums of 1s
+    returns = model.rollout_buffer.detection_return
+    assert returns.max() <= 1.0 / (1.0 - model.gamma * model.gae_lambda) + 1e-4 and returns.min() >= 1.0 - 1e-6
 
 
 def test_no_ambiguity_key_means_all_clear() -> None:
@@ -270,7 +487,8 @@ def test_a_plain_env_is_as_quiet_as_ppo(recwarn: pytest.WarningsRecorder, capsys
 
 def test_logs_er_metrics() -> None:
     model = RecordingERPPO("MultiInputPolicy", dict_venv(), n_steps=32, batch_size=16, n_epochs=1, seed=0).learn(64)
-    for key in ("train/er_loss", "train/er_l1_fraction", "train/entropy_change", "train/ambiguity_mean", "train/approx_kl"):
+    for key in ("train/er_loss", "train/er_l1_fraction", "train/entropy_change", "train/ambiguity_mean", "train/approx_kl",
+                "train/ambiguity_unknown_fraction", "train/ambiguity_threshold"):
         assert key in model.records[-1]
 
 
@@ -297,6 +515,12 @@ def test_mappo_options_train() -> None:
         ({"er_coef": float("nan")}, r"er_coef=nan"),
         ({"ambiguity_threshold": 1.5}, r"ambiguity_threshold=1.5 .*\[0, 1\]"),
         ({"ambiguity_threshold": -0.01}, r"ambiguity_threshold=-0.01"),
+        ({"ambiguity_threshold": "q1.5"}, r"ambiguity_threshold='q1.5' .*strictly between 0 and 1"),
+        ({"ambiguity_threshold": "q0"}, r"ambiguity_threshold='q0' .*strictly between 0 and 1"),
+        ({"ambiguity_threshold": "qx"}, r"ambiguity_threshold='qx' .*'q<float>'"),
+        ({"ambiguity_threshold": "lin_0.5"}, r"ambiguity_threshold='lin_0.5' .*quantile spec 'q<float>'"),
+        ({"er_batch_statistic": "median"}, r"er_batch_statistic='median' .*'mean'.*'q<float>'"),
+        ({"er_batch_statistic": "q1.0"}, r"er_batch_statistic='q1.0' .*strictly between 0 and 1"),
         ({"er_gating": "minibatch"}, r"er_gating='minibatch'.*\['batch', 'sample'\]"),
         ({"er_entropy": "shannon"}, r"er_entropy='shannon'.*\['policy', 'detection'\]"),
         ({"value_loss": "l1"}, r"value_loss='l1'"),
@@ -333,6 +557,31 @@ def test_custom_rollout_buffer_without_entropy_raises() -> None:
 
     with pytest.raises(ValueError, match="rollout-time entropy"):
         ERPPO("MultiInputPolicy", dict_venv(), n_steps=8, batch_size=8, rollout_buffer_class=DictRolloutBuffer)
+
+
+class StateStdPolicy(MultiInputActorCriticPolicy):
+    """A Gaussian policy whose log-std is a head on the actor's latent (no ``log_std`` parameter)."""
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        del self.log_std
+        self.log_std_head = th.nn.Linear(self.mlp_extractor.latent_dim_pi, int(np.prod(self.action_space.shape)))
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor):
+        return self.action_dist.proba_distribution(self.action_net(latent_pi), self.log_std_head(latent_pi))
+
+
+def test_policy_without_log_std_logs_the_distribution_std() -> None:
+    model = RecordingERPPO(StateStdPolicy, dict_venv(ambiguity_value=None), n_steps=16, batch_size=16, n_epochs=1,
+                           seed=0).learn(32)
+    assert not hasattr(model.policy, "log_std")
+    last_std = model.policy.action_dist.distribution.stddev.mean().item()
+    assert model.records[-1]["train/std"] == pytest.approx(last_std)
+    assert np.std(model.rollout_buffer.old_entropy) > 0  # the rollout entropy per state, not a constant
+    discrete = RecordingERPPO("MultiInputPolicy", dict_venv(discrete=True), n_steps=16, batch_size=16, n_epochs=1,
+                              seed=0).learn(32)
+    assert "train/std" not in discrete.records[-1]
 
 
 # --- on the simulator ----------------------------------------------------------------------------------------

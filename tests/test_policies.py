@@ -65,7 +65,9 @@ def test_decentralized_predict_without_state() -> None:
     action_local, _ = model.predict(actor_only, deterministic=True)
     assert np.array_equal(action_full, action_local)
     single, _ = model.predict({k: v[0] for k, v in actor_only.items()}, deterministic=True)  # not vectorized
-    assert single.shape == (1,) and np.array_equal(single, action_local[0])
+    # a batch of 1 and a batch of 2 may take different BLAS kernels: equal up to float rounding, not bit for bit
+    assert single.shape == (1,)
+    np.testing.assert_allclose(single, action_local[0], rtol=0, atol=1e-6)
     with pytest.raises(ValueError, match=r"the actor needs \['obs', 'ambiguity'\].*missing \['ambiguity'\]"):
         model.predict({"obs": full["obs"]})
     with pytest.raises(ValueError, match=r"the critic needs the observation keys \['state'\]"):

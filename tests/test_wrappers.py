@@ -5,6 +5,8 @@ from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
+
+import maritime_env
 import pytest
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -33,6 +35,7 @@ class FakeUAVEnv(gym.Env):
         self.max_steps = max_steps
         self.k = k
         self.object = np.array([250.0, 250.0])
+        self.config = maritime_env.make_config("paper")  # the camera and confirm threshold the DSA pieces read
 
     def _info(self):
         d = np.hypot(*(self.pose[:2] - self.object))
@@ -52,6 +55,7 @@ class FakeUAVEnv(gym.Env):
             "locational_probabilities": np.array([p], np.float32),
             "detections": detections,
             "n_false_positives": int(detections[1, 1] > 0),
+            "sun_elevation": 45.0,
         }
 
     def _obs(self):
@@ -109,7 +113,8 @@ def learner():
 def test_space_and_reset(learner):
     venv = AmbiguityObservation(make_fake_vec_env(), learner, neighbourhood=10.0)
     space = venv.observation_space[AMBIGUITY_KEY]
-    assert space.shape == (7,) and space.dtype == np.float32 and space.low.min() == 0 and space.high.max() == 1
+    # -1 (UNKNOWN_AMBIGUITY) marks an unknown M̂, which ERPPO masks out of its term
+    assert space.shape == (7,) and space.dtype == np.float32 and space.low.min() == -1 and space.high.max() == 1
     obs = venv.reset()
     assert set(obs) == {"obs", "state", AMBIGUITY_KEY}
     assert obs[AMBIGUITY_KEY].shape == (3, 7)

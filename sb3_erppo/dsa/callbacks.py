@@ -1,8 +1,10 @@
 """DSACallback: keep the DSA learner up to date with what the UAVs see during training (paper Alg. 1, line
 "Estimate Spatiotemporal Ambiguity Map").
 
-Every env step the callback turns the step infos (``self.locals["infos"]``: pose, step, weather, locational
-probabilities, detections) into DSA records (:func:`sb3_erppo.dsa.records_from_infos`) and appends them to a
+Every env step the callback turns the step infos (``self.locals["infos"]``) into DSA records of what a UAV knows in
+flight: its pose, the step, the weather and sun, and its own detections, never the ground truth
+(:func:`sb3_erppo.dsa.records_from_infos` with ``label="detections"``, see :meth:`DSACallback.add_infos`), and
+appends them to a
 bounded ring buffer (numpy, vectorized: one slice write per step). Every ``retrain_freq`` env steps (once
 ``min_records`` are in the buffer) it refits the learner *in place* on the buffer, so an
 :class:`~sb3_erppo.dsa.AmbiguityObservation` sharing the learner sees the new weights at the next step.
@@ -28,7 +30,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, FEATURE_NAMES, DetectionDataset, records_from_infos
+from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, DetectionDataset, records_from_infos
+from sb3_erppo.dsa.features import FEATURE_NAMES, camera_context, env_config
 from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["DSACallback", "RecordBuffer"]
@@ -47,7 +50,7 @@ class RecordBuffer:
         if int(capacity) < 1:
             raise ValueError(f"buffer_size must be >= 1, got {capacity!r}")
         self.capacity = int(capacity)
-        self.features = np.zeros((self.capacity, len(FEATURE_NAMES)), dtype=np.float32)
+        self.features: np.ndarray | None = None  # allocated at the first add (the learner's feature columns)
         self.labels = np.zeros(self.capacity, dtype=np.int8)
         self.confidences: np.ndarray | None = None  # allocated at the first add (K from the data)
         self.pos = 0
@@ -62,6 +65,11 @@ class RecordBuffer:
         if n == 0:
             return
         k = confidences.shape[1]
+        if self.features is None:
+            self.features = np.zeros((self.capacity, features.shape[1]), dtype=np.float32)
+        elif features.shape[1] != self.features.shape[1]:
+            raise ValueError(f"records with {features.shape[1]} feature columns cannot join a buffer of "
+                             f"{self.features.shape[1]}")
         if self.confidences is None:
             self.confidences = np.zeros((self.capacity, k), dtype=np.float32)
         elif k > self.confidences.shape[1]:  # wider frames than before: widen, pad with "not seen"
@@ -88,7 +96,9 @@ class RecordBuffer:
     def to_dataset(self, metadata: dict[str, Any] | None = None) -> DetectionDataset:
         idx = self.chronological_index()
         conf = self.confidences[idx] if self.confidences is not None else np.zeros((len(idx), 0), np.float32)
-        return DetectionDataset(self.features[idx], conf, self.labels[idx], metadata)
+        width = len((metadata or {}).get("feature_names") or FEATURE_NAMES)
+        features = self.features[idx] if self.features is not None else np.zeros((0, width), np.float32)
+        return DetectionDataset(features, conf, self.labels[idx], metadata)
 
 
 class DSACallback(BaseCallback):
@@ -173,21 +183,48 @@ class DSACallback(BaseCallback):
         self.last_retrain_timestep = 0
         self.last_history: dict[str, list[float]] = {}
         self._warned_missing = False
+        self._context: dict[str, float] | None = None
+        self._confirm_threshold = 0.7
 
     # -- records ---------------------------------------------------------------------------------------------
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The columns of the records: the learner's (or the default schema for a learner not fitted yet)."""
+        return self.learner.feature_names if self.learner.is_fitted else FEATURE_NAMES
+
     def _dataset_metadata(self) -> dict[str, Any]:
         meta = {k: v for k, v in self.learner.metadata.items() if k not in ("feature_bounds",)}
         meta.update(self.extra_metadata)
-        meta.update(sigma=self.sigma, entropy_kind=self.entropy_kind, source="DSACallback")
+        meta.update(sigma=self.sigma, entropy_kind=self.entropy_kind, source="DSACallback", label="detections",
+                    feature_names=list(self.feature_names), confirm_threshold=self._confirm_threshold)
+        if self._context is not None:
+            meta["feature_context"] = self._context
         return meta
 
+    def set_env_config(self, config: Any) -> None:
+        """The env whose infos are recorded: its camera (for the derived feature columns) and confirm threshold."""
+        self._context = camera_context(config)
+        self._confirm_threshold = float(config.confirm_threshold)
+
     def add_infos(self, infos: list[dict[str, Any]]) -> int:
-        """Append the records of one step's infos; returns how many were added."""
+        """Append the records of one step's infos; returns how many were added.
+
+        The records hold only what a UAV knows in flight (label ``"detections"``,
+        :func:`~sb3_erppo.dsa.dataset.records_from_arrays`): its pose, the step, the weather and sun it observes and
+        its own detections (class, confidence, box). Never the true objects' locational probabilities or the
+        detections' ``object_id``. A frame is ambiguous when one of its detections stayed below the confirmation
+        threshold; frames without a detection are not recorded (the UAV cannot tell "nothing there" from "missed").
+        The survey's label, "an object in view went unconfirmed", also counts misses; where both are defined they
+        agree on the share the survey's metadata records as ``label_agreement``.
+        """
+        context = self._context if self._context is not None else self.learner.metadata.get("feature_context")
         features, confidences, labels = records_from_infos(
-            infos, sigma=self.sigma, entropy_kind=self.entropy_kind, skip_incomplete=True
+            infos, sigma=self.sigma, entropy_kind=self.entropy_kind, skip_incomplete=True, label="detections",
+            confirm_threshold=self._confirm_threshold, context=context, names=self.feature_names,
         )
-        if len(features) < len(infos) and not self._warned_missing and self.verbose:
-            print(f"DSACallback: {len(infos) - len(features)} info(s) lack pose/detections keys; skipped")
+        incomplete = sum(1 for info in infos if "pose" not in info or "detections" not in info)
+        if incomplete and not self._warned_missing and self.verbose:
+            print(f"DSACallback: {incomplete} info(s) lack pose/detections keys; skipped")
             self._warned_missing = True
         self.buffer.add(features, confidences, labels)
         return len(features)
@@ -221,6 +258,9 @@ class DSACallback(BaseCallback):
     # -- SB3 hooks -------------------------------------------------------------------------------------------
     def _init_callback(self) -> None:
         require_full_infos(self.training_env, "DSACallback")
+        config = env_config(self.training_env)
+        if config is not None:
+            self.set_env_config(config)
 
     def _on_step(self) -> bool:
         infos = self.locals.get("infos")

@@ -24,14 +24,25 @@ import numpy as np
 from sb3_erppo.common.ambiguity import ENTROPY_KINDS, ambiguity_mask
 
 from sb3_erppo.common.files import atomic_write, json_safe
+from sb3_erppo.dsa.features import (
+    FEATURE_NAMES,
+    LEGACY_FEATURE_NAMES,
+    NON_NEGATIVE,
+    WEATHER_KEYS,
+    check_feature_names,
+    compute_features,
+    feature_names_of,
+)
 
 __all__ = [
     "DATASET_SCHEMA",
     "DATASET_SCHEMA_VERSION",
     "DEFAULT_SIGMA",
     "FEATURE_NAMES",
+    "LABELS",
     "LEARNER_SCHEMA",
     "LEARNER_SCHEMA_VERSION",
+    "LEGACY_FEATURE_NAMES",
     "WEATHER_KEYS",
     "DetectionDataset",
     "records_from_arrays",
@@ -39,12 +50,8 @@ __all__ = [
     "roc_auc",
 ]
 
-#: feature columns, in order (``t`` is the step index since reset)
-FEATURE_NAMES: tuple[str, ...] = ("x", "y", "z", "t", "rain", "fog", "wave_length", "wave_amplitude")
-#: weather keys of the env infos, in feature order
-WEATHER_KEYS: tuple[str, ...] = ("rain", "fog", "wave_length", "wave_amplitude")
-#: columns that can never be negative
-_NON_NEGATIVE = ("z", "t", "rain", "fog", "wave_length", "wave_amplitude")
+#: how a record is labelled (see :func:`records_from_arrays`)
+LABELS: tuple[str, ...] = ("unconfirmed", "entropy", "detections")
 
 DATASET_SCHEMA = "sb3_erppo.DetectionDataset"
 DATASET_SCHEMA_VERSION = 1
@@ -88,60 +95,126 @@ def records_from_infos(
     sigma: float = DEFAULT_SIGMA,
     entropy_kind: str = "binary",
     skip_incomplete: bool = False,
+    *,
+    label: str = "entropy",
+    confirm_threshold: float = 0.7,
+    context: Mapping[str, float] | None = None,
+    names: Sequence[str] = LEGACY_FEATURE_NAMES,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Turn per-UAV step infos (the keys fixed in the project's shared interface) into DSA records.
 
     :param infos: one info dict per UAV frame, with ``"pose"`` (3,), ``"step"``, ``"weather"`` (dict),
-        ``"locational_probabilities"`` (n_objects,) and ``"detections"`` (k, 7) rows
-        ``class_id, confidence, u, v, w, h, object_id``.
-    :param sigma: ambiguity threshold σ for the labels
+        ``"detections"`` (k, 7) rows ``class_id, confidence, u, v, w, h, object_id``, ``"sun_elevation"`` (degrees,
+        when ``names`` holds it) and, for ``label="entropy"`` only, the ground truth ``"locational_probabilities"``.
+    :param sigma: ambiguity threshold σ for ``label="entropy"``
     :param entropy_kind: ``"binary"`` or ``"paper"`` (see :mod:`sb3_erppo.common.ambiguity`)
     :param skip_incomplete: drop infos that lack one of the keys instead of raising
-    :return: ``(features (n, 8) float32, confidences (n, n_objects + k) float32, labels (n,) int8)``. The
-        confidences are the true objects' locational probabilities followed by, per detection slot, the
-        confidence of a detection not counted there (a false positive, object_id −1, or a class confusion of a
-        true object, whose locational probability is 0); 0 elsewhere.
+    :param label: ``"detections"``: what a UAV knows in flight (its own detections), the label of online
+        retraining; ``"entropy"``: the paper's literal mask over the true objects' locational probabilities (ground
+        truth). ``"unconfirmed"`` needs to know which objects are in view and is the survey's (:func:`survey`).
+    :param confirm_threshold: the confidence that confirms a detection (the env config's ``confirm_threshold``)
+    :param context: :func:`~sb3_erppo.dsa.features.camera_context` of the env, for the derived feature columns
+    :param names: the feature columns
+    :return: ``(features, confidences, labels)`` of the frames the label is defined on (see
+        :func:`records_from_arrays`)
     """
-    keys = ("pose", "step", "weather", "locational_probabilities", "detections")
+    if label not in ("entropy", "detections"):
+        raise ValueError(f"label={label!r}: records from step infos are labelled 'detections' (in flight) or 'entropy' "
+                         "(the paper's, from ground truth); 'unconfirmed' needs the survey's view of the true objects")
+    names = check_feature_names(names)
+    keys = ["pose", "step", "weather", "detections"]
+    if label == "entropy":
+        keys.append("locational_probabilities")
+    if "sun_elevation" in names:
+        keys.append("sun_elevation")
     usable = []
     for i, info in enumerate(infos):
         missing = [k for k in keys if k not in info]
         if missing:
             if skip_incomplete:
                 continue
-            raise ValueError(f"info {i} lacks the key(s) {missing}; DSA records need {list(keys)}")
+            raise ValueError(f"info {i} lacks the key(s) {missing}; DSA records need {keys}")
         usable.append(info)
     if not usable:
-        return np.zeros((0, len(FEATURE_NAMES)), np.float32), np.zeros((0, 0), np.float32), np.zeros(0, np.int8)
+        return np.zeros((0, len(names)), np.float32), np.zeros((0, 0), np.float32), np.zeros(0, np.int8)
     pose = np.asarray([info["pose"] for info in usable], dtype=np.float64).reshape(len(usable), 3)
     step = np.asarray([info["step"] for info in usable], dtype=np.float64)
     try:
         weather = np.asarray([[float(info["weather"][k]) for k in WEATHER_KEYS] for info in usable], dtype=np.float64)
     except KeyError as exc:
         raise ValueError(f"info 'weather' lacks the key {exc.args[0]!r}; expected {list(WEATHER_KEYS)}") from None
-    locational = np.asarray([info["locational_probabilities"] for info in usable], dtype=np.float32)
-    locational = locational.reshape(len(usable), -1)
     detections = np.asarray([info["detections"] for info in usable], dtype=np.float32)
-    return records_from_arrays(pose, step, weather, locational, detections, sigma, entropy_kind)
+    locational = None
+    if label == "entropy":
+        locational = np.asarray([info["locational_probabilities"] for info in usable], dtype=np.float32)
+        locational = locational.reshape(len(usable), -1)
+    sun = np.asarray([info["sun_elevation"] for info in usable], dtype=np.float64) if "sun_elevation" in names else None
+    return records_from_arrays(pose, step, weather, locational, detections, sigma, entropy_kind, label=label,
+                               confirm_threshold=confirm_threshold, sun_elevation=sun, context=context, names=names)
 
 
 def records_from_arrays(
     poses: np.ndarray,
     steps: np.ndarray,
     weather: np.ndarray,
-    locational_probabilities: np.ndarray,
+    locational_probabilities: np.ndarray | None,
     detections: np.ndarray,
     sigma: float = DEFAULT_SIGMA,
     entropy_kind: str = "binary",
+    *,
+    label: str = "entropy",
+    in_view: np.ndarray | None = None,
+    confirm_threshold: float = 0.7,
+    sun_elevation: np.ndarray | None = None,
+    context: Mapping[str, float] | None = None,
+    names: Sequence[str] = LEGACY_FEATURE_NAMES,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vectorized core of :func:`records_from_infos` for n frames: ``poses`` (n, 3), ``steps`` (n,), ``weather``
     (n, 4) in :data:`WEATHER_KEYS` order (rain, fog, wave_length, wave_amplitude), ``locational_probabilities``
-    (n, n_objects), ``detections`` (n, k, 7)."""
+    (n, n_objects; the ground truth, None for ``label="detections"``), ``detections`` (n, k, 7).
+
+    The labels (paper Eq. (amb) and the choices it leaves):
+
+    - ``"unconfirmed"`` (the survey's default): a frame with at least one true object in view (``in_view``, (n,
+      n_objects), from the ground truth) is ambiguous when one of them went *unconfirmed*: no detection of it with
+      its class and a confidence ≥ ``confirm_threshold`` (its locational probability is below the threshold: missed,
+      confused, or seen at low confidence). Frames with no object in view are dropped: M̂ is then the probability
+      that a look from this pose, now, in this weather fails to confirm what is there.
+    - ``"entropy"`` (the paper's literal mask): max binary entropy over the true objects' locational probabilities
+      and the unexplained detections ≥ σ. Not the default: a missed object has p = 0 and entropy 0, so in a storm,
+      where everything is missed, the map reads "clear".
+    - ``"detections"`` (online, what a UAV knows in flight): a frame with at least one detection is ambiguous when
+      one of its detections has a confidence below ``confirm_threshold`` (seen, not confirmed); frames without a
+      detection (nothing there, or missed) are dropped. It agrees with ``"unconfirmed"`` where the target was seen at
+      all, and cannot see misses (``benchmarks/dsa_quality.py`` measures how often the two agree).
+
+    :return: ``(features (m, len(names)) float32, confidences (m, K) float32, labels (m,) int8)`` for the m frames
+        the label is defined on. The confidences are, for the ground-truth labels, the true objects' locational
+        probabilities followed by, per detection slot, the confidence of a detection not counted there (a false
+        positive or a class confusion); for ``"detections"``, the detection slots' confidences.
+    """
+    if label not in LABELS:
+        raise ValueError(f"label={label!r}: allowed {list(LABELS)}")
+    if not (np.isfinite(confirm_threshold) and 0.0 < confirm_threshold <= 1.0):
+        raise ValueError(f"confirm_threshold={confirm_threshold!r}: allowed (0, 1]")
+    names = check_feature_names(names)
     n = len(poses)
-    locational = np.asarray(locational_probabilities, dtype=np.float32).reshape(n, -1)
     detections = np.asarray(detections, dtype=np.float32)
     if detections.ndim != 3 or detections.shape[-1] != 7:
         raise ValueError(f"detections must be (n, k, 7) arrays, got shape {detections.shape}")
+    derived = [name for name in names if name not in LEGACY_FEATURE_NAMES and name != "sun_elevation"]
+    if derived and context is None:
+        raise ValueError(f"the feature(s) {derived} need the camera context (sb3_erppo.dsa.features.camera_context)")
+    features = compute_features(poses, steps, weather, context or {}, sun_elevation, names)
+    if label == "detections":
+        confidences = np.clip(detections[..., 1], 0.0, 1.0)
+        seen = confidences > 0
+        keep = seen.any(axis=1)
+        labels = (seen & (confidences < confirm_threshold)).any(axis=1).astype(np.int8)
+        return features[keep], confidences[keep], labels[keep]
+    if locational_probabilities is None:
+        raise ValueError(f"label={label!r} needs the true objects' locational probabilities")
+    locational = np.asarray(locational_probabilities, dtype=np.float32).reshape(n, -1)
     # detections not already counted as a true object's locational probability: false positives (object_id −1)
     # and class confusions (a true object's row whose locational probability is 0 because the class is wrong)
     object_id = detections[..., 6].astype(np.int64)
@@ -153,12 +226,15 @@ def records_from_arrays(
         extra = np.ones(object_id.shape, dtype=bool)
     extra_conf = np.where(extra, detections[..., 1], 0.0).astype(np.float32)
     confidences = np.clip(np.concatenate([locational, extra_conf], axis=1), 0.0, 1.0)
-    features = np.empty((n, len(FEATURE_NAMES)), dtype=np.float32)
-    features[:, 0:3] = np.asarray(poses).reshape(n, 3)
-    features[:, 3] = np.asarray(steps).reshape(n)
-    features[:, 4:] = np.asarray(weather).reshape(n, 4)
-    labels = ambiguity_mask(confidences, sigma, kind=entropy_kind)  # type: ignore[arg-type]
-    return features, confidences, labels
+    if label == "entropy":
+        labels = ambiguity_mask(confidences, sigma, kind=entropy_kind)  # type: ignore[arg-type]
+        return features, confidences, labels
+    if in_view is None:
+        raise ValueError("label='unconfirmed' needs in_view (n, n_objects): which true objects each frame saw")
+    in_view = np.asarray(in_view, dtype=bool).reshape(n, n_objects)
+    keep = in_view.any(axis=1)
+    labels = (in_view & (locational < confirm_threshold)).any(axis=1).astype(np.int8)
+    return features[keep], confidences[keep], labels[keep]
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -167,7 +243,8 @@ def records_from_arrays(
 class DetectionDataset:
     """Survey records: features, per-frame confidences and ambiguity labels, plus metadata.
 
-    :param features: (N, 8) float32, columns :data:`FEATURE_NAMES` (``t`` = step index since reset)
+    :param features: (N, F) float32, the columns ``metadata["feature_names"]`` (default :data:`FEATURE_NAMES` when F
+        matches it; a file of sb3-erppo 0.1 has the 8 columns of :data:`LEGACY_FEATURE_NAMES`)
     :param confidences: (N, K) float32 in [0, 1]: true objects' locational probabilities then false-positive
         confidences (0 = not seen / empty slot). K may be 0 when only labels are known.
     :param labels: (N,) in {0, 1}: the ambiguity mask M of each record
@@ -194,9 +271,13 @@ class DetectionDataset:
     # -- validation ------------------------------------------------------------------------------------------
     def _validate(self, labels: np.ndarray) -> None:
         f, c = self.features, self.confidences
-        n_feat = len(FEATURE_NAMES)
-        if f.ndim != 2 or f.shape[1] != n_feat:
-            raise ValueError(f"features must have shape (N, {n_feat}) with columns {FEATURE_NAMES}, got {f.shape}")
+        if f.ndim != 2:
+            raise ValueError(f"features must have shape (N, F), got {f.shape}")
+        if "feature_names" not in self.metadata and f.shape[1] == len(FEATURE_NAMES):
+            self.metadata["feature_names"] = list(FEATURE_NAMES)
+        names = feature_names_of(self.metadata, f.shape[1])
+        self.metadata["feature_names"] = list(names)
+        self.feature_names: tuple[str, ...] = names
         n = f.shape[0]
         if c.ndim != 2 or c.shape[0] != n:
             raise ValueError(f"confidences must have shape (N={n}, K), got {c.shape}")
@@ -204,7 +285,7 @@ class DetectionDataset:
             raise ValueError(f"labels must have shape (N={n},), got {labels.shape}")
         bad = ~np.isfinite(f)
         if bad.any():
-            col = FEATURE_NAMES[int(np.flatnonzero(bad.any(axis=0))[0])]
+            col = names[int(np.flatnonzero(bad.any(axis=0))[0])]
             raise ValueError(f"features contain NaN or inf (first in column {col!r}, {int(bad.sum())} values)")
         if c.size:
             if np.isnan(c).any():
@@ -217,19 +298,19 @@ class DetectionDataset:
             if not np.isin(labels, (0, 1)).all():
                 raise ValueError(f"labels must be 0 or 1, got values {np.unique(labels)[:10].tolist()}")
         if n:
-            for name in _NON_NEGATIVE:
-                col = f[:, FEATURE_NAMES.index(name)]
+            for name in (n for n in NON_NEGATIVE if n in names):
+                col = f[:, names.index(name)]
                 if col.min() < 0:
                     raise ValueError(f"feature {name!r} must be >= 0, got minimum {col.min():.6g}")
         bounds = self.metadata.get("feature_bounds") or {}
         if not isinstance(bounds, Mapping):
             raise ValueError(f"metadata 'feature_bounds' must be a dict {{name: [low, high]}}, got {bounds!r}")
         for name, lo_hi in bounds.items():
-            if name not in FEATURE_NAMES:
-                raise ValueError(f"metadata 'feature_bounds' names unknown feature {name!r}; features are {FEATURE_NAMES}")
+            if name not in names:
+                raise ValueError(f"metadata 'feature_bounds' names unknown feature {name!r}; features are {list(names)}")
             lo, hi = float(lo_hi[0]), float(lo_hi[1])
             if n:
-                col = f[:, FEATURE_NAMES.index(name)]
+                col = f[:, names.index(name)]
                 # float32 storage: allow a relative slack of a few ulps
                 tol = 1e-5 * max(1.0, abs(lo), abs(hi))
                 if col.min() < lo - tol or col.max() > hi + tol:
@@ -292,7 +373,7 @@ class DetectionDataset:
         return {
             "schema": DATASET_SCHEMA,
             "version": DATASET_SCHEMA_VERSION,
-            "feature_names": list(FEATURE_NAMES),
+            "feature_names": list(self.feature_names),
             "n_records": len(self),
             "metadata": self.metadata,
         }
@@ -337,10 +418,12 @@ class DetectionDataset:
             raise ValueError(
                 f"{path}: field 'version' is {version!r}; this sb3_erppo reads versions 1..{DATASET_SCHEMA_VERSION}"
             )
-        if header.get("feature_names") != list(FEATURE_NAMES):
-            raise ValueError(
-                f"{path}: field 'feature_names' is {header.get('feature_names')!r}, expected {list(FEATURE_NAMES)}"
-            )
+        try:
+            names = check_feature_names(header.get("feature_names") or ())
+        except ValueError as exc:
+            raise ValueError(f"{path}: field 'feature_names': {exc}") from exc
+        if not names:
+            raise ValueError(f"{path}: field 'feature_names' is missing or empty")
         for name in ("features", "confidences", "labels"):
             if name not in arrays:
                 raise ValueError(f"{path}: missing field {name!r}")
@@ -355,6 +438,7 @@ class DetectionDataset:
         metadata = header.get("metadata", {})
         if not isinstance(metadata, dict):
             raise ValueError(f"{path}: field 'metadata' must be a dict, got {type(metadata).__name__}")
+        metadata = {**metadata, "feature_names": list(names)}
         try:
             return cls(arrays["features"], arrays["confidences"], arrays["labels"], metadata)
         except ValueError as exc:

@@ -20,8 +20,8 @@ import torch
 from torch import nn
 
 from sb3_erppo.common.files import atomic_write
+from sb3_erppo.dsa.features import compute_features, feature_names_of
 from sb3_erppo.dsa.dataset import (
-    FEATURE_NAMES,
     LEARNER_SCHEMA,
     LEARNER_SCHEMA_VERSION,
     WEATHER_KEYS,
@@ -117,6 +117,13 @@ class DSALearner:
     def is_fitted(self) -> bool:
         return self.net is not None
 
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """The columns the learner was fitted on (:mod:`sb3_erppo.dsa.features`); every consumer computes these."""
+        if self.n_features is None:
+            raise RuntimeError("DSALearner is not fitted yet: its feature columns are those of its first dataset")
+        return feature_names_of(self.metadata, self.n_features)
+
     def _build(self, n_features: int) -> None:
         generator_state = torch.random.get_rng_state()
         torch.manual_seed(self.seed)
@@ -144,7 +151,7 @@ class DSALearner:
             features = features[None, :]
         if features.ndim != 2 or features.shape[1] != self.n_features:
             raise ValueError(
-                f"features must have shape (N, {self.n_features}) with columns {FEATURE_NAMES[: self.n_features]}, "
+                f"features must have shape (N, {self.n_features}) with columns {list(self.feature_names)}, "
                 f"got {features.shape}"
             )
         if not np.isfinite(features).all():
@@ -202,8 +209,9 @@ class DSALearner:
             std = train.features.astype(np.float64).std(axis=0)
             self.input_std = np.where(std > 1e-6, std, 1.0).astype(np.float32)  # constant column: leave unscaled
             self.metadata = dict(dataset.metadata)
-        elif dataset.n_features != self.n_features:
-            raise ValueError(f"dataset has {dataset.n_features} features, the learner was fitted on {self.n_features}")
+        elif dataset.feature_names != self.feature_names:
+            raise ValueError(f"the dataset's feature columns {list(dataset.feature_names)} are not the learner's "
+                             f"{list(self.feature_names)}")
         assert self.net is not None
         x_train = self._normalize(torch.as_tensor(train.features, device=self.device))
         y_train = torch.as_tensor(train.labels, dtype=torch.float32, device=self.device)
@@ -347,8 +355,11 @@ class DSALearner:
         if not math.isfinite(float(t)) or float(t) < 0:
             raise ValueError(f"t (step index) must be a finite number >= 0, got {t!r}")
         xs, ys, zs = self.map_axes(resolution, bounds)
-        if self.n_features != len(FEATURE_NAMES):
-            raise ValueError(f"predict_map needs a learner over {FEATURE_NAMES}, this one has {self.n_features} features")
+        names = self.feature_names
+        if names[:2] != ("x", "y") or any(n in ("x", "y") for n in names[2:]):
+            raise ValueError(f"predict_map needs a learner whose first columns are x, y; this one has {list(names)}")
+        if "sun_elevation" in names and "sun_elevation" not in weather:
+            raise ValueError("this learner reads the sun: weather needs 'sun_elevation' (degrees) too")
         assert self.input_mean is not None and self.input_std is not None
         first = self.net[0]
         assert isinstance(first, nn.Linear)
@@ -361,11 +372,16 @@ class DSALearner:
         # fold the normalization into the first layer: pre = W·((f − μ)/s) + b = (W/s)·f + (b − (W/s)·μ)
         w = first.weight.detach().double().cpu() / torch.as_tensor(self.input_std, dtype=torch.float64)[None, :]
         b = first.bias.detach().double().cpu() - w @ torch.as_tensor(self.input_mean, dtype=torch.float64)
-        const_feat = torch.tensor([float(t)] + [float(weather[k]) for k in WEATHER_KEYS], dtype=torch.float64)
-        b = b + w[:, 3:] @ const_feat
+        # every column but x and y depends on the altitude, the step and the weather alone: one row per altitude
+        # (x = y = 0) gives its part of the pre-activation, and x, y enter as two affine terms
+        n_z = len(zs)
+        rows = compute_features(
+            np.column_stack([np.zeros(n_z), np.zeros(n_z), zs]), np.full(n_z, float(t)),
+            np.tile([float(weather[k]) for k in WEATHER_KEYS], (n_z, 1)), self.metadata.get("feature_context") or {},
+            np.full(n_z, float(weather.get("sun_elevation", 0.0))), names)
         ax = (torch.as_tensor(xs, dtype=torch.float64)[:, None] * w[:, 0][None, :]).float().to(self.device)
         ay = (torch.as_tensor(ys, dtype=torch.float64)[:, None] * w[:, 1][None, :]).float().to(self.device)
-        az = (torch.as_tensor(zs, dtype=torch.float64)[:, None] * w[:, 2][None, :] + b[None, :]).float().to(self.device)
+        az = (torch.as_tensor(rows, dtype=torch.float64) @ w.T + b[None, :]).float().to(self.device)
         nx, ny, nz = len(xs), len(ys), len(zs)
         out = np.empty((nx, ny, nz), dtype=np.float32)
         rows_per_chunk = max(1, int(chunk_points) // nz)  # y rows of one x plane per chunk
@@ -398,7 +414,7 @@ class DSALearner:
             "activation": self.activation,
             "seed": self.seed,
             "n_features": self.n_features,
-            "feature_names": list(FEATURE_NAMES),
+            "feature_names": list(self.feature_names) if self.is_fitted else [],
             "metadata": json.dumps(self.metadata),
             "n_fits": self.n_fits,
             "history": {k: [float(x) for x in v] for k, v in self.history.items()},
@@ -432,6 +448,8 @@ class DSALearner:
         try:
             learner = cls(payload["hidden_sizes"], payload["activation"], device=device, seed=payload.get("seed", 0))
             learner.metadata = json.loads(payload["metadata"])
+            if payload.get("feature_names") and "feature_names" not in learner.metadata:
+                learner.metadata["feature_names"] = list(payload["feature_names"])  # a 0.1 file
             learner.n_fits = int(payload["n_fits"])
             learner.history = {k: list(v) for k, v in payload["history"].items()}
             if payload["state_dict"] is not None:

@@ -10,16 +10,18 @@ from typing import Any
 
 import numpy as np
 
-from sb3_erppo.dsa.dataset import FEATURE_NAMES, WEATHER_KEYS
+from sb3_erppo.dsa.features import WEATHER_KEYS, compute_features
 from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["DEFAULT_WEATHERS", "ambiguity_slices", "plot_ambiguity_map", "plot_training_history"]
 
-#: rows of the default figure: calm and clear, the paper's range midpoints, and the worst of the paper's ranges
+#: rows of the default figure: calm and clear, the paper's range midpoints, and the worst of the paper's ranges (the
+#: sun at 50°, the middle of the default range, in all three, so that the rows differ by the weather alone)
 DEFAULT_WEATHERS: dict[str, dict[str, float]] = {
-    "clear, calm": {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 4.0},
-    "moderate": {"fog": 0.15, "rain": 0.5, "wave_length": 3000.0, "wave_amplitude": 40.0},
-    "fog 0.3, rain 1, rough": {"fog": 0.3, "rain": 1.0, "wave_length": 3000.0, "wave_amplitude": 80.0},
+    "clear, calm": {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 4.0, "sun_elevation": 50.0},
+    "moderate": {"fog": 0.15, "rain": 0.5, "wave_length": 3000.0, "wave_amplitude": 40.0, "sun_elevation": 50.0},
+    "fog 0.3, rain 1, rough": {"fog": 0.3, "rain": 1.0, "wave_length": 3000.0, "wave_amplitude": 80.0,
+                               "sun_elevation": 50.0},
 }
 
 
@@ -35,16 +37,18 @@ def ambiguity_slices(
     missing = [k for k in WEATHER_KEYS if k not in weather]
     if missing:
         raise ValueError(f"weather lacks the key(s) {missing}; expected {list(WEATHER_KEYS)}")
+    names = learner.feature_names
+    if "sun_elevation" in names and "sun_elevation" not in weather:
+        raise ValueError("this learner reads the sun: weather needs 'sun_elevation' (degrees) too")
     xs, ys, _ = learner.map_axes(resolution)
     gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    n = gx.size
+    context = learner.metadata.get("feature_context") or {}
     out = np.empty((len(altitudes), len(xs), len(ys)), dtype=np.float32)
     for i, z in enumerate(altitudes):
-        features = np.empty((gx.size, len(FEATURE_NAMES)), dtype=np.float32)
-        features[:, 0] = gx.ravel()
-        features[:, 1] = gy.ravel()
-        features[:, 2] = float(z)
-        features[:, 3] = float(t)
-        features[:, 4:] = [float(weather[k]) for k in WEATHER_KEYS]
+        poses = np.column_stack([gx.ravel(), gy.ravel(), np.full(n, float(z))])
+        features = compute_features(poses, np.full(n, float(t)), np.tile([float(weather[k]) for k in WEATHER_KEYS], (n, 1)),
+                                    context, np.full(n, float(weather.get("sun_elevation", 0.0))), names)
         out[i] = learner.predict(features).reshape(gx.shape)
     return out, xs, ys
 

@@ -4,15 +4,15 @@
 from __future__ import annotations
 
 import math
-
-from maritime_env import camera
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from sb3_erppo.common.ambiguity import ENTROPY_KINDS
 
-from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, WEATHER_KEYS, DetectionDataset, records_from_arrays
+from maritime_env import camera
+from sb3_erppo.common.ambiguity import ENTROPY_KINDS
+from sb3_erppo.dsa.dataset import LABELS, DEFAULT_SIGMA, WEATHER_KEYS, DetectionDataset, records_from_arrays
+from sb3_erppo.dsa.features import FEATURE_NAMES, camera_context, check_feature_names
 
 # ----------------------------------------------------------------------------------------------------------------
 # survey
@@ -45,7 +45,7 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     overrides.setdefault("n_uavs", 1)
     base = maritime_env.make_config(preset, detector=detector, **overrides)
     reach = float(max(base.area_size, base.max_altitude))
-    return base.replace(action_type="continuous", max_speed=reach, confirm_threshold=overrides.get("confirm_threshold", 1.0))
+    return base.replace(action_type="continuous", max_speed=reach, confirm_threshold=1.0), base.confirm_threshold
 
 
 def _grid_poses(cfg: Any, resolution: float) -> np.ndarray:
@@ -171,7 +171,7 @@ def _survey_metadata(
     return metadata
 
 
-def survey(
+def survey(  # noqa: C901  (one pass over the options, the poses and the episodes)
     n_samples: int | None = 10_000,
     preset: Any = "paper",
     detector: str = "analytic",
@@ -182,12 +182,15 @@ def survey(
     sigma: float = DEFAULT_SIGMA,
     entropy_kind: str = "binary",
     missed_in_view: bool = False,
-    scene: str = "fixed",
+    scene: str = "random",
     object_positions: np.ndarray | None = None,
     near_fraction: float = 0.5,
     n_envs: int = 256,
     poses: np.ndarray | None = None,
     weather: Mapping[str, float] | None = None,
+    label: str = "unconfirmed",
+    feature_names: Sequence[str] = FEATURE_NAMES,
+    target_classes: Sequence[int] | None = None,
     **config: Any,
 ) -> DetectionDataset:
     """Survey the simulator: camera frames over poses × time × weather, labelled with the ambiguity mask
@@ -210,19 +213,29 @@ def survey(
         systematic grid at ``resolution`` metres (the paper's 2.5 m), visited in a seeded random order so time and
         weather vary across cells; the altitude cells inside the UAV band are kept
     :param resolution: grid spacing [m] for ``mode="grid"`` (must divide the area and the altitude)
-    :param sigma: ambiguity threshold σ of the labels. Default 0.8 bits of binary entropy ⇔ ambiguous when some
+    :param label: how a frame is labelled (:func:`~sb3_erppo.dsa.dataset.records_from_arrays`): ``"unconfirmed"``
+        (default): among frames with a true object in view, ambiguous when one of them went unconfirmed (missed,
+        confused or below the config's ``confirm_threshold``), the frames without one dropped; ``"entropy"``: the
+        paper's literal mask (binary entropy of the confidences ≥ σ), not the default because a missed object has
+        p = 0 and entropy 0, so a storm reads as clear; ``"detections"``: what a UAV knows in flight (a seen
+        detection below the threshold), the label of online retraining. Whatever the label, the metadata's
+        ``label_agreement`` says how often ``"detections"`` agrees with ``"unconfirmed"`` on the frames where both
+        are defined.
+    :param feature_names: the feature columns (:mod:`sb3_erppo.dsa.features`)
+    :param target_classes: for ``label="unconfirmed"``: the object classes the map is about (0 persons, 1 ships);
+        None: every class. The map does not know which class is in view, so mixing a ship that is easy to confirm
+        with a person that is not caps how well M̂ can rank frames (``benchmarks/dsa_quality.py`` reports both)
+    :param sigma: ambiguity threshold σ of the ``"entropy"`` labels. Default 0.8 bits of binary entropy ⇔ ambiguous when some
         confidence lies in [0.24, 0.76]: with σ = 0.5 (⇔ [0.11, 0.89]) a person, whose confidence saturates at the
         simulator's ``max_confidence`` 0.92, would count as ambiguous even seen from 10 m in clear air, so no
         viewpoint could ever resolve it and the map would only say "something is in view"
     :param entropy_kind: ``"binary"`` or ``"paper"`` (see :mod:`sb3_erppo.common.ambiguity`)
-    :param missed_in_view: the paper's mask gives a target the detector did not report p = 0, entropy 0: "certain".
-        With True, a true object inside the camera footprint that was not reported with its class also makes the
-        frame ambiguous (a detection failure; the survey knows the ground truth, the step infos of training do
-        not, so a :class:`~sb3_erppo.dsa.DSACallback` cannot reproduce these labels). Default False (literal)
-    :param scene: ``"fixed"`` (default, the paper's survey of one scenario): every episode starts from the same
-        object positions (``object_positions``, else drawn once from ``seed`` by the env's own rule), so M is a
-        function of (x, t, W) that a map can hold; ``"random"``: each episode draws new objects, and M̂ can only
-        learn what altitude, time and weather imply on average
+    :param missed_in_view: for ``label="entropy"``: a true object inside the camera footprint that was not reported
+        with its class also makes the frame ambiguous. Default False (the paper's literal mask)
+    :param scene: ``"random"`` (default): each episode draws new objects, as training episodes do, so M̂ learns what
+        pose, time and weather imply for a scene it has not seen; ``"fixed"`` (the paper's survey of one scenario):
+        every episode starts from the same object positions (``object_positions``, else drawn once from ``seed`` by
+        the env's own rule), so M is a function of (x, t, W) that a map of that one ocean can hold
     :param object_positions: (n_objects, 2) initial positions of the fixed scene (persons first, then ships)
     :param near_fraction: share of random poses placed so that a (random) object is in the camera footprint
     :param n_envs: batch size of the simulation core
@@ -237,7 +250,21 @@ def survey(
     import maritime_env
 
     _check_survey_arguments(detector, mode, scene, entropy_kind, sigma, near_fraction, n_envs)
-    cfg = _survey_config(preset, detector, config)
+    if label not in LABELS:
+        raise ValueError(f"label={label!r}: allowed {list(LABELS)}")
+    if missed_in_view and label != "entropy":
+        raise ValueError(f"missed_in_view=True changes the 'entropy' label only; label={label!r} already counts misses"
+                         if label == "unconfirmed" else f"missed_in_view=True needs label='entropy', not {label!r}")
+    feature_names = check_feature_names(feature_names)
+    cfg, confirm_threshold = _survey_config(preset, detector, config)
+    context = camera_context(cfg)
+    object_classes = np.array([0] * cfg.n_persons + [1] * cfg.n_ships)
+    if target_classes is not None:
+        target_classes = [int(c) for c in target_classes]
+        if label != "unconfirmed" or not target_classes or not set(target_classes) <= {0, 1}:
+            raise ValueError(f"target_classes={target_classes!r}: a non-empty subset of (0 persons, 1 ships), "
+                             f"for label='unconfirmed' (got label={label!r})")
+    agreement = np.zeros(2, dtype=np.int64)  # frames where both labels are defined, frames where they agree
     n_u = cfg.n_uavs
     visit: np.ndarray | None = None
     if poses is not None:
@@ -302,24 +329,32 @@ def survey(
     def record() -> None:
         nonlocal collected
         weather_rows = core.weather[:, [1, 0, 2, 3]]  # core order fog, rain, … → feature order rain, fog, …
-        f, c, lab = records_from_arrays(
-            core.uav_positions.reshape(-1, 3),
-            np.repeat(core.steps, n_u),
-            np.repeat(weather_rows, n_u, axis=0),
-            core.locational_probabilities.reshape(n_b * n_u, -1),
-            core.detections.reshape(n_b * n_u, *core.detections.shape[2:]),
-            sigma,
-            entropy_kind,
-        )
-        if missed_in_view and core.n_objects:
+        pos = core.uav_positions
+        n_frames = n_b * n_u
+        in_view = None
+        if core.n_objects:
             width, height = cfg.image_size
-            pos = core.uav_positions
             gsd = camera.ground_sampling_distance(pos[..., 2], cfg.camera_fov_deg, width)[..., None]
             u_px = width / 2.0 + (core.object_positions[:, None, :, 0] - pos[..., 0:1]) / gsd
             v_px = height / 2.0 + (core.object_positions[:, None, :, 1] - pos[..., 1:2]) / gsd
-            in_view = (u_px >= 0) & (u_px < width) & (v_px >= 0) & (v_px < height)  # (B, U, O)
-            missed = (in_view & (core.locational_probabilities <= 0)).any(axis=-1).reshape(-1)
+            in_view = ((u_px >= 0) & (u_px < width) & (v_px >= 0) & (v_px < height)).reshape(n_frames, -1)  # (F, O)
+            if target_classes is not None:  # the map is about these classes: the others never count as in view
+                in_view &= np.isin(object_classes, target_classes)[None, :]
+        arrays = (pos.reshape(-1, 3), np.repeat(core.steps, n_u), np.repeat(weather_rows, n_u, axis=0),
+                  core.locational_probabilities.reshape(n_frames, -1),
+                  core.detections.reshape(n_frames, *core.detections.shape[2:]))
+        common = {"confirm_threshold": confirm_threshold, "sun_elevation": np.repeat(np.rad2deg(core.sun_elevation), n_u),
+                  "context": context, "names": feature_names}
+        f, c, lab = records_from_arrays(*arrays, sigma, entropy_kind, label=label, in_view=in_view, **common)
+        if label == "entropy" and missed_in_view and in_view is not None:
+            missed = (in_view & (core.locational_probabilities.reshape(n_frames, -1) <= 0)).any(axis=-1)
             lab = np.maximum(lab, missed.astype(np.int8))
+        if in_view is not None:  # how often the in-flight label agrees with the survey's, where both exist
+            seen = core.detections.reshape(n_frames, -1, 7)[..., 1]
+            both = in_view.any(axis=1) & (seen > 0).any(axis=1)
+            unconfirmed = (in_view & (arrays[3] < confirm_threshold)).any(axis=1)
+            in_flight = ((seen > 0) & (seen < confirm_threshold)).any(axis=1)
+            agreement[:] += [int(both.sum()), int((both & (unconfirmed == in_flight)).sum())]
         keep = min(len(f), n_samples - collected)
         chunks.append((f[:keep], c[:keep], lab[:keep]))
         collected += keep
@@ -364,5 +399,15 @@ def survey(
         near_fraction=near_fraction,
         weather=weather,
     )
+    metadata.update({
+        "label": label,
+        "target_classes": target_classes,
+        "confirm_threshold": float(confirm_threshold),
+        "feature_names": list(feature_names),
+        "feature_context": context,
+        "label_agreement": {"frames_with_both_labels": int(agreement[0]),
+                            "detections_agrees_with_unconfirmed": float(agreement[1] / agreement[0]) if agreement[0]
+                            else None},
+    })
     return DetectionDataset(features, confidences, labels, metadata)
 

@@ -7,9 +7,10 @@ direction ambiguity falls. Poses, step index and weather come from the step info
 reset: SB3's ``VecEnv.reset`` returns no infos), all sub-envs are predicted in one batched call in the main
 process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal step's own info).
 
-Place it directly on the simulator's VecEnv (under ``VecNormalize``/``VecFrameStack``: those do not forward
-``reset_infos``), and if you do normalize observations, leave ``"ambiguity"`` out of ``norm_obs_keys`` so the gate
-still sees a probability.
+It may sit anywhere in a stack of VecEnv wrappers: SB3's wrappers do not forward ``reset_infos``, so the first
+pose of an episode is read from the simulator underneath when the wrapped env's reset infos lack it. The run builder
+(:mod:`sb3_erppo.zoo.run`) puts it directly on the simulator, under ``VecMonitor`` and ``VecNormalize``; if you
+normalize observations yourself, leave ``"ambiguity"`` out of ``norm_obs_keys`` so the gate still sees M̂.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa.dataset import FEATURE_NAMES, WEATHER_KEYS
-from sb3_erppo.erppo.erppo import DEFAULT_AMBIGUITY_KEY
+from sb3_erppo.dsa.features import WEATHER_KEYS, camera_context, compute_features, env_config
+from sb3_erppo.erppo.erppo import DEFAULT_AMBIGUITY_KEY, UNKNOWN_AMBIGUITY
 from sb3_erppo.dsa.learner import DSALearner
 
 __all__ = ["AMBIGUITY_KEY", "AmbiguityObservation", "neighbourhood_offsets"]
@@ -54,8 +55,11 @@ class AmbiguityObservation(VecEnvWrapper):
     :param neighbourhood: distance [m] of the ±x, ±y, ±z neighbours (default 10 m, ten steps at the paper's
         1 m/step: where the UAV can be soon). Ignored when ``offsets`` is given.
     :param offsets: explicit (m, 3) offsets in metres; row 0 should be (0, 0, 0) (element 0 is what ERPPO reads)
-    :param default_value: M̂ reported while the learner is not fitted or a sub-env's info lacks its pose
-        (0.5 = "don't know"; set 0.0 to keep ERPPO on its L2 branch until the map exists)
+    :param default_value: what the key holds while the learner is not fitted or a sub-env's info lacks its pose.
+        None (default): :data:`~sb3_erppo.erppo.erppo.UNKNOWN_AMBIGUITY` (−1), which ERPPO masks out of its entropy
+        term (neither L1 nor L2, counted in ``train/ambiguity_unknown_fraction``), so an unknown M̂ never falls
+        silently on a branch. A number in [0, 1] is reported as M̂ instead (0.1 used 0.5: with the default σ = 0.5
+        that put every unknown sample on the L1 branch).
     :param bounds: ``{"x": (lo, hi), "y": ..., "z": ...}``: neighbour positions are clipped into these; default
         from the learner's training metadata (area and altitude band), else no clipping
     """
@@ -66,7 +70,7 @@ class AmbiguityObservation(VecEnvWrapper):
         learner: DSALearner,
         neighbourhood: float = 10.0,
         offsets: np.ndarray | Sequence[Sequence[float]] | None = None,
-        default_value: float = 0.5,
+        default_value: float | None = None,
         bounds: Mapping[str, Sequence[float]] | None = None,
     ) -> None:
         if not isinstance(venv.observation_space, spaces.Dict):
@@ -78,8 +82,8 @@ class AmbiguityObservation(VecEnvWrapper):
             raise ValueError(f"the observation space already has a key {AMBIGUITY_KEY!r}")
         if not isinstance(learner, DSALearner):
             raise ValueError(f"learner must be a DSALearner, got {type(learner).__name__}")
-        if not (np.isfinite(default_value) and 0.0 <= default_value <= 1.0):
-            raise ValueError(f"default_value must be in [0, 1], got {default_value!r}")
+        if default_value is not None and not (np.isfinite(default_value) and 0.0 <= default_value <= 1.0):
+            raise ValueError(f"default_value must be None (unknown, masked by ERPPO) or in [0, 1], got {default_value!r}")
         if offsets is None:
             self.offsets = neighbourhood_offsets(neighbourhood)
         else:
@@ -88,9 +92,12 @@ class AmbiguityObservation(VecEnvWrapper):
             if not shape_ok or not np.isfinite(self.offsets).all():
                 raise ValueError(f"offsets must be a finite (m >= 1, 3) array of metres, got shape {self.offsets.shape}")
         self.learner = learner
-        self.default_value = float(default_value)
+        self.default_value = UNKNOWN_AMBIGUITY if default_value is None else float(default_value)
+        config = env_config(venv)
+        self._context = None if config is None else camera_context(config)
         self._bounds = None if bounds is None else {k: tuple(map(float, v)) for k, v in bounds.items()}
-        ambiguity_space = spaces.Box(0.0, 1.0, (len(self.offsets),), dtype=np.float32)
+        low = min(0.0, self.default_value)
+        ambiguity_space = spaces.Box(low, 1.0, (len(self.offsets),), dtype=np.float32)
         observation_space = spaces.Dict({**venv.observation_space.spaces, AMBIGUITY_KEY: ambiguity_space})
         super().__init__(venv, observation_space=observation_space)
 
@@ -126,14 +133,21 @@ class AmbiguityObservation(VecEnvWrapper):
         pose = np.asarray([infos[i]["pose"] for i in rows], dtype=np.float64).reshape(len(rows), 3)
         step = np.asarray([infos[i].get("step", 0) for i in rows], dtype=np.float64)
         weather = np.asarray([[float(infos[i]["weather"][k]) for k in WEATHER_KEYS] for i in rows], dtype=np.float64)
+        names = self.learner.feature_names
+        sun = None
+        if "sun_elevation" in names:
+            try:
+                sun = np.asarray([infos[i]["sun_elevation"] for i in rows], dtype=np.float64)
+            except KeyError:
+                raise ValueError("the DSA learner reads the sun ('sun_elevation'), but the env infos lack it: the "
+                                 "learner's feature schema does not match this env") from None
         lo, hi = self._clip_bounds()
         points = np.clip(pose[:, None, :] + self.offsets[None, :, :], lo, hi)  # (r, m, 3)
         m = self.n_values
-        features = np.empty((len(rows), m, len(FEATURE_NAMES)), dtype=np.float32)
-        features[..., :3] = points
-        features[..., 3] = step[:, None]
-        features[..., 4:] = weather[:, None, :]
-        values = self.learner.predict(features.reshape(-1, len(FEATURE_NAMES))).reshape(len(rows), m)
+        context = self._context if self._context is not None else self.learner.metadata.get("feature_context") or {}
+        features = compute_features(points.reshape(-1, 3), np.repeat(step, m), np.repeat(weather, m, axis=0), context,
+                                    None if sun is None else np.repeat(sun, m), names)
+        values = self.learner.predict(features).reshape(len(rows), m)
         out[rows] = np.clip(values, 0.0, 1.0)
         return out
 
@@ -144,15 +158,26 @@ class AmbiguityObservation(VecEnvWrapper):
         out[AMBIGUITY_KEY] = self.ambiguity_from_infos(infos)
         return out
 
+    def _reset_infos(self) -> list[dict[str, Any]]:
+        """The infos of each sub-env's latest reset. SB3's ``VecEnvWrapper`` (``VecMonitor``, ``VecNormalize``, ...)
+        keeps reset infos of its own that stay empty, so when the wrapped env's lack the pose they are read from the
+        simulator underneath: the wrapper sees each episode's own first pose wherever it sits in the stack."""
+        infos = list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
+        if not any("pose" in info for info in infos):
+            base = list(getattr(self.venv.unwrapped, "reset_infos", None) or [])
+            if len(base) == self.num_envs:
+                infos = base
+        return infos
+
     # -- VecEnv API ------------------------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:
         obs = self.venv.reset()
-        self.reset_infos = list(self.venv.reset_infos)
+        self.reset_infos = self._reset_infos()
         return self._augment(obs, self.reset_infos)
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        reset_infos = list(getattr(self.venv, "reset_infos", [{} for _ in range(self.num_envs)]))
+        reset_infos = self._reset_infos()
         # the observation of a finished sub-env is already the next episode's first: its pose is in reset_infos
         # (fall back to the step info where the venv does not fill reset_infos)
         current = [

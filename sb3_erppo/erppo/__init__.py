@@ -5,17 +5,28 @@ This package is the algorithm alone: it imports neither the DSA learner (:mod:`s
 """
 
 from sb3_erppo.erppo.buffers import ERDictRolloutBuffer, ERRolloutBuffer
-from sb3_erppo.erppo.erppo import ER_ENTROPIES, ER_GATINGS, ERPPO
-from sb3_erppo.erppo.policies import CentralizedCriticPolicy, CnnPolicy, MlpPolicy, MultiInputPolicy
+from sb3_erppo.erppo.erppo import ER_ENTROPIES, ER_GATINGS, ERPPO, UNKNOWN_AMBIGUITY, parse_quantile
+from sb3_erppo.erppo.policies import (
+    CentralizedCriticPolicy,
+    CnnPolicy,
+    MlpPolicy,
+    MultiInputPolicy,
+    StateDependentDiagGaussianDistribution,
+    StateDependentStdMixin,
+)
 
 __all__ = [
     "ERPPO",
     "ER_ENTROPIES",
     "ER_GATINGS",
+    "UNKNOWN_AMBIGUITY",
     "CentralizedCriticPolicy",
     "CnnPolicy",
     "ERDictRolloutBuffer",
     "ERRolloutBuffer",
     "MlpPolicy",
     "MultiInputPolicy",
+    "StateDependentDiagGaussianDistribution",
+    "StateDependentStdMixin",
+    "parse_quantile",
 ]

@@ -3,23 +3,39 @@
 The loss (paper Eq. (mappo2)) adds to PPO's clipped surrogate an entropy-change penalty whose form is chosen
 by the estimated ambiguity M̂ of the DSA learner::
 
-    L = L_CLIP + vf_coef·L_VF + ent_coef·L_ENT + er_coef · ( |ΔH|      if E[M̂] ≥ σ   (ambiguous: L1, big moves allowed)
-                                                            ½·ΔH²     otherwise      (clear: L2, keep the old policy) )
+    L = L_CLIP + vf_coef·L_VF + ent_coef·L_ENT + er_coef · ( |ΔH|      if M̂ ≥ σ   (ambiguous: L1)
+                                                            ½·ΔH²     otherwise   (clear: L2) )
     ΔH = H(π_θ) − H(π_θk)
+
+What the two branches do (measured by ``benchmarks/er_branches.py``, docs/erppo.md "What the branches do"): the
+gradient of the L1 branch is ``er_coef·sign(ΔH)``, of constant size however small the change, while the gradient
+of the L2 branch is ``er_coef·ΔH`` and vanishes as ΔH → 0. Entropy changes per update are far below 1, so **L1
+holds the entropy tighter than L2** (maritime ``easy``, er_coef 1: mean |ΔH| per update 0.0022 on L1 against
+0.019 on L2; 0.0051 against 0.041 at er_coef 0.1): the L1 branch keeps the policy's entropy where detection is
+ambiguous, and the L2 branch lets it drift where detection is clear. A lower σ puts more samples on the tighter L1 branch.
+(The paper's words, "L1: more important updates, L2: retention of previous policies", hold only for |ΔH| > 1.)
 
 Open choices the paper leaves, offered as arguments (and compared in the benchmarks):
 
 - ``er_entropy="policy"``: H is the action entropy of the policy, of π_θ against the rollout-time policy π_θk
   (computed once per update, at the start of ``train()``, while the weights are still the rollout weights).
 - ``er_entropy="detection"``: the paper's Eq. (exp_entropy), the expected detection entropy along the states the
-  policy visits, estimated by importance sampling: H(π_θ) ≈ mean(ratio · H_det), H(π_θk) = mean(H_det), with
-  H_det read from the observation (``detection_entropy_key``, or the ambiguity M̂ itself when that is not given).
-- ``er_gating="batch"`` (as the paper writes it): E[M̂] over the minibatch decides L1 or L2 for the minibatch.
-  ``er_gating="sample"``: each sample is penalized with L1 or L2 by its own M̂.
+  policy visits, J_H(θ) = E_{τ~π_θ}[Σ_t (γλ)^t H_det(s_{t+1})]. Its change against π_θk is estimated to first order
+  with the policy-gradient surrogate (Kakade & Langford; TRPO): ΔH(θ) = mean((ratio − 1)·Â^H), with Â^H the
+  rollout's returns-to-go of H_det minus their minibatch mean; 0 at θ = θ_k, with the policy gradient of J_H as
+  its gradient (derivation in docs/erppo.md). H_det is element 0 of ``detection_entropy_key``, or the binary
+  entropy (bits) of M̂ when that is not given.
+- ``er_gating="batch"`` (as the paper writes it): one statistic of M̂ over the minibatch decides L1 or L2 for the
+  whole minibatch: ``er_batch_statistic="mean"`` is the paper's E[M̂], the default ``"q0.9"`` its 90th
+  percentile. ``er_gating="sample"``: each sample is penalized with L1 or L2 by its own M̂.
+- ``ambiguity_threshold``: σ as a number, a schedule, or ``"q<float>"``, a quantile of the known M̂ of the
+  latest rollout.
 
-M̂ is element 0 of the Dict observation key ``ambiguity_key`` (added by ``sb3_erppo.dsa.AmbiguityObservation``). When the
-observations have no such key (a Box space, or a Dict without it) every sample counts as non-ambiguous, so the
-term is the L2 penalty everywhere.
+M̂ is element 0 of the Dict observation key ``ambiguity_key`` (added by ``sb3_erppo.dsa.AmbiguityObservation``).
+An element equal to :data:`UNKNOWN_AMBIGUITY` (-1, an unfitted learner or a missing pose) marks the sample as
+unknown: it is masked out of the ER term (neither L1 nor L2) and counted in ``train/ambiguity_unknown_fraction``.
+When the observations have no such key (a Box space, or a Dict without it) every sample counts as non-ambiguous,
+so the term is the L2 penalty everywhere.
 
 With ``er_coef=0`` the update is PPO's, bit for bit (tests/test_erppo.py checks the parameters after several
 updates on CartPole-v1 and Pendulum-v1).
@@ -31,7 +47,7 @@ import io
 import os
 import warnings
 from collections.abc import Iterable
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 import torch as th
@@ -50,11 +66,18 @@ from sb3_erppo.erppo.policies import CentralizedCriticPolicy, CnnPolicy, MlpPoli
 #: the observation key of M̂ that :class:`~sb3_erppo.dsa.AmbiguityObservation` adds (the default ``ambiguity_key``)
 DEFAULT_AMBIGUITY_KEY = "ambiguity"
 
+#: the value of an unknown M̂ (an unfitted learner, a missing pose): such samples are masked out of the ER term.
+#: Any value below 0 would do for the mask; the rollout check admits exactly this one, so that a normalized or
+#: foreign key still raises.
+UNKNOWN_AMBIGUITY = -1.0
+
 SelfERPPO = TypeVar("SelfERPPO", bound="ERPPO")
 
 ER_GATINGS = ("batch", "sample")
 ER_ENTROPIES = ("policy", "detection")
 VALUE_LOSSES = ("mse", "huber")
+#: the default statistic of M̂ that gates a minibatch under ``er_gating="batch"`` (see ``er_batch_statistic``)
+DEFAULT_ER_BATCH_STATISTIC = "q0.9"
 
 # Rollout-time entropies are computed in chunks of this many samples (bounded memory on big buffers).
 _ENTROPY_CHUNK = 8192
@@ -76,6 +99,76 @@ def _check_threshold(value: float, where: str = "ambiguity_threshold") -> float:
     return value
 
 
+def parse_quantile(value: Any, where: str = "ambiguity_threshold") -> float | None:
+    """The quantile of a quantile spec ``"q<float>"`` (``"q0.8"`` → 0.8), or None when ``value`` is not a string
+    starting with ``"q"``.
+
+    :param value: the value to read
+    :param where: the argument's name, for the error message
+    :raises ValueError: a ``"q..."`` string whose number is missing or not strictly between 0 and 1
+    """
+    if not isinstance(value, str) or not value.startswith("q"):
+        return None
+    try:
+        quantile = float(value[1:])
+    except ValueError:
+        quantile = float("nan")
+    if not (0.0 < quantile < 1.0):  # also false for NaN
+        raise ValueError(
+            f"{where}={value!r} is not allowed: a quantile spec is 'q<float>' with the float strictly between 0 and 1, "
+            "e.g. 'q0.8' (the 80th percentile)"
+        )
+    return quantile
+
+
+def _check_threshold_argument(value: Any) -> None:
+    """``ambiguity_threshold`` at construction: a float in [0, 1], a schedule, or a quantile spec."""
+    if callable(value):
+        return
+    if isinstance(value, str):
+        if parse_quantile(value) is None:
+            raise ValueError(
+                f"ambiguity_threshold={value!r} is not allowed: use a number in [0, 1], a schedule (a callable of the "
+                "remaining progress) or a quantile spec 'q<float>' such as 'q0.8' (the zoo turns its 'lin_<x>' "
+                "strings into schedules before they reach ERPPO)"
+            )
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(
+            f"ambiguity_threshold={value!r} is not allowed: use a number in [0, 1], a schedule or a quantile spec 'q<float>'"
+        )
+    _check_threshold(value)
+
+
+def _check_batch_statistic(value: Any) -> str:
+    if value == "mean" or (isinstance(value, str) and parse_quantile(value, "er_batch_statistic") is not None):
+        return value
+    raise ValueError(
+        f"er_batch_statistic={value!r} is not allowed: use 'mean' (the paper's E[M̂]) or a quantile spec 'q<float>' "
+        "with the float strictly between 0 and 1, e.g. 'q0.9'"
+    )
+
+
+def _binary_entropy_bits(p: np.ndarray) -> np.ndarray:
+    """H_b(p) in bits, element-wise (0 at p ∈ {0, 1}, 1 at p = 0.5)."""
+    p = np.clip(np.asarray(p, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = np.where(p > 0, -p * np.log2(np.where(p > 0, p, 1.0)), 0.0)
+        terms += np.where(p < 1, -(1 - p) * np.log2(np.where(p < 1, 1 - p, 1.0)), 0.0)
+    return np.maximum(terms, 0.0)
+
+
+class _ERTerm(NamedTuple):
+    """The ER term of one minibatch and its statistics (0-d tensors, so nothing waits on ``.item()``)."""
+
+    loss: th.Tensor  # the penalty, averaged over the known samples (0 when there is none)
+    l1_count: th.Tensor  # known samples on the L1 branch
+    known_count: th.Tensor  # samples with a known M̂ (all of them when the observations have no ambiguity key)
+    unknown_count: th.Tensor  # samples whose M̂ is UNKNOWN_AMBIGUITY
+    change_sum: th.Tensor  # Σ over the known samples of ΔH (the minibatch ΔH × known_count under batch gating)
+    ambiguity_sum: th.Tensor  # Σ of the known M̂
+
+
 def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
         raise ValueError(f"{name}={value!r} is not allowed; choose one of {list(allowed)}")
@@ -90,16 +183,40 @@ class ERPPO(PPO):
 
     :param er_coef: weight of the entropy-change penalty (float or schedule of the remaining progress).
         The paper gives no coefficient; 1.0 is its literal reading. 0 turns the term off and makes ERPPO PPO.
-    :param ambiguity_threshold: σ in [0, 1] (float or schedule): M̂ ≥ σ counts as ambiguous (L1 penalty).
-    :param er_gating: ``"batch"`` (E[M̂] over the minibatch decides, the paper's form) or ``"sample"``.
-    :param er_entropy: ``"policy"`` (action entropy) or ``"detection"`` (paper Eq. (exp_entropy)).
+    :param ambiguity_threshold: σ: M̂ ≥ σ counts as ambiguous (L1 penalty). A number in [0, 1]; a schedule of
+        the remaining progress (a value outside [0, 1] raises when it is evaluated); or a quantile spec
+        ``"q<float>"`` with the float in (0, 1), e.g. ``"q0.8"``: σ is the 80th percentile of the known M̂ (element
+        0, unknown values left out) of the latest rollout, computed at the start of each ``train()`` and logged as
+        ``train/ambiguity_threshold`` (NaN when the rollout has no known M̂: the term then has no known sample,
+        or, without an ambiguity key, is L2 everywhere). A quantile σ opens the gate on a fixed share of the
+        samples of every rollout wherever they are; a number compares M̂ with the same level in every rollout.
+    :param er_gating: ``"batch"`` (one statistic of M̂ over the minibatch decides L1 or L2 for the whole
+        minibatch, the paper's form) or ``"sample"`` (each sample by its own M̂).
+    :param er_batch_statistic: the statistic of the minibatch's known M̂ that ``er_gating="batch"`` compares with
+        σ (ignored by ``"sample"``): ``"mean"``, the paper's E[M̂], or a quantile spec ``"q<float>"``. Default
+        ``"q0.9"``: the minibatch goes to L1 when about 10 % or more of its known samples have M̂ ≥ σ. The paper's
+        mean cannot open where ambiguous views are rare: M̂ is a probability of a rare event, so the mean of a
+        minibatch (a random shuffle of the rollout) sits near the rollout's mean M̂, 0.04–0.06 in the full
+        benchmark, and never reached σ = 0.5 there, so ``erppo`` never ran its L1 branch. A high quantile asks
+        whether a notable share of the minibatch sits where detection is ambiguous, which is what changes from
+        one rollout to the next. Since SB3 draws minibatches uniformly from the rollout, the batch gate is in
+        effect a gate per update. With a quantile σ, prefer ``"mean"`` or sample gating: the minibatch's 90th
+        percentile is at or above a rollout's 80th almost always.
+    :param er_entropy: ``"policy"`` (action entropy) or ``"detection"`` (the change of the expected detection
+        entropy of the visited states, paper Eq. (exp_entropy), estimated with the policy-gradient surrogate
+        mean((ratio − 1)·Â^H); docs/erppo.md derives it).
     :param ambiguity_key: Dict observation key carrying M̂ (element 0 is used); None: ``"ambiguity"``, the key
-        :class:`~sb3_erppo.dsa.AmbiguityObservation` adds. Values must lie in [0, 1] (exclude the key from
-        ``VecNormalize``'s ``norm_obs_keys``). Missing key: every sample non-ambiguous, the L2 branch everywhere.
-        That warns only when the key was passed explicitly; on a plain env (as PPO's drop-in) it is logged at
-        ``verbose >= 2``.
-    :param detection_entropy_key: Dict key whose element 0 is the per-state detection entropy H_det for
-        ``er_entropy="detection"``; ``None`` uses M̂ from ``ambiguity_key`` as the estimate of it.
+        :class:`~sb3_erppo.dsa.AmbiguityObservation` adds. Values must lie in [0, 1] or be exactly
+        :data:`UNKNOWN_AMBIGUITY` (-1: unknown, masked out of the term and counted in
+        ``train/ambiguity_unknown_fraction``); anything else raises (exclude the key from ``VecNormalize``'s
+        ``norm_obs_keys``). Missing key: every sample non-ambiguous, the L2 branch everywhere. That warns only
+        when the key was passed explicitly; on a plain env (as PPO's drop-in) it is logged at ``verbose >= 2``.
+    :param detection_entropy_key: Dict key whose element 0 is the detection entropy H_det of the state (≥ 0, or
+        :data:`UNKNOWN_AMBIGUITY`) for ``er_entropy="detection"``. ``None``: H_det is the binary entropy in bits
+        of M̂, H_b(M̂), the entropy of the outcome "detection here is ambiguous" under the learner (1 bit at
+        M̂ = 0.5, 0 where the learner is sure either way). M̂ itself is a probability, not an entropy; where M̂ is
+        small, as on the maritime simulator (mostly below 0.5), H_b(M̂) grows with M̂, so it ranks states like M̂
+        does. Pass a key when the observation carries a real detection entropy (e.g. the belief map's).
     :param value_loss: ``"mse"`` (PPO) or ``"huber"`` (the MAPPO recipe)
     :param huber_delta: the Huber loss's delta (MAPPO uses 10.0)
     """
@@ -141,8 +258,9 @@ class ERPPO(PPO):
         _init_setup_model: bool = True,
         *,
         er_coef: float | Schedule = 1.0,
-        ambiguity_threshold: float | Schedule = 0.5,
+        ambiguity_threshold: float | Schedule | str = 0.5,
         er_gating: str = "batch",
+        er_batch_statistic: str = DEFAULT_ER_BATCH_STATISTIC,
         er_entropy: str = "policy",
         ambiguity_key: str | None = None,
         detection_entropy_key: str | None = None,
@@ -152,9 +270,9 @@ class ERPPO(PPO):
         # Validate before SB3 does anything with the environment.
         if not callable(er_coef):
             _check_er_coef(er_coef)
-        if not callable(ambiguity_threshold):
-            _check_threshold(ambiguity_threshold)
+        _check_threshold_argument(ambiguity_threshold)
         _check_choice("er_gating", er_gating, ER_GATINGS)
+        _check_batch_statistic(er_batch_statistic)
         _check_choice("er_entropy", er_entropy, ER_ENTROPIES)
         _check_choice("value_loss", value_loss, VALUE_LOSSES)
         if not (np.isfinite(huber_delta) and huber_delta > 0):
@@ -193,6 +311,7 @@ class ERPPO(PPO):
         self.er_coef = er_coef
         self.ambiguity_threshold = ambiguity_threshold
         self.er_gating = er_gating
+        self.er_batch_statistic = er_batch_statistic
         self.er_entropy = er_entropy
         self.ambiguity_key = DEFAULT_AMBIGUITY_KEY if ambiguity_key is None else ambiguity_key
         self.ambiguity_key_explicit = ambiguity_key is not None
@@ -209,7 +328,11 @@ class ERPPO(PPO):
             self.rollout_buffer_class = ERDictRolloutBuffer if is_dict else ERRolloutBuffer
         super()._setup_model()
         self.er_coef_schedule = FloatSchedule(self.er_coef)
-        self.ambiguity_threshold_schedule = FloatSchedule(self.ambiguity_threshold)
+        # a quantile spec has no schedule: sigma is computed from each rollout (see _threshold)
+        self.ambiguity_threshold_quantile = parse_quantile(self.ambiguity_threshold)
+        self.ambiguity_threshold_schedule = (
+            None if self.ambiguity_threshold_quantile is not None else FloatSchedule(self.ambiguity_threshold)
+        )
         self._check_er_setup()
 
     def _obs_keys(self) -> list[str]:
@@ -217,10 +340,12 @@ class ERPPO(PPO):
 
     def _check_er_setup(self) -> None:
         keys = self._obs_keys()
-        if self.er_entropy == "policy" and not issubclass(self.rollout_buffer_class, _OldEntropyMixin):  # type: ignore[arg-type]
+        if not issubclass(self.rollout_buffer_class, _OldEntropyMixin):  # type: ignore[arg-type]
+            needs = "rollout-time entropy" if self.er_entropy == "policy" else "detection-entropy returns"
             raise ValueError(
-                f"rollout_buffer_class={self.rollout_buffer_class.__name__} does not store the rollout-time entropy that "
-                "er_entropy='policy' needs; use (a subclass of) sb3_erppo.erppo.ERRolloutBuffer / ERDictRolloutBuffer"
+                f"rollout_buffer_class={self.rollout_buffer_class.__name__} does not store the {needs} that "
+                f"er_entropy={self.er_entropy!r} needs; use (a subclass of) sb3_erppo.erppo.ERRolloutBuffer / "
+                "ERDictRolloutBuffer"
             )
         if self.er_entropy == "detection":
             key = self.detection_entropy_key or self.ambiguity_key
@@ -263,19 +388,79 @@ class ERPPO(PPO):
         return values.reshape(values.shape[0], -1)[:, 0].float()
 
     def _check_ambiguity_values(self) -> None:
-        """M̂ must be a probability: a normalized or foreign value would gate silently wrong."""
-        for key in {self.ambiguity_key, self.detection_entropy_key} - {None}:
-            observations = self.rollout_buffer.observations
-            if not isinstance(observations, dict) or key not in observations:
+        """M̂ must be a probability or exactly UNKNOWN_AMBIGUITY, H_det an entropy (≥ 0) or UNKNOWN_AMBIGUITY:
+        a normalized or foreign value would gate silently wrong."""
+        observations = self.rollout_buffer.observations
+        if not isinstance(observations, dict):
+            return
+        for key in dict.fromkeys(k for k in (self.ambiguity_key, self.detection_entropy_key) if k is not None):
+            if key not in observations:
                 continue
-            values = observations[key]
-            low, high = float(np.min(values)), float(np.max(values))
-            if not (0.0 <= low and high <= 1.0) or not np.isfinite(values).all():
+            values = np.asarray(observations[key])
+            unknown = values == UNKNOWN_AMBIGUITY
+            known = values[~unknown]
+            is_ambiguity = key == self.ambiguity_key
+            high_allowed = 1.0 if is_ambiguity else np.inf
+            finite = bool(np.isfinite(known).all())
+            low = float(np.min(known)) if known.size else 0.0
+            high = float(np.max(known)) if known.size else 0.0
+            if not finite or low < 0.0 or high > high_allowed:
+                allowed = "in [0, 1] (an ambiguity estimate)" if is_ambiguity else ">= 0 (an entropy)"
                 raise ValueError(
-                    f"observation key {key!r} must hold values in [0, 1] (an ambiguity / entropy estimate), "
-                    f"but the rollout has values in [{low}, {high}]. If VecNormalize normalizes it, exclude it with "
-                    f"norm_obs_keys=[...]."
+                    f"observation key {key!r} must hold values {allowed} or exactly UNKNOWN_AMBIGUITY="
+                    f"{UNKNOWN_AMBIGUITY} (unknown), but the rollout has other values in [{low}, {high}]"
+                    f"{'' if finite else ' (and non-finite ones)'}. If VecNormalize normalizes it, exclude it "
+                    "with norm_obs_keys=[...]."
                 )
+
+    def _rollout_ambiguity(self) -> np.ndarray | None:
+        """Element 0 of M̂ for every rollout sample (shape (n_steps, n_envs)), None without the key."""
+        observations = self.rollout_buffer.observations
+        if not isinstance(observations, dict) or self.ambiguity_key not in observations:
+            return None
+        values = np.asarray(observations[self.ambiguity_key])
+        buffer = self.rollout_buffer
+        return values.reshape(buffer.buffer_size, buffer.n_envs, -1)[..., 0]
+
+    def _threshold(self) -> float:
+        """σ for this update: the schedule's value, or the quantile of the rollout's known M̂."""
+        if self.ambiguity_threshold_quantile is None:
+            assert self.ambiguity_threshold_schedule is not None
+            return _check_threshold(
+                self.ambiguity_threshold_schedule(self._current_progress_remaining), "ambiguity_threshold (schedule value)"
+            )
+        ambiguity = self._rollout_ambiguity()
+        known = np.empty(0) if ambiguity is None else ambiguity[ambiguity >= 0.0]
+        if known.size == 0:
+            return float("nan")
+        return float(np.quantile(known.astype(np.float64), self.ambiguity_threshold_quantile))
+
+    def _detection_entropy_of(self, observations: Any) -> np.ndarray:
+        """H_det (element 0 of ``detection_entropy_key``, else H_b(M̂) in bits) per row; NaN where unknown."""
+        key = self.detection_entropy_key or self.ambiguity_key
+        values = np.asarray(observations[key])
+        values = values.reshape(values.shape[0], -1)[:, 0].astype(np.float64)
+        unknown = values < 0.0
+        if self.detection_entropy_key is None:
+            values = _binary_entropy_bits(values)
+        return np.where(unknown, np.nan, values)
+
+    def _store_detection_return(self) -> None:
+        """The returns-to-go of H_det(s_{t+1}) with the zero critic, for ``er_entropy="detection"``."""
+        buffer = self.rollout_buffer
+        assert isinstance(buffer, _OldEntropyMixin)
+        n_steps, n_envs = buffer.buffer_size, buffer.n_envs
+        observations = buffer.observations
+        assert isinstance(observations, dict)
+        key = self.detection_entropy_key or self.ambiguity_key
+        flat = {key: np.asarray(observations[key]).reshape(n_steps * n_envs, -1)}
+        entropy = self._detection_entropy_of(flat).reshape(n_steps, n_envs)
+        last_obs = self._last_obs
+        last_entropy = None
+        if isinstance(last_obs, dict) and key in last_obs:
+            last_entropy = self._detection_entropy_of(last_obs)
+        last_starts = self._last_episode_starts if last_entropy is not None else None
+        buffer.compute_detection_return(entropy, last_entropy, last_starts, self.gamma * self.gae_lambda)
 
     def _store_rollout_entropy(self) -> None:
         """H(π_θk) for every sample of the rollout, with the rollout weights (before any gradient step)."""
@@ -284,10 +469,12 @@ class ERPPO(PPO):
         n_total = buffer.buffer_size * buffer.n_envs
         with th.no_grad():
             action_dist = getattr(self.policy, "action_dist", None)
-            if isinstance(action_dist, DiagGaussianDistribution) and hasattr(self.policy, "log_std"):
+            log_std = getattr(self.policy, "log_std", None)
+            if type(action_dist) is DiagGaussianDistribution and isinstance(log_std, th.Tensor) and log_std.dim() == 1:
                 # State-independent std (SB3's Gaussian policy without gSDE): the entropy is the same for every
                 # state. Computed through the same distribution code as in evaluate_actions, so it is exact.
-                log_std = self.policy.log_std
+                # A policy without a log_std parameter vector or with its own Gaussian (e.g. a state-dependent std
+                # head) takes the general path.
                 distribution = action_dist.proba_distribution(th.zeros_like(log_std).unsqueeze(0), log_std)
                 constant = float(distribution.entropy().item())
                 buffer.set_old_entropy(np.full((buffer.buffer_size, buffer.n_envs), constant, dtype=np.float32))
@@ -319,50 +506,73 @@ class ERPPO(PPO):
         log_prob: th.Tensor,
         entropy: th.Tensor | None,
         threshold: float,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """The paper's entropy-change penalty for one minibatch.
+    ) -> _ERTerm:
+        """The paper's entropy-change penalty for one minibatch, averaged over its samples with a known M̂.
 
-        Returns 0-d tensors (loss, L1 fraction, mean entropy change, mean M̂); the gate is computed with tensor
-        ops, so nothing waits on a ``.item()`` inside the minibatch loop.
+        Samples whose M̂ is unknown (< 0, i.e. :data:`UNKNOWN_AMBIGUITY`) are on neither branch; a minibatch
+        without a known sample contributes 0. The gate is computed with tensor ops, so nothing waits on a
+        ``.item()`` inside the minibatch loop.
         """
         ambiguity = self._first_element(rollout_data.observations, self.ambiguity_key)
+        if ambiguity is None:  # no key: every sample known and clear (the L2 branch everywhere)
+            known = th.ones_like(ratio, dtype=th.bool)
+            ambiguity = th.zeros_like(ratio)
+            no_key = True
+        else:
+            known = ambiguity >= 0.0
+            no_key = False
+        known_f = known.float()
+        known_count = known_f.sum()
+        denominator = known_count.clamp(min=1.0)
         if self.er_entropy == "policy":
             new_entropy = -log_prob if entropy is None else entropy
-            old_entropy = rollout_data.old_entropy
+            change = new_entropy - rollout_data.old_entropy
         else:
-            key = self.detection_entropy_key or self.ambiguity_key
-            detection_entropy = self._first_element(rollout_data.observations, key)
-            assert detection_entropy is not None
-            new_entropy = ratio * detection_entropy  # importance-weighted E_{x~π_θ}[H_det] (paper Eq. (exp_entropy))
-            old_entropy = detection_entropy
+            # first-order change of the expected detection entropy (docs/erppo.md): (ratio − 1)·(G − Ḡ), Ḡ the
+            # minibatch's mean return over its known samples; exactly 0 at θ = θ_k, the policy gradient of J_H
+            returns = rollout_data.detection_return
+            baseline = (returns * known_f).sum() / denominator
+            change = (ratio - 1.0) * (returns - baseline)
+        change = th.where(known, change, th.zeros_like(change))
         if self.er_gating == "batch":
-            change = new_entropy.mean() - old_entropy.mean()
-            ambiguity_mean = change.new_zeros(()) if ambiguity is None else ambiguity.mean()
-            ambiguous = ambiguity_mean >= threshold if ambiguity is not None else change.new_zeros((), dtype=th.bool)
-            er_loss = th.where(ambiguous, th.abs(change), 0.5 * change.pow(2))
-            return er_loss, ambiguous.float(), change.detach(), ambiguity_mean.detach()
-        change = new_entropy - old_entropy
-        if ambiguity is None:
-            mask = th.zeros_like(change, dtype=th.bool)
-            ambiguity_mean = change.new_zeros(())
+            batch_change = change.sum() / denominator
+            if no_key:
+                ambiguous = th.zeros((), dtype=th.bool, device=ratio.device)
+            elif self.er_batch_statistic == "mean":
+                ambiguous = (ambiguity * known_f).sum() / denominator >= threshold
+            else:
+                masked = th.where(known, ambiguity, th.full_like(ambiguity, float("nan")))
+                statistic = th.nanquantile(masked, parse_quantile(self.er_batch_statistic, "er_batch_statistic"))
+                ambiguous = statistic >= threshold  # NaN (no known sample): False
+            ambiguous = ambiguous & (known_count > 0)
+            er_loss = th.where(ambiguous, th.abs(batch_change), 0.5 * batch_change.pow(2))
+            l1_count = ambiguous.float() * known_count
         else:
-            mask = ambiguity >= threshold
-            ambiguity_mean = ambiguity.mean()
-        er_loss = th.where(mask, th.abs(change), 0.5 * change.pow(2)).mean()
-        return er_loss, mask.float().mean(), change.detach().mean(), ambiguity_mean.detach()
+            mask = known & (ambiguity >= threshold) if not no_key else th.zeros_like(known)
+            per_sample = th.where(mask, th.abs(change), 0.5 * change.pow(2))
+            er_loss = (per_sample * known_f).sum() / denominator
+            l1_count = mask.float().sum()
+        return _ERTerm(
+            loss=er_loss,
+            l1_count=l1_count.detach(),
+            known_count=known_count.detach(),
+            unknown_count=(ratio.numel() - known_count).detach(),
+            change_sum=change.detach().sum(),
+            ambiguity_sum=(ambiguity * known_f).sum().detach(),
+        )
 
     # --- the update (PPO.train() with the ER term; keep the rest identical to SB3) ---------------------------
     def train(self) -> None:
         """Update policy using the currently gathered rollout buffer (SB3 PPO's update plus the ER term)."""
         # ERPPO: rollout-time quantities, while the weights are still those that collected the rollout.
         er_coef = _check_er_coef(self.er_coef_schedule(self._current_progress_remaining), "er_coef (schedule value)")
-        threshold = _check_threshold(
-            self.ambiguity_threshold_schedule(self._current_progress_remaining), "ambiguity_threshold (schedule value)"
-        )
         self._check_ambiguity_values()
+        threshold = self._threshold()
         if self.er_entropy == "policy":
             self.policy.set_training_mode(False)
             self._store_rollout_entropy()
+        else:
+            self._store_detection_return()
         value_normalizer = getattr(self.policy, "value_normalizer", None)
         if value_normalizer is not None:
             value_normalizer.update(th.as_tensor(self.rollout_buffer.returns, device=self.device))
@@ -380,7 +590,8 @@ class ERPPO(PPO):
         entropy_losses = []
         pg_losses, value_losses = [], []
         clip_fractions = []
-        er_losses, er_l1_fractions, entropy_changes, ambiguity_means = [], [], [], []
+        er_losses: list[th.Tensor] = []
+        er_counts: list[th.Tensor] = []  # per minibatch: L1, known, unknown, Σ ΔH, Σ M̂
 
         continue_training = True
         # train for n_epochs epochs
@@ -439,13 +650,11 @@ class ERPPO(PPO):
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
 
                 # ERPPO: the ambiguity-gated entropy-change penalty (paper Eq. (mappo2)).
-                er_loss, l1_fraction, entropy_change, ambiguity_mean = self._er_term(
-                    rollout_data, ratio, log_prob, entropy, threshold
-                )
+                er_term = self._er_term(rollout_data, ratio, log_prob, entropy, threshold)
+                er_loss = er_term.loss
                 er_losses.append(er_loss.detach())
-                er_l1_fractions.append(l1_fraction)
-                entropy_changes.append(entropy_change)
-                ambiguity_means.append(ambiguity_mean)
+                er_counts.append(th.stack([er_term.l1_count, er_term.known_count, er_term.unknown_count,
+                                           er_term.change_sum, er_term.ambiguity_sum]).float())
                 if er_coef > 0.0:  # skipped at 0 so that the update is PPO's bit for bit
                     loss = loss + er_coef * er_loss
 
@@ -485,8 +694,9 @@ class ERPPO(PPO):
         self.logger.record("train/clip_fraction", np.mean(clip_fractions))
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/explained_variance", explained_var)
-        if hasattr(self.policy, "log_std"):
-            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+        std = self._policy_std()
+        if std is not None:
+            self.logger.record("train/std", std)
 
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/clip_range", clip_range)
@@ -494,14 +704,26 @@ class ERPPO(PPO):
             self.logger.record("train/clip_range_vf", clip_range_vf)
         # ERPPO's own metrics (docs/erppo.md explains each)
         # one synchronisation for all of ERPPO's per-minibatch metrics
-        er_metrics = th.stack([th.stack(v).float().mean() for v in (er_losses, er_l1_fractions, entropy_changes,
-                                                                     ambiguity_means)]).tolist()
-        self.logger.record("train/er_loss", er_metrics[0])
-        self.logger.record("train/er_l1_fraction", er_metrics[1])
-        self.logger.record("train/entropy_change", er_metrics[2])
-        self.logger.record("train/ambiguity_mean", er_metrics[3])
+        er_loss_mean = th.stack(er_losses).float().mean()
+        l1, known, unknown, change_sum, ambiguity_sum = th.stack(er_counts).sum(dim=0).tolist()
+        self.logger.record("train/er_loss", float(er_loss_mean.item()))
+        self.logger.record("train/er_l1_fraction", l1 / known if known > 0 else 0.0)
+        self.logger.record("train/entropy_change", change_sum / known if known > 0 else 0.0)
+        self.logger.record("train/ambiguity_mean", ambiguity_sum / known if known > 0 else 0.0)
+        self.logger.record("train/ambiguity_unknown_fraction", unknown / (known + unknown) if known + unknown else 0.0)
         self.logger.record("train/er_coef", er_coef)
         self.logger.record("train/ambiguity_threshold", threshold)
+
+    def _policy_std(self) -> float | None:
+        """The mean action std: of ``log_std`` when the policy has that parameter (SB3's Gaussian), else of the last
+        minibatch's Gaussian distribution (a state-dependent std head), else None (not a Gaussian policy)."""
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, th.Tensor):
+            return float(th.exp(log_std).mean().item())
+        distribution = getattr(getattr(self.policy, "action_dist", None), "distribution", None)
+        if isinstance(distribution, th.distributions.Normal):
+            return float(distribution.stddev.detach().mean().item())
+        return None
 
     def _value_loss(self, returns: th.Tensor, values_pred: th.Tensor, value_normalizer: Any) -> th.Tensor:
         if value_normalizer is not None:  # MAPPO's ValueNorm: regress in the normalized scale
@@ -562,4 +784,11 @@ class ERPPO(PPO):
         )
 
 
-__all__ = ["ERPPO", "ER_ENTROPIES", "ER_GATINGS"]
+__all__ = [
+    "DEFAULT_ER_BATCH_STATISTIC",
+    "ERPPO",
+    "ER_ENTROPIES",
+    "ER_GATINGS",
+    "UNKNOWN_AMBIGUITY",
+    "parse_quantile",
+]

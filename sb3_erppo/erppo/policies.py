@@ -16,28 +16,195 @@ off by default so that the policy behaves like SB3's ``MultiInputPolicy`` with r
   ``ValueNorm``); the policy always *returns* values in the return scale, so GAE and SB3's logging are unchanged;
 - ``critic_lr_scale``: the critic's learning rate is ``critic_lr_scale`` × the actor's (MAPPO uses separate actor and
   critic optimizers; here both are parameter groups of one optimizer, which ERPPO's learning-rate update honours).
+
+For Box actions the policies here can make the action std a function of the observation (``state_dependent_std``,
+:class:`StateDependentDiagGaussianDistribution`): a linear log-std head on the actor's latent, next to SB3's mean
+head. SB3's Gaussian has one free ``log_std`` vector, so its entropy is the same in every state and ERPPO's entropy
+term can move nothing but that vector; with the head the entropy is per state, and the term's gradient reaches the
+actor's layers. gSDE (``use_sde=True``) does not do this: SB3 builds it with ``learn_features=False``, which detaches
+the latent from its std. ``CentralizedCriticPolicy`` uses the head by default for Box actions; ``MlpPolicy``,
+``CnnPolicy`` and ``MultiInputPolicy`` accept the option and keep SB3's state-independent std by default.
 """
 
 from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BaseModel, MultiInputActorCriticPolicy
-from stable_baselines3.common.preprocessing import is_image_space, maybe_transpose
+from stable_baselines3.common.preprocessing import get_action_dim, is_image_space, maybe_transpose
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.common.utils import get_device, is_vectorized_observation, obs_as_tensor
 from torch import nn
+from torch.distributions import Normal
 
 _base_extract_features = BaseModel.extract_features
-MlpPolicy = ActorCriticPolicy
-CnnPolicy = ActorCriticCnnPolicy
-MultiInputPolicy = MultiInputActorCriticPolicy
+
+#: the range the state-dependent log-std is clamped to (SAC's ``LOG_STD_MIN`` / ``LOG_STD_MAX``): std in [2e-9, 7.4]
+LOG_STD_MIN = -20.0
+LOG_STD_MAX = 2.0
+
+SelfStateDependentDiagGaussianDistribution = TypeVar(
+    "SelfStateDependentDiagGaussianDistribution", bound="StateDependentDiagGaussianDistribution"
+)
+
+
+class StateDependentDiagGaussianDistribution(DiagGaussianDistribution):
+    """Diagonal Gaussian whose log-std is a linear function of the actor's latent, not a free parameter.
+
+    ``proba_distribution_net`` returns two ``nn.Linear`` heads on the latent, the mean and the log-std. The log-std
+    head starts with zero weights and bias ``log_std_init``, so that at initialization the std is
+    ``exp(log_std_init)`` in every state, as with SB3's :class:`DiagGaussianDistribution`; the head's weights then
+    learn how the std depends on the state. ``proba_distribution`` clamps the log-std to
+    [:data:`LOG_STD_MIN`, :data:`LOG_STD_MAX`] (outside that range its gradient is 0), so that neither the
+    log-probabilities nor the entropy can overflow.
+
+    :param action_dim: dimension of the action space
+    """
+
+    def proba_distribution_net(self, latent_dim: int, log_std_init: float = 0.0) -> tuple[nn.Module, nn.Module]:  # type: ignore[override]
+        """The mean head and the log-std head, both ``nn.Linear(latent_dim, action_dim)``.
+
+        :param latent_dim: size of the actor's latent (the last layer of the policy network)
+        :param log_std_init: the log-std of every state at initialization
+        """
+        mean_actions = nn.Linear(latent_dim, self.action_dim)
+        log_std = nn.Linear(latent_dim, self.action_dim)
+        nn.init.zeros_(log_std.weight)
+        nn.init.constant_(log_std.bias, float(log_std_init))
+        return mean_actions, log_std
+
+    def proba_distribution(  # type: ignore[override]
+        self: SelfStateDependentDiagGaussianDistribution, mean_actions: th.Tensor, log_std: th.Tensor
+    ) -> SelfStateDependentDiagGaussianDistribution:
+        """The Gaussian of each state.
+
+        :param mean_actions: ``(batch, action_dim)`` means
+        :param log_std: ``(batch, action_dim)`` log-stds, the log-std head's output (clamped here)
+        """
+        log_std = th.clamp(log_std, LOG_STD_MIN, LOG_STD_MAX)
+        self.distribution = Normal(mean_actions, log_std.exp())
+        return self
+
+
+class StateDependentStdMixin:
+    """Adds the option ``state_dependent_std`` to an SB3 ``ActorCriticPolicy`` (put it first among the bases).
+
+    :param state_dependent_std: ``True``: for Box actions the log-std is a head on the actor's latent
+        (:class:`StateDependentDiagGaussianDistribution`), so the action std and the entropy depend on the
+        observation; the head is the module ``log_std_net`` and the policy has no ``log_std`` parameter.
+        ``False``: SB3's state-independent ``log_std`` parameter. ``None`` (default): the class's default for Box
+        actions without gSDE (:attr:`state_dependent_std_default`), ``False`` otherwise; and a policy left at
+        ``None`` follows the weights it loads: a state dict with SB3's ``log_std`` parameter and no head (a model
+        saved before this option existed, e.g. by sb3-erppo 0.1, whose ``policy_kwargs`` do not name it) turns the
+        policy into a state-independent one, its optimizer included, so that it predicts as it did when saved.
+        ``True`` with gSDE (``use_sde=True``) or with a non-Box action space raises ``ValueError``.
+    """
+
+    #: what ``state_dependent_std=None`` means for Box actions without gSDE
+    state_dependent_std_default: ClassVar[bool] = False
+
+    def __init__(self, *args: Any, state_dependent_std: bool | None = None, **kwargs: Any) -> None:
+        if state_dependent_std is not None and not isinstance(state_dependent_std, (bool, np.bool_)):
+            raise ValueError(f"state_dependent_std={state_dependent_std!r} must be True, False or None (the default)")
+        # read by _build, which ActorCriticPolicy.__init__ calls at its end
+        self._state_dependent_std_arg = None if state_dependent_std is None else bool(state_dependent_std)
+        super().__init__(*args, **kwargs)
+
+    def _resolve_state_dependent_std(self) -> bool:
+        requested = self._state_dependent_std_arg
+        is_box = isinstance(self.action_space, spaces.Box)  # type: ignore[attr-defined]
+        if requested is None:
+            return bool(self.state_dependent_std_default and is_box and not self.use_sde)  # type: ignore[attr-defined]
+        if requested and self.use_sde:  # type: ignore[attr-defined]
+            raise ValueError(
+                "state_dependent_std=True cannot be combined with use_sde=True: gSDE has its own state-dependent "
+                "noise (with the latent detached from its std). Pass one of the two."
+            )
+        if requested and not is_box:
+            raise ValueError(
+                f"state_dependent_std=True needs a Box action space (a Gaussian policy), but the action space is "
+                f"{self.action_space}; its distribution already depends on the state. Leave state_dependent_std "  # type: ignore[attr-defined]
+                "at None or pass False."
+            )
+        return requested
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.state_dependent_std = self._resolve_state_dependent_std()
+        if self.state_dependent_std:
+            self.action_dist = StateDependentDiagGaussianDistribution(get_action_dim(self.action_space))  # type: ignore[attr-defined]
+        super()._build(lr_schedule)  # type: ignore[misc]
+        if self.state_dependent_std:
+            # SB3's _build stores the second output of proba_distribution_net as ``log_std``, a name that means a
+            # parameter vector elsewhere (PPO logs exp(policy.log_std), ERPPO reads it as every state's entropy):
+            # rename the head ``log_std_net``, in place, so that the module order stays that of the optimizer.
+            modules = self._modules  # type: ignore[attr-defined]
+            self._modules = {("log_std_net" if name == "log_std" else name): m for name, m in modules.items()}
+
+    def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Distribution:
+        if self.state_dependent_std:
+            mean_actions = self.action_net(latent_pi)  # type: ignore[attr-defined]
+            return self.action_dist.proba_distribution(mean_actions, self.log_std_net(latent_pi))  # type: ignore[attr-defined]
+        return super()._get_action_dist_from_latent(latent_pi)  # type: ignore[misc]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data.update(state_dependent_std=self.state_dependent_std)
+        return data
+
+    # --- models saved with SB3's state-independent log_std ------------------------------------------------------
+    def load_state_dict(self, state_dict: Any, strict: bool = True, assign: bool = False) -> Any:
+        """``nn.Module.load_state_dict``; a policy left at ``state_dependent_std=None`` follows the saved weights."""
+        if (
+            self.state_dependent_std
+            and self._state_dependent_std_arg is None
+            and "log_std" in state_dict
+            and not any(key.startswith("log_std_net.") for key in state_dict)
+        ):
+            self._use_state_independent_std()
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)  # type: ignore[misc]
+
+    def _use_state_independent_std(self) -> None:
+        """Replace the log-std head by SB3's ``log_std`` parameter, as if the policy had been built with ``False``.
+
+        The optimizer is rebuilt on the same groups and settings, with ``log_std`` where a state-independent build
+        puts it (first: it is a parameter of the policy module itself), so that a saved optimizer state loads.
+        """
+        head: nn.Module = self.log_std_net  # type: ignore[attr-defined]
+        head_ids = {id(p) for p in head.parameters()}
+        del self.log_std_net
+        self.state_dependent_std = False
+        self.action_dist = DiagGaussianDistribution(get_action_dim(self.action_space))  # type: ignore[attr-defined]
+        like = next(iter(head.parameters()))
+        self.log_std = nn.Parameter(
+            th.full((self.action_dist.action_dim,), float(self.log_std_init), dtype=like.dtype, device=like.device)  # type: ignore[attr-defined]
+        )
+        old = self.optimizer  # type: ignore[has-type]
+        groups = []
+        for group in old.param_groups:
+            params = [p for p in group["params"] if id(p) not in head_ids]
+            if len(params) != len(group["params"]):
+                params = [self.log_std, *params]
+            groups.append({**{k: v for k, v in group.items() if k != "params"}, "params": params})
+        self.optimizer = self.optimizer_class(groups, lr=old.param_groups[0]["lr"], **self.optimizer_kwargs)  # type: ignore[attr-defined]
+
+
+class MlpPolicy(StateDependentStdMixin, ActorCriticPolicy):
+    """SB3's ``MlpPolicy`` (``ActorCriticPolicy``) with the option ``state_dependent_std`` (default: off)."""
+
+
+class CnnPolicy(StateDependentStdMixin, ActorCriticCnnPolicy):
+    """SB3's ``CnnPolicy`` (``ActorCriticCnnPolicy``) with the option ``state_dependent_std`` (default: off)."""
+
+
+class MultiInputPolicy(StateDependentStdMixin, MultiInputActorCriticPolicy):
+    """SB3's ``MultiInputPolicy`` (``MultiInputActorCriticPolicy``) with the option ``state_dependent_std`` (default: off)."""
 
 
 class ValueNormalizer(nn.Module):
@@ -147,7 +314,7 @@ def _check_keys(observation_space: spaces.Dict, keys: Sequence[str], role: str) 
     return keys
 
 
-class CentralizedCriticPolicy(MultiInputActorCriticPolicy):
+class CentralizedCriticPolicy(StateDependentStdMixin, MultiInputActorCriticPolicy):
     """Actor on local observations, critic on the global state (MAPPO's centralized value function).
 
     All of SB3's ``MultiInputActorCriticPolicy`` arguments keep their meaning, except that the features extractor
@@ -162,7 +329,13 @@ class CentralizedCriticPolicy(MultiInputActorCriticPolicy):
     :param layer_norm: LayerNorm in the actor and critic MLPs (MAPPO recipe; default off)
     :param normalize_value: learn normalized values with running return statistics (MAPPO recipe; default off)
     :param critic_lr_scale: critic learning rate = ``critic_lr_scale`` × learning rate (default 1.0: one rate)
+    :param state_dependent_std: for Box actions, the action std is a head on the actor's latent, so that the entropy
+        (and ERPPO's entropy term) acts per state. ``None`` (default) means ``True`` for Box actions without gSDE,
+        and follows the saved weights on load (models saved by sb3-erppo 0.1 keep their state-independent std);
+        see :class:`StateDependentStdMixin`.
     """
+
+    state_dependent_std_default: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -188,6 +361,7 @@ class CentralizedCriticPolicy(MultiInputActorCriticPolicy):
         layer_norm: bool = False,
         normalize_value: bool = False,
         critic_lr_scale: float = 1.0,
+        state_dependent_std: bool | None = None,
     ):
         if not isinstance(observation_space, spaces.Dict):
             raise ValueError(
@@ -225,6 +399,7 @@ class CentralizedCriticPolicy(MultiInputActorCriticPolicy):
             normalize_images,
             optimizer_class,
             optimizer_kwargs,
+            state_dependent_std=state_dependent_std,
         )
 
     # --- construction -------------------------------------------------------------------------------------
@@ -336,4 +511,15 @@ class CentralizedCriticPolicy(MultiInputActorCriticPolicy):
         return obs_as_tensor(observation, self.device), vectorized_env
 
 
-__all__ = ["CentralizedCriticPolicy", "CnnPolicy", "MlpPolicy", "MultiInputPolicy", "RoutedMlpExtractor", "ValueNormalizer"]
+__all__ = [
+    "LOG_STD_MAX",
+    "LOG_STD_MIN",
+    "CentralizedCriticPolicy",
+    "CnnPolicy",
+    "MlpPolicy",
+    "MultiInputPolicy",
+    "RoutedMlpExtractor",
+    "StateDependentDiagGaussianDistribution",
+    "StateDependentStdMixin",
+    "ValueNormalizer",
+]

@@ -279,6 +279,11 @@ def validate_hyperparameters(cls: type, hyperparams: Mapping[str, Any], source: 
             continue
         if key not in parameters:
             raise ValueError(f"{source}: unknown hyperparameter {key!r} for {cls.__name__}; allowed keys are {allowed}")
+        if key == "ambiguity_threshold" and isinstance(value, str) and value.startswith("q"):
+            from sb3_erppo.erppo import parse_quantile
+
+            parse_quantile(value)  # a quantile of M̂ ("q0.8"); raises on a bad spec
+            continue
         problem = _allowed_type(parameters[key].default, value)
         if problem is not None:
             raise ValueError(f"{source}: hyperparameter {key!r}={value!r} has the wrong type; it must be {problem}")
@@ -306,6 +311,8 @@ def convert_schedules(hyperparams: dict[str, Any]) -> dict[str, Any]:
     hyperparams = ExperimentManager._preprocess_schedules(hyperparams)
     for key in SCHEDULE_KEYS:
         value = hyperparams.get(key)
+        if key == "ambiguity_threshold" and isinstance(value, str) and value.startswith("q"):
+            continue  # a quantile spec: ERPPO computes σ from the rollout's M̂
         if isinstance(value, str):
             kind, _, initial = value.partition("_")
             if kind != "lin":
