@@ -1,14 +1,25 @@
-"""DSA learner quality: held-out ROC AUC against baselines, whether M̂ moves the right way with weather and
-altitude over a person, and how far the analytic and image detectors' labels agree on the same poses.
+"""DSA learner quality on the scenes a user meets: held-out ROC AUC and Brier skill against a logistic-regression
+baseline, on new scenes and on the paper's fixed scene, whether M̂ rises with fog, rain, sea state and altitude, and
+how often the in-flight label agrees with the survey's.
 
-    python benchmarks/dsa_quality.py            # full run (~5-10 min on 2 busy cores)
+    python benchmarks/dsa_quality.py            # full run (about 15 min on 2 cores)
     python benchmarks/dsa_quality.py --quick    # smoke run
 
-Writes benchmarks/results/dsa_quality.json, the map figure benchmarks/results/dsa_map.png and the fitted learner
-benchmarks/results/dsa_learner_paper.pt (preset "paper", fixed scene, sigma 0.8).
+Writes ``benchmarks/results/dsa_quality.json``, the map figure ``benchmarks/results/dsa_map.png`` and the learner
+fitted with the defaults ``benchmarks/results/dsa_learner_paper.pt``.
 
-The held-out set is an independent survey of the same scene (other seed: other episodes, weathers, poses), not a
-split of the training survey, so it also tests generalization over weather.
+Protocols (each: fit on one survey, score on an independent survey of other seeds: other episodes, weathers, poses)
+
+- ``new_scenes`` (the default survey, ``scene="random"``): every episode draws new objects, as training episodes do;
+  the test survey has another seed, so its scenes were never seen.
+- ``fixed_scene`` (``scene="fixed"``): the paper's survey of one ocean; the test survey flies over the same scene.
+
+The target does not move with the label option: on held-out poses with at least one true object in the footprint,
+whether an object went *unconfirmed* (no detection of it with its class and a confidence ≥ ``confirm_threshold``)
+— the default survey label, computed from the ground truth of the test survey. A learner fitted on the paper's
+literal entropy label (``label="entropy"``) is scored against the same target (``paper_label_on_target``).
+
+Brier skill score against the baseline: 1 − Brier(MLP) / Brier(logistic regression), > 0 when the MLP is better.
 """
 
 from __future__ import annotations
@@ -16,178 +27,155 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 
 import numpy as np
 
-from benchmarks._machine import git_commit
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks._machine import git_commit, machine_info
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
-from sb3_erppo.dsa.plotting import plot_ambiguity_map
+from sb3_erppo.dsa.features import compute_features
+from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices, plot_ambiguity_map
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
-CALM = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0}
+PRESET = "paper"
+CALM = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0, "sun_elevation": 50.0}
 
 
-def evaluate(train: DetectionDataset, test: DetectionDataset, epochs: int, seed: int = 0) -> tuple[dict, DSALearner]:
-    mlp = DSALearner(hidden_sizes=(128, 128), seed=seed)
-    t0 = time.perf_counter()
-    history = mlp.fit(train, epochs=epochs, batch_size=1024, lr=2e-3, weight_decay=1e-6, val_fraction=0.05, seed=seed)
-    fit_s = time.perf_counter() - t0
-    logistic = DSALearner(hidden_sizes=(), seed=seed)
-    logistic.fit(train, epochs=epochs, batch_size=1024, lr=1e-2, weight_decay=0.0, val_fraction=0.05, seed=seed)
-    p_mlp, p_log = mlp.predict(test.features), logistic.predict(test.features)
-    p_const = np.full(len(test), float(train.labels.mean()), dtype=np.float32)
+def _brier(p: np.ndarray, y: np.ndarray) -> float:
+    return float(np.mean((p - y) ** 2))
+
+
+def score(learner: DSALearner, baseline: DSALearner, train: DetectionDataset, test: DetectionDataset) -> dict:
+    """ROC AUC and Brier of the learner, the logistic-regression baseline and the constant train-mean predictor."""
     y = test.labels
-
-    def brier(p):
-        return float(np.mean((p - y) ** 2))
-
-    out = {
+    p_mlp, p_log = learner.predict(test.features), baseline.predict(test.features)
+    p_const = np.full(len(test), float(train.labels.mean()), dtype=np.float32)
+    brier = {"mlp": _brier(p_mlp, y), "logistic_regression": _brier(p_log, y), "constant": _brier(p_const, y)}
+    return {
         "train_records": len(train),
         "test_records": len(test),
-        "ambiguous_fraction_train": float(train.labels.mean()),
-        "ambiguous_fraction_test": float(y.mean()),
+        "positive_fraction_train": float(train.labels.mean()),
+        "positive_fraction_test": float(y.mean()),
         "roc_auc": {"mlp": roc_auc(y, p_mlp), "logistic_regression": roc_auc(y, p_log), "constant": roc_auc(y, p_const)},
-        "brier": {"mlp": brier(p_mlp), "logistic_regression": brier(p_log), "constant": brier(p_const)},
-        "mlp_fit_seconds": fit_s,
-        "mlp_val_auc_per_epoch": history["val_auc"],
+        "brier": brier,
+        "brier_skill_vs_logistic": 1.0 - brier["mlp"] / brier["logistic_regression"],
+        "brier_skill_vs_constant": 1.0 - brier["mlp"] / brier["constant"],
     }
-    return out, mlp
 
 
-def direction(learner: DSALearner, scene: np.ndarray, sigma: float, missed_in_view: bool, n_repeats: int) -> dict:
-    """M̂ and the surveyed label rate at poses directly over person 0 (t = 0) while one factor varies."""
-    person = scene[0]
+def fit_pair(train: DetectionDataset, epochs: int, seed: int = 0) -> tuple[DSALearner, DSALearner, float]:
+    """The default learner (the DSASettings' MLP, fitted with DSALearner.fit's defaults) and the baseline."""
+    mlp = DSALearner(seed=seed)
+    t0 = time.perf_counter()
+    mlp.fit(train, epochs=epochs, seed=seed)
+    fit_s = time.perf_counter() - t0
+    logistic = DSALearner(hidden_sizes=(), seed=seed)
+    logistic.fit(train, epochs=epochs, lr=1e-2, weight_decay=0.0, seed=seed)
+    return mlp, logistic, fit_s
 
-    def probe(z: float, weather: dict) -> tuple[float, float]:
-        """(M̂, surveyed ambiguous-label rate) over the person at altitude z in this weather."""
-        features = np.array([[person[0], person[1], z, 0.0, weather["rain"], weather["fog"], weather["wave_length"],
-                              weather["wave_amplitude"]]])
-        ds = survey(n_repeats, seed=11, poses=np.tile([person[0], person[1], z], (n_repeats, 1)), weather=weather,
-                    object_positions=scene, max_steps=1, sigma=sigma, missed_in_view=missed_in_view, n_envs=n_repeats)
-        return float(learner.predict(features)[0]), float(ds.labels.mean())
+
+def directions(learner: DSALearner) -> dict:
+    """M̂ from ``predict`` as one factor varies, at the area's centre and t = 0, and the mean M̂ of
+    :func:`plot_ambiguity_map`'s weather rows at each altitude."""
+    area = float(learner.metadata.get("area_size", 500.0))
+    context = learner.metadata.get("feature_context") or {}
+
+    def mhat(z: float, weather: dict) -> float:
+        features = compute_features(np.array([[area / 2, area / 2, z]]), np.zeros(1),
+                                    np.array([[weather[k] for k in ("rain", "fog", "wave_length", "wave_amplitude")]]),
+                                    context, np.array([weather["sun_elevation"]]), learner.feature_names)
+        return float(learner.predict(features)[0])
 
     sweeps = {
-        "fog": [dict(CALM, fog=v) for v in (0.0, 0.1, 0.2, 0.3)],
-        "rain": [dict(CALM, rain=v) for v in (0.0, 0.33, 0.67, 1.0)],
-        "wave_amplitude": [dict(CALM, wave_amplitude=v) for v in (4.0, 30.0, 55.0, 80.0)],
+        "fog": ("fog", (0.0, 0.1, 0.2, 0.3)),
+        "rain": ("rain", (0.0, 0.33, 0.67, 1.0)),
+        "wave_amplitude": ("wave_amplitude", (4.0, 30.0, 55.0, 80.0)),
     }
     out: dict = {}
-    for z in (15.0, 40.0):
-        for factor, weathers in sweeps.items():
-            mhat, rate = (list(v) for v in zip(*(probe(z, w) for w in weathers), strict=True))
-            out[f"{factor}@z={z:g}"] = {
-                "values": [w[factor] for w in weathers],
-                "mhat": mhat,
-                "label_rate": rate,
-                "mhat_increasing": bool(np.all(np.diff(mhat) > 0)),
-            }
-    alts = [10.0, 15.0, 25.0, 40.0, 60.0, 90.0, 150.0]
-    mhat, rate = (list(v) for v in zip(*(probe(z, CALM) for z in alts), strict=True))
-    out["altitude (calm)"] = {"values": alts, "mhat": mhat, "label_rate": rate}
+    for z in (15.0, 30.0, 60.0):
+        for name, (key, values) in sweeps.items():
+            series = [mhat(z, {**CALM, key: v}) for v in values]
+            out[f"{name}@z={z:g}"] = {"values": list(values), "mhat": series,
+                                      "increasing": bool(np.all(np.diff(series) >= 0))}
+    altitudes = [10.0, 15.0, 25.0, 40.0, 60.0, 100.0, 200.0, 400.0]
+    series = [mhat(z, {**CALM, "fog": 0.15, "rain": 0.5, "wave_amplitude": 40.0}) for z in altitudes]
+    out["altitude (moderate)"] = {"values": altitudes, "mhat": series, "increasing": bool(np.all(np.diff(series) >= 0))}
+    rows = {}
+    for z in (20.0, 50.0, 100.0, 200.0, 400.0):
+        means = [float(ambiguity_slices(learner, [z], w, resolution=25.0)[0].mean()) for w in DEFAULT_WEATHERS.values()]
+        rows[f"z={z:g}"] = {"rows": list(DEFAULT_WEATHERS), "mean_mhat": means,
+                            "increasing": bool(np.all(np.diff(means) >= 0))}
+    out["map_rows"] = rows
     return out
-
-
-def detector_agreement(scene: np.ndarray, n: int, sigma: float) -> dict:
-    poses = survey(n, seed=21, object_positions=scene).features[:, :3]
-    t0 = time.perf_counter()
-    image = survey(n, seed=21, detector="image", poses=poses, object_positions=scene, sigma=sigma)
-    image_s = time.perf_counter() - t0
-    analytic = survey(n, seed=21, detector="analytic", poses=poses, object_positions=scene, sigma=sigma)
-    from sb3_erppo.common.ambiguity import ambiguity_mask
-
-    n_obj = len(scene)
-    a_obj = ambiguity_mask(analytic.confidences[:, :n_obj], sigma)
-    i_obj = ambiguity_mask(image.confidences[:, :n_obj], sigma)
-
-    def kappa(a, b):
-        po = float(np.mean(a == b))
-        pe = float(a.mean() * b.mean() + (1 - a.mean()) * (1 - b.mean()))
-        return (po - pe) / (1 - pe) if pe < 1 else float("nan")
-
-    return {
-        "records": n,
-        "same_world": bool(np.array_equal(analytic.features, image.features)),
-        "label_agreement": float(np.mean(analytic.labels == image.labels)),
-        "label_kappa": kappa(analytic.labels, image.labels),
-        "ambiguous_fraction": {"analytic": float(analytic.labels.mean()), "image": float(image.labels.mean())},
-        "true_objects_only_label_agreement": float(np.mean(a_obj == i_obj)),
-        "true_objects_only_kappa": kappa(a_obj, i_obj),
-        "detected_agreement_per_object": ((analytic.confidences[:, :n_obj] > 0) == (image.confidences[:, :n_obj] > 0))
-        .mean(axis=0)
-        .tolist(),
-        "detection_rate_per_object": {
-            "analytic": (analytic.confidences[:, :n_obj] > 0).mean(axis=0).tolist(),
-            "image": (image.confidences[:, :n_obj] > 0).mean(axis=0).tolist(),
-        },
-        "extra_detections_per_frame": {
-            "analytic": float((analytic.confidences[:, n_obj:] > 0).sum(axis=1).mean()),
-            "image": float((image.confidences[:, n_obj:] > 0).sum(axis=1).mean()),
-        },
-        "image_survey_records_per_s": n / image_s,
-    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
     args = parser.parse_args()
-    n_train, n_test, n_var, epochs, n_rep, n_img = (
-        (30_000, 10_000, 20_000, 4, 200, 200) if args.quick else (300_000, 60_000, 150_000, 20, 1000, 2000)
-    )
+    n_train, n_test, epochs = (20_000, 5_000, 4) if args.quick else (200_000, 50_000, 20)
     os.makedirs(RESULTS, exist_ok=True)
     t_start = time.perf_counter()
-    sigma = 0.8
-    train = survey(n_train, seed=0, sigma=sigma)
-    scene = np.asarray(train.metadata["object_positions"])
-    test = survey(n_test, seed=1, sigma=sigma, object_positions=scene)
-    main_result, learner = evaluate(train, test, epochs)
-    learner.save(os.path.join(RESULTS, "dsa_learner_paper.pt"))
-    plot_ambiguity_map(
-        learner,
-        os.path.join(RESULTS, "dsa_map.png"),
-        object_positions=scene,
-        title="M̂ (preset paper, fixed scene, σ = 0.8 bits; circles: initial object positions)",
-    )
-    print("main", json.dumps(main_result["roc_auc"]))
+    protocols: dict = {}
 
-    variants = {}
-    for name, kwargs in {
-        "sigma=0.5": {"sigma": 0.5},
-        "missed_in_view": {"sigma": sigma, "missed_in_view": True},
-        "scene=random": {"sigma": sigma, "scene": "random"},
-    }.items():
-        tr = survey(n_var, seed=2, **kwargs) if "scene" in kwargs else survey(n_var, seed=2, object_positions=scene, **kwargs)
-        te = (
-            survey(n_var // 4, seed=3, **kwargs)
-            if "scene" in kwargs
-            else survey(n_var // 4, seed=3, object_positions=scene, **kwargs)
-        )
-        variants[name], var_learner = evaluate(tr, te, max(2, epochs // 2))
-        if name == "missed_in_view":
-            variants[name]["direction"] = direction(var_learner, scene, sigma, True, n_rep)
-        print(name, json.dumps(variants[name]["roc_auc"]))
+    # new scenes (the defaults)
+    train = survey(n_train, preset=PRESET, seed=0)
+    test = survey(n_test, preset=PRESET, seed=1)
+    learner, baseline, fit_s = fit_pair(train, epochs)
+    protocols["new_scenes"] = {**score(learner, baseline, train, test), "mlp_fit_seconds": fit_s,
+                               "label_agreement": train.metadata["label_agreement"]}
+    learner.save(os.path.join(RESULTS, "dsa_learner_paper.pt"))
+    plot_ambiguity_map(learner, os.path.join(RESULTS, "dsa_map.png"),
+                       title=f"M̂ (preset {PRESET}, new scenes, label 'unconfirmed'): rows by weather, columns by altitude")
+    print("new_scenes", json.dumps(protocols["new_scenes"]["roc_auc"]), flush=True)
+
+    # the paper's fixed scene
+    fixed_train = survey(n_train, preset=PRESET, seed=0, scene="fixed")
+    scene = np.asarray(fixed_train.metadata["object_positions"])
+    fixed_test = survey(n_test, preset=PRESET, seed=1, scene="fixed", object_positions=scene)
+    fixed, fixed_baseline, _ = fit_pair(fixed_train, epochs)
+    protocols["fixed_scene"] = score(fixed, fixed_baseline, fixed_train, fixed_test)
+    # a learner of the fixed scene, flown over new scenes
+    protocols["fixed_scene_learner_on_new_scenes"] = score(fixed, fixed_baseline, fixed_train, test)
+    print("fixed_scene", json.dumps(protocols["fixed_scene"]["roc_auc"]), flush=True)
+
+    # the paper's literal label, scored against the same target on new scenes
+    paper_train = survey(n_train, preset=PRESET, seed=0, label="entropy")
+    paper, paper_baseline, _ = fit_pair(paper_train, epochs)
+    protocols["paper_label_on_target"] = score(paper, paper_baseline, paper_train, test)
+    print("paper_label_on_target", json.dumps(protocols["paper_label_on_target"]["roc_auc"]), flush=True)
+
+    # the map about persons alone (the SAR target), on the easier preset where persons can be confirmed
+    persons_train = survey(n_train, preset="easy", seed=0, target_classes=(0,))
+    persons_test = survey(n_test, preset="easy", seed=1, target_classes=(0,))
+    persons, persons_baseline, _ = fit_pair(persons_train, epochs)
+    protocols["easy_persons_only"] = score(persons, persons_baseline, persons_train, persons_test)
+    easy_train = survey(n_train, preset="easy", seed=0)
+    easy_test = survey(n_test, preset="easy", seed=1)
+    easy, easy_baseline, _ = fit_pair(easy_train, epochs)
+    protocols["easy_all_classes"] = score(easy, easy_baseline, easy_train, easy_test)
+    print("easy", json.dumps(protocols["easy_persons_only"]["roc_auc"]), json.dumps(protocols["easy_all_classes"]["roc_auc"]))
 
     result = {
         "command": "python benchmarks/dsa_quality.py" + (" --quick" if args.quick else ""),
-        "machine": f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores (shared)",
+        "machine": machine_info(),
         "commit": git_commit(),
-        "preset": "paper",
-        "scene_object_positions": scene.tolist(),
-        "sigma": sigma,
-        "entropy_kind": "binary",
-        "learner": "MLP (128, 128) ReLU + sigmoid, Adam lr 2e-3, lambda 1e-6, batch 1024",
-        "baselines": "logistic regression (same trainer, lr 1e-2) and the constant train-mean predictor",
-        "main": main_result,
-        "direction_over_person": direction(learner, scene, sigma, False, n_rep),
-        "variants": variants,
-        "detector_agreement": detector_agreement(scene, n_img, sigma),
+        "preset": PRESET,
+        "feature_names": list(learner.feature_names),
+        "learner": f"DSALearner() defaults: MLP {list(learner.hidden_sizes)} ReLU + sigmoid, DSALearner.fit defaults, "
+                   f"{epochs} epochs",
+        "baselines": "logistic regression (same trainer, lr 1e-2, no penalty) and the constant train-mean predictor",
+        "target": "held-out poses with >= 1 true object in the footprint: did an object go unconfirmed",
+        "protocols": protocols,
+        "directions": directions(learner),
         "wall_seconds": time.perf_counter() - t_start,
     }
-    with open(os.path.join(RESULTS, "dsa_quality.json"), "w") as f:
-        json.dump(result, f, indent=2)
-    print(json.dumps({k: result[k] for k in ("main", "detector_agreement")}, indent=1)[:3000])
+    with open(os.path.join(RESULTS, "dsa_quality.json"), "w") as handle:
+        json.dump(result, handle, indent=2)
+    print(json.dumps({k: v["roc_auc"] for k, v in protocols.items()}, indent=1))
 
 
 if __name__ == "__main__":

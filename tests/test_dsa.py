@@ -454,3 +454,59 @@ def test_plots_write_png(tmp_path, fitted):
     assert Path(plot_training_history(history, tmp_path / "fit.png")).read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(ValueError, match="fog"):
         ambiguity_slices(learner, [20.0], {"rain": 0.0, "wave_length": 600.0, "wave_amplitude": 4.0})
+
+
+# ------------------------------------------------------------------------------------ M̂ moves the right way
+COMMITTED_LEARNER = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "dsa_learner_paper.pt"
+
+
+def _mhat(learner, z, **weather):
+    from sb3_erppo.dsa.features import compute_features
+
+    w = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0, "sun_elevation": 50.0, **weather}
+    features = compute_features(np.array([[250.0, 250.0, z]]), np.zeros(1),
+                                np.array([[w["rain"], w["fog"], w["wave_length"], w["wave_amplitude"]]]),
+                                learner.metadata["feature_context"], np.array([w["sun_elevation"]]), learner.feature_names)
+    return float(learner.predict(features)[0])
+
+
+def _check_directions(learner):
+    from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices
+
+    for factor, worst in (("fog", 0.3), ("rain", 1.0), ("wave_amplitude", 80.0)):
+        assert _mhat(learner, 15.0, **{factor: worst}) > _mhat(learner, 15.0) + 0.05, factor
+    assert _mhat(learner, 400.0, fog=0.15, rain=0.5, wave_amplitude=40.0) > \
+        _mhat(learner, 10.0, fog=0.15, rain=0.5, wave_amplitude=40.0) + 0.2  # altitude
+    for z in (20.0, 100.0):  # the rows of plot_ambiguity_map: clear < moderate < storm
+        means = [float(ambiguity_slices(learner, [z], w, resolution=50.0)[0].mean()) for w in DEFAULT_WEATHERS.values()]
+        assert means[0] < means[1] < means[2], (z, means)
+
+
+def test_the_committed_learner_rises_with_each_factor():
+    """The learner `python benchmarks/dsa_quality.py` fits with the defaults (new scenes, label 'unconfirmed')."""
+    learner = DSALearner.load(COMMITTED_LEARNER)
+    assert learner.feature_names[-3:] == ("sun_elevation", "log_pixels_on_person", "optical_depth")
+    assert learner.metadata["scene"] == "random" and learner.metadata["label"] == "unconfirmed"
+    _check_directions(learner)
+
+
+@pytest.mark.slow
+def test_a_fresh_default_learner_rises_with_each_factor():
+    learner = DSALearner()
+    learner.fit(survey(100_000, seed=0), epochs=10)
+    _check_directions(learner)
+
+
+def test_default_survey_labels_what_went_unconfirmed():
+    ds = survey(3000, seed=4, n_envs=8)
+    meta = ds.metadata
+    assert meta["scene"] == "random" and meta["label"] == "unconfirmed" and meta["confirm_threshold"] == 0.7
+    # every record saw a true object; the label is "one of them stayed below the confirmation threshold"
+    n_objects = 3
+    locational = ds.confidences[:, :n_objects]
+    assert np.all(ds.labels[locational.max(axis=1) < 0.7] == 1)
+    assert 0.5 < meta["label_agreement"]["detections_agrees_with_unconfirmed"] <= 1.0
+    with pytest.raises(ValueError, match=r"label='guess': allowed"):
+        survey(10, label="guess")
+    with pytest.raises(ValueError, match="target_classes"):
+        survey(10, target_classes=(2,))
