@@ -213,3 +213,32 @@ def test_on_the_simulator_vec_env(backend):
                 assert venv.reset_infos[i]["step"] == 0
     assert saw_terminal
     venv.close()
+
+
+@pytest.mark.parametrize("stack", ["monitor", "monitor+normalize"])
+def test_each_episodes_first_mhat_anywhere_in_the_stack(learner, stack):
+    """SB3's wrappers keep empty reset_infos of their own: above them the wrapper must still see each episode's own
+    first pose (from the simulator underneath), not a stale one or the default."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    def build(on_top: bool):
+        base = maritime_env.make_vec_env(1, seed=5, preset="easy", n_uavs=2, max_steps=4)
+        if not on_top:
+            return AmbiguityObservation(base, learner), base
+        inner = VecMonitor(base)
+        if stack == "monitor+normalize":
+            inner = VecNormalize(inner, norm_obs_keys=["obs", "state"])
+        return AmbiguityObservation(inner, learner), base
+
+    below, _ = build(False)
+    above, base = build(True)
+    actions = np.zeros((below.num_envs, *below.action_space.shape), dtype=np.float32)
+    first_below, first_above = below.reset()[AMBIGUITY_KEY], above.reset()[AMBIGUITY_KEY]
+    np.testing.assert_allclose(first_above, first_below)
+    assert np.all(first_above >= 0)  # a real M̂, not the unknown marker
+    for _ in range(4):  # the episode ends at step 4: the returned observation is the next episode's first
+        obs_below, *_ = below.step(actions)
+        obs_above, _, dones, _ = above.step(actions)
+    assert dones.all()
+    np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], obs_below[AMBIGUITY_KEY])
+    np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], above.ambiguity_from_infos(base.reset_infos))

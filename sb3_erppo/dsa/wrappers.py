@@ -162,12 +162,15 @@ class AmbiguityObservation(VecEnvWrapper):
         """The infos of each sub-env's latest reset. SB3's ``VecEnvWrapper`` (``VecMonitor``, ``VecNormalize``, ...)
         keeps reset infos of its own that stay empty, so when the wrapped env's lack the pose they are read from the
         simulator underneath: the wrapper sees each episode's own first pose wherever it sits in the stack."""
-        infos = list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
-        if not any("pose" in info for info in infos):
-            base = list(getattr(self.venv.unwrapped, "reset_infos", None) or [])
-            if len(base) == self.num_envs:
-                infos = base
-        return infos
+        env: VecEnv = self.venv
+        while True:  # the first env down the stack whose reset infos carry the poses
+            infos = getattr(env, "reset_infos", None)
+            if infos and len(infos) == self.num_envs and any("pose" in info for info in infos):
+                return list(infos)
+            if not isinstance(env, VecEnvWrapper):
+                break
+            env = env.venv
+        return list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
 
     # -- VecEnv API ------------------------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:
