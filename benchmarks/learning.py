@@ -415,12 +415,15 @@ def fit_dsa_learner(profile: Profile, path: Path) -> Any:
 
 # ====================================================================== one run
 class CurveCallback:
-    """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``."""
+    """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``. Before each
+    evaluation the eval env's VecNormalize (if any) gets the training env's statistics (SB3's
+    ``sync_envs_normalization``, as ``EvalCallback`` does)."""
 
     @staticmethod
     def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float,
              progress: Progress | None = None) -> Any:
         from stable_baselines3.common.callbacks import BaseCallback
+        from stable_baselines3.common.vec_env import sync_envs_normalization
 
         from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
 
@@ -432,6 +435,7 @@ class CurveCallback:
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next_eval:
                     self.next_eval += every
+                    sync_envs_normalization(self.training_env, eval_env)  # the statistics so far, as EvalCallback
                     summary = summarize(evaluate(model_policy(self.model), eval_env, episodes))
                     rows.append({"timesteps": self.num_timesteps, "wall_s": time.perf_counter() - start, **summary})
                 if progress is not None:
@@ -579,8 +583,11 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         if isinstance(obs, dict) and "ambiguity" in obs:
             ambiguity.append(np.asarray(obs["ambiguity"])[:, 0])
 
+    from stable_baselines3.common.vec_env import sync_envs_normalization
+
     from sb3_erppo.search.evaluation import evaluate
 
+    sync_envs_normalization(model.get_env(), eval_env)  # the final training statistics (frozen in eval_env)
     episodes = evaluate(model_policy(model), eval_env, profile.eval_episodes, on_step=record_ambiguity)
     ambiguity_stats = None
     if ambiguity:  # how often the ER term's gate could open (M̂ >= ambiguity_threshold) on the evaluation episodes

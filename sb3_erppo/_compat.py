@@ -38,14 +38,26 @@ MOVED_MODULES: dict[str, str] = {
 
 
 class _AliasLoader(importlib.abc.Loader):
+    """Hands out the module of the new path for an old one.
+
+    The import system sets ``__spec__`` of whatever ``create_module`` returns to the old path's spec; left so, the
+    new module would claim the old name (``importlib.reload`` would then find this loader and do nothing). So
+    ``create_module`` remembers the module's own spec and ``exec_module`` puts it back: the module stays the new
+    path's, in ``sys.modules`` under both names, one object."""
+
     def __init__(self, target: str) -> None:
         self.target = target
+        self._specs: dict[int, importlib.machinery.ModuleSpec | None] = {}
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> ModuleType:
-        return importlib.import_module(self.target)
+        module = importlib.import_module(self.target)
+        self._specs[id(module)] = module.__spec__
+        return module
 
     def exec_module(self, module: ModuleType) -> None:  # the target module ran when it was imported
-        return None
+        original = self._specs.pop(id(module), None)
+        if original is not None:
+            module.__spec__ = original
 
     # ``python -m <old path>`` (runpy) runs the new module's code as ``__main__``
     def get_code(self, fullname: str) -> CodeType | None:

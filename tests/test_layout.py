@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import sys
 from pathlib import Path
 
 import pytest
@@ -134,12 +135,54 @@ def test_survey_stays_the_function_after_every_command_is_imported() -> None:
     ("sb3_erppo.baselines", "sb3_erppo.ddqn.ddqn"),
 ])
 def test_old_module_paths_are_the_new_modules(old: str, new: str) -> None:
-    assert importlib.import_module(old) is importlib.import_module(new)
+    module = importlib.import_module(old)
+    assert module is importlib.import_module(new) and sys.modules[old] is module
+    assert module.__spec__.name == new and module.__name__ == new  # the old path does not take the module over
+
+
+def test_a_moved_module_still_reloads(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``importlib.reload`` re-executes the new module (the alias's spec would make it a silent no-op), and the old
+    path keeps naming the same object."""
+    from sb3_erppo import _compat
+
+    (tmp_path / "compat_probe_target.py").write_text("RUNS = globals().get('RUNS', 0) + 1\nVALUE = 'fresh'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setitem(_compat.MOVED_MODULES, "sb3_erppo.compat_probe_old", "compat_probe_target")
+    for name in ("compat_probe_target", "sb3_erppo.compat_probe_old"):
+        monkeypatch.delitem(sys.modules, name, raising=False)
+    old = importlib.import_module("sb3_erppo.compat_probe_old")
+    try:
+        new = sys.modules["compat_probe_target"]
+        assert old is new and old.__spec__.name == "compat_probe_target" and old.RUNS == 1
+        old.VALUE = "stale"
+        assert importlib.reload(new) is new
+        assert (new.RUNS, new.VALUE, new.__spec__.name) == (2, "fresh", "compat_probe_target")
+        assert importlib.reload(old) is new and new.RUNS == 3  # reloading through the old name reloads the new module
+        assert sys.modules["sb3_erppo.compat_probe_old"] is new is importlib.import_module("sb3_erppo.compat_probe_old")
+    finally:
+        import sb3_erppo
+
+        sys.modules.pop("sb3_erppo.compat_probe_old", None)
+        sys.modules.pop("compat_probe_target", None)
+        if hasattr(sb3_erppo, "compat_probe_old"):
+            delattr(sb3_erppo, "compat_probe_old")
+
 
 
 def test_old_names_of_the_former_modules() -> None:
     from sb3_erppo.dsa import DSALearner, atomic_write, records_from_infos, roc_auc  # noqa: F401  (0.1's sb3_erppo.dsa)
     from sb3_erppo.erppo import ER_ENTROPIES, ER_GATINGS, ERPPO  # noqa: F401  (0.1's sb3_erppo.erppo)
-    from sb3_erppo.zoo import MARITIME_ENV_IDS, MaritimeExperimentManager, install  # noqa: F401  (0.1's sb3_erppo.zoo)
+    from sb3_erppo.zoo import (  # noqa: F401  (0.1's sb3_erppo.zoo)
+        HYPERPARAMS_DIR,
+        MARITIME_ENV_IDS,
+        MaritimeExperimentManager,
+        install,
+        sample_erppo_params,
+    )
 
     assert MARITIME_ENV_IDS["MaritimeSearch-v0"] == {"action_type": "continuous"}
+    assert callable(sample_erppo_params) and Path(HYPERPARAMS_DIR, "erppo.yml").is_file()
+    import sb3_erppo.zoo as zoo
+
+    for removed in ("n_uavs_of", "DSA_DEFAULTS", "ZOO_KEYS", "SCHEDULE_KEYS", "ZOO_FALLBACK"):  # CHANGELOG.md: removed
+        assert not hasattr(zoo, removed)

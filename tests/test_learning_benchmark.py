@@ -527,3 +527,38 @@ def test_list_prints_the_state_and_the_progress_of_each_run(tmp_path, monkeypatc
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("todo ") and lines[1].startswith("running 25% (250000/1000000 steps")
     assert lines[1].endswith(str(folder))
+
+
+def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_path, monkeypatch):
+    """The curve's evaluations and the final one see the training env's VecNormalize statistics of that moment."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from sb3_erppo.search import evaluation
+
+    runs, checks = [], []
+    spec_of, build = learning.contestant_spec, learning.build_learner_run
+
+    def normalized_spec(*args, **kwargs):
+        spec = spec_of(*args, **kwargs)
+        return spec.replace(hyperparams={**spec.hyperparams, "normalize": True, "n_steps": 16, "batch_size": 32})
+
+    def recording_build(task, out):
+        runs.append(build(task, out))
+        return runs[-1]
+
+    real_evaluate = evaluation.evaluate
+
+    def checked_evaluate(policy, venv, episodes, **kwargs):
+        train = runs[0].env
+        assert isinstance(venv, VecNormalize) and not venv.training
+        checks.append(all(np.array_equal(venv.obs_rms[k].mean, train.obs_rms[k].mean)
+                          and np.array_equal(venv.obs_rms[k].var, train.obs_rms[k].var) for k in train.obs_rms))
+        return real_evaluate(policy, venv, episodes, **kwargs)
+
+    monkeypatch.setattr(learning, "contestant_spec", normalized_spec)
+    monkeypatch.setattr(learning, "build_learner_run", recording_build)
+    monkeypatch.setattr(evaluation, "evaluate", checked_evaluate)
+    task = _task(tmp_path, "mappo", timesteps=256)
+    outcome = learning.run_one(task)
+    assert outcome["status"] == "ok", outcome
+    assert len(checks) == learning.PROFILES["smoke"].curve_points + 1 and all(checks), checks

@@ -216,3 +216,53 @@ def test_same_seed_same_learning_curve_on_every_backend(backend: str, num_cpus: 
     assert curve == reference_curve and len(curve) > 0
     for key in reference_params:
         assert th.equal(params[key], reference_params[key]), key
+
+
+def _obs_rms(path_or_env: Path | object) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
+    import pickle
+
+    env = path_or_env
+    if isinstance(path_or_env, Path):
+        with open(path_or_env, "rb") as handle:
+            env = pickle.load(handle)
+    return {k: (rms.mean.copy(), rms.var.copy(), float(rms.count)) for k, rms in env.obs_rms.items()}
+
+
+def _same(a: dict[str, tuple[np.ndarray, np.ndarray, float]], b: dict[str, tuple[np.ndarray, np.ndarray, float]]) -> bool:
+    return a.keys() == b.keys() and all(
+        np.array_equal(a[k][0], b[k][0]) and np.array_equal(a[k][1], b[k][1]) and a[k][2] == b[k][2] for k in a)
+
+
+def test_normalized_runs_keep_the_statistics_of_what_they_load(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``enjoy --load-checkpoint N`` plays with the checkpoint's VecNormalize statistics, and ``--resume`` leaves
+    the final statistics of the resumed training beside the final model."""
+    from sb3_erppo.zoo import enjoy
+    from sb3_erppo.zoo.resume import resume_training
+    from sb3_erppo.zoo.train import main
+
+    main(["-n", "160", "-f", str(tmp_path), *TRAIN_ARGS, "normalize:True"])
+    run_dir = next((tmp_path / "erppo").glob("MaritimeSearch-v0_*"))
+    final_stats = run_dir / "MaritimeSearch-v0" / "vecnormalize.pkl"
+    at_80 = _obs_rms(run_dir / "rl_model_vecnormalize_80_steps.pkl")
+    at_160 = _obs_rms(final_stats)
+    assert not _same(at_80, at_160)
+
+    played: list[dict] = []
+    load_model = enjoy.load_model
+
+    def recording_load_model(algo: str, model_path: Path, venv: object) -> object:
+        played.append(_obs_rms(venv))
+        assert not venv.training  # frozen for playing
+        return load_model(algo, model_path, venv)
+
+    monkeypatch.setattr(enjoy, "load_model", recording_load_model)
+    common = ["--algo", "erppo", "--env", "MaritimeSearch-v0", "-f", str(tmp_path), "--n-episodes", "1"]
+    enjoy.main([*common, "--load-checkpoint", "80"])
+    enjoy.main(common)
+    assert _same(played[0], at_80) and _same(played[1], at_160)
+
+    model = resume_training(run_dir, total_timesteps=240, verbose=0)
+    assert model.num_timesteps == 240
+    resumed = _obs_rms(final_stats)
+    assert _same(resumed, _obs_rms(model.get_vec_normalize_env()))
+    assert _same(resumed, _obs_rms(run_dir / "rl_model_vecnormalize_240_steps.pkl")) and not _same(resumed, at_160)

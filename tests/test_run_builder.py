@@ -202,3 +202,94 @@ def test_build_run_trains_and_evaluates_on_other_seeds(shared_learner: Path, tmp
     eval_first = eval_env.reset()["obs"]
     assert not np.array_equal(train_first, eval_first)
     np.testing.assert_array_equal(eval_first, spec.make_vec_env(seed=3 + EVAL_SEED_OFFSET).reset()["obs"])
+
+
+def test_the_commands_dsa_defaults_are_the_dsa_settings() -> None:
+    """One default per knob: the survey, fit-dsa and demo commands default to the ``dsa:`` block's values, and
+    DSACallback's retraining to DSALearner.fit's."""
+    import inspect
+
+    from sb3_erppo.zoo import demo, fit_dsa
+    from sb3_erppo.zoo import survey as survey_command
+
+    settings = DSASettings()
+    survey_args = survey_command.build_parser().parse_args(["-o", "out.npz"])
+    assert (survey_args.n_samples, survey_args.seed, survey_args.detector) == (
+        settings.survey_samples, settings.survey_seed, settings.detector)
+    assert survey_args.resolution == inspect.signature(survey).parameters["resolution"].default
+    fit_args = fit_dsa.build_parser().parse_args(["data.npz", "-o", "learner.pt"])
+    assert (fit_args.epochs, fit_args.batch_size, fit_args.weight_decay, tuple(fit_args.hidden_sizes)) == (
+        settings.fit_epochs, settings.fit_batch_size, settings.weight_decay, settings.hidden_sizes)
+    fit = inspect.signature(DSALearner.fit).parameters
+    assert (fit_args.val_fraction, fit_args.seed) == (fit["val_fraction"].default, fit["seed"].default)
+    demo_args = demo.build_parser().parse_args([])
+    assert (demo_args.survey_samples, demo_args.fit_epochs) == (settings.survey_samples, settings.fit_epochs)
+    callback = inspect.signature(DSACallback.__init__).parameters
+    assert (callback["batch_size"].default, callback["weight_decay"].default) == (
+        fit["batch_size"].default, fit["weight_decay"].default)
+
+
+def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The demo passes its DSA flags to the training (no fit_epochs of its own) and evaluates on seed +
+    EVAL_SEED_OFFSET, like every other command."""
+    import sb3_erppo.zoo.enjoy as enjoy
+    import sb3_erppo.zoo.train as train
+    from sb3_erppo.zoo import demo
+
+    class Stop(Exception):
+        pass
+
+    seen: dict[str, Any] = {}
+
+    def fake_train(argv: list[str]) -> None:
+        seen["dsa"] = next(a for a in argv if a.startswith("dsa:"))
+        (tmp_path / "logs" / "erppo" / "MaritimeSearch-v0_1").mkdir(parents=True)
+
+    def fake_build_env(*args: Any, seed: int, **kwargs: Any) -> Any:
+        seen["eval_seed"] = seed
+        raise Stop
+
+    monkeypatch.setattr(th, "set_num_threads", lambda n: None)  # the demo's own setting, not this process's
+    monkeypatch.setattr(train, "main", fake_train)
+    monkeypatch.setattr("sb3_erppo.zoo.plot.plot", lambda *a, **k: None)
+    monkeypatch.setattr("sb3_erppo.dsa.DSALearner.load", lambda *a, **k: None)
+    monkeypatch.setattr("sb3_erppo.dsa.plotting.plot_ambiguity_map", lambda *a, **k: None)
+    monkeypatch.setattr(enjoy, "load_run_config", lambda *a: ({}, {}))
+    monkeypatch.setattr(enjoy, "build_env", fake_build_env)
+    with pytest.raises(Stop):
+        demo.main(["-o", str(tmp_path), "--seed", "7", "--timesteps", "3000"])
+    settings = DSASettings()
+    assert seen["dsa"] == (f"dsa:dict(survey_samples={settings.survey_samples},fit_epochs={settings.fit_epochs},"
+                           "retrain_freq=1000)")
+    assert seen["eval_seed"] == 7 + EVAL_SEED_OFFSET
+
+
+def test_the_eval_env_starts_from_the_training_statistics(shared_learner: Path) -> None:
+    """With ``normalize``, the eval env's VecNormalize is frozen and gets the training env's statistics."""
+    from stable_baselines3.common.vec_env import VecNormalize, sync_envs_normalization
+
+    spec = RunSpec.from_config("erppo", "MaritimeSearch-v0",
+                               overrides={"n_envs": 1, "n_steps": 8, "batch_size": 10, "normalize": True,
+                                          "dsa": {"learner": str(shared_learner)}},
+                               env_kwargs={"preset": "easy", "n_uavs": 2, "max_steps": 10}, seed=3, n_timesteps=32)
+    run = build_run(spec, device="cpu", monitor=False)
+    run.model.learn(16, callback=run.callbacks)
+    train, eval_env = run.env, run.make_eval_env()
+    assert isinstance(train, VecNormalize) and isinstance(eval_env, VecNormalize)
+    assert not eval_env.training and not eval_env.norm_reward
+    assert "ambiguity" not in eval_env.obs_rms  # M̂ is never normalized
+
+    def same_statistics() -> bool:
+        return all(np.array_equal(eval_env.obs_rms[k].mean, train.obs_rms[k].mean)
+                   and np.array_equal(eval_env.obs_rms[k].var, train.obs_rms[k].var)
+                   and eval_env.obs_rms[k].count == train.obs_rms[k].count for k in train.obs_rms)
+
+    assert train.obs_rms["obs"].count > 1 and same_statistics()
+    eval_env.reset()
+    eval_env.step(np.zeros((eval_env.num_envs, *eval_env.action_space.shape), np.float32))
+    assert same_statistics()  # frozen: evaluation does not move them
+    run.model.learn(16, callback=run.callbacks, reset_num_timesteps=False)
+    assert not same_statistics()  # training moved on ...
+    sync_envs_normalization(train, eval_env)
+    assert same_statistics()  # ... and the next evaluation syncs (the benchmark does, before each one)

@@ -23,6 +23,7 @@ beside the model checkpoints; with ``save_with_steps`` a step-stamped learner co
 
 from __future__ import annotations
 
+import inspect
 import os
 from typing import Any
 
@@ -38,6 +39,11 @@ __all__ = ["DSACallback", "RecordBuffer"]
 
 LEARNER_FILE = "dsa_learner.pt"
 BUFFER_FILE = "dsa_buffer.npz"
+
+
+def _default(function: Any, name: str) -> Any:
+    """The default of ``function``'s parameter ``name``: the one place that default is written."""
+    return inspect.signature(function).parameters[name].default
 
 
 class RecordBuffer:
@@ -110,8 +116,8 @@ class DSACallback(BaseCallback):
     :param buffer_size: capacity of the record ring buffer (records = UAV frames). 200k records take ~7 MB.
     :param epochs: epochs per retrain (continuing from the current weights, so a few suffice)
     :param min_records: no retrain before the buffer holds this many records
-    :param batch_size: minibatch size of the refit
-    :param weight_decay: λ of the paper's (λ/2)‖Θ‖²
+    :param batch_size: minibatch size of the refit (default: :meth:`DSALearner.fit`'s)
+    :param weight_decay: λ of the paper's (λ/2)‖Θ‖² (default: :meth:`DSALearner.fit`'s)
     :param lr: learning rate of the refit
     :param val_fraction: held-out fraction for ``dsa/val_loss`` and ``dsa/val_auc``
     :param sigma: ambiguity threshold σ for the labels; default the learner's training σ, else
@@ -133,8 +139,8 @@ class DSACallback(BaseCallback):
         buffer_size: int = 200_000,
         epochs: int = 2,
         min_records: int = 1_000,
-        batch_size: int = 1024,
-        weight_decay: float = 1e-5,
+        batch_size: int = _default(DSALearner.fit, "batch_size"),
+        weight_decay: float = _default(DSALearner.fit, "weight_decay"),
         lr: float = 1e-3,
         val_fraction: float = 0.1,
         sigma: float | None = None,
@@ -334,7 +340,7 @@ class DSACallback(BaseCallback):
         if os.path.exists(buffer_file):
             dataset = DetectionDataset.load(buffer_file)
             state = dict(dataset.metadata.get("callback_state") or {})
-            kwargs.setdefault("buffer_size", int(state.get("buffer_capacity", 200_000)))
+            kwargs.setdefault("buffer_size", int(state.get("buffer_capacity", _default(cls.__init__, "buffer_size"))))
             kwargs.setdefault("sigma", dataset.metadata.get("sigma"))
             kwargs.setdefault("entropy_kind", dataset.metadata.get("entropy_kind", "binary"))
         callback = cls(learner, **kwargs)

@@ -10,8 +10,10 @@
 ``sb3-erppo <command>``                    all of them: train, enjoy, plot, demo, survey, fit-dsa (:mod:`.cli`)
 =========================================  ======================================================================
 
-The names of the 0.1 module ``sb3_erppo.zoo`` (``install``, ``MaritimeExperimentManager``, ...) are served from
-:mod:`.exp_manager` on first use, so that the commands that do not need rl_zoo3 do not import it.
+The names of the 0.1 module ``sb3_erppo.zoo`` (``install``, ``MaritimeExperimentManager``, ``sample_erppo_params``,
+...) are served from :mod:`.exp_manager` on first use, so that the commands that do not need rl_zoo3 do not import
+it. Removed in 0.2 (see ``CHANGELOG.md``): ``n_uavs_of`` (:attr:`.run.RunSpec.n_uavs`), ``DSA_DEFAULTS``
+(:class:`.run.DSASettings`), and the internals ``ZOO_KEYS``, ``SCHEDULE_KEYS``, ``ZOO_FALLBACK`` (in :mod:`.run`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from typing import Any
 _EXP_MANAGER_NAMES = frozenset(
     {
         "EVAL_SEED_OFFSET",
+        "HYPERPARAMS_DIR",
         "MARITIME_ENV_IDS",
         "MaritimeExperimentManager",
         "default_config",
@@ -29,6 +32,7 @@ _EXP_MANAGER_NAMES = frozenset(
         "make_maritime_vec_env",
         "register_algos",
         "register_envs",
+        "sample_erppo_params",
         "validate_hyperparameters",
     }
 )

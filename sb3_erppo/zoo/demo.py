@@ -71,16 +71,26 @@ def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's parser; the DSA defaults are those of a run's ``dsa:`` block (:class:`~sb3_erppo.zoo.run.DSASettings`)."""
+    from sb3_erppo.zoo.run import DSASettings
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", default="results/demo")
     parser.add_argument("--timesteps", type=int, default=1_500_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=8, help="oceans trained in parallel (x 5 UAVs)")
-    parser.add_argument("--survey-samples", type=int, default=20_000)
+    parser.add_argument("--survey-samples", type=int, default=DSASettings.survey_samples,
+                        help="records of the DSA learner's initial survey (default %(default)s)")
+    parser.add_argument("--fit-epochs", type=int, default=DSASettings.fit_epochs,
+                        help="epochs of the DSA learner's initial fit (default %(default)s)")
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--video-format", choices=["gif", "mp4"], default="gif")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    args = build_parser().parse_args(argv)
     import torch as th
 
     th.set_num_threads(1)  # small MLPs: one thread is faster than two fighting the simulator for 2 cores
@@ -92,7 +102,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     # 1. Train ERPPO + DSA with the packaged YAML, through rl_zoo3 (as `python -m sb3_erppo.train` would).
     from sb3_erppo.zoo.train import main as train
 
-    dsa = f"dsa:dict(survey_samples={args.survey_samples},fit_epochs=20,retrain_freq={max(args.timesteps // 3, 1000)})"
+    dsa = (f"dsa:dict(survey_samples={args.survey_samples},fit_epochs={args.fit_epochs},"
+           f"retrain_freq={max(args.timesteps // 3, 1000)})")
     train(["--algo", "erppo", "--env", ENV_ID, "-n", str(args.timesteps), "--seed", str(args.seed), "-f", str(logs),
            "--num-threads", "1", "--progress",
            "--eval-freq", "-1", "--verbose", "0", "-params", f"n_envs:{args.n_envs}", dsa])
@@ -113,9 +124,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     # 3. Evaluate the trained team against a random policy and a lawnmower sweep on the same seeds.
     from sb3_erppo.zoo.enjoy import build_env, load_model, load_run_config, write_video
     from sb3_erppo.search.evaluation import evaluate, model_policy, random_policy, summarize
+    from sb3_erppo.zoo.run import EVAL_SEED_OFFSET
 
     config, run_args = load_run_config(run_dir, ENV_ID)
-    eval_seed = args.seed + 20_000
+    eval_seed = args.seed + EVAL_SEED_OFFSET  # the evaluation seeds of every run: never the training episodes
 
     def fresh_env() -> Any:
         return build_env(ENV_ID, run_dir, config, run_args, seed=eval_seed)

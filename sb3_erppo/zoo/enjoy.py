@@ -5,7 +5,8 @@ run, -1 = ``LOG_FOLDER/ALGO`` itself) or takes ``--model PATH.zip``; rebuilds th
 (:mod:`sb3_erppo.zoo.run`: the saved hyperparameters and simulator overrides, the DSA learner ``dsa_learner.pt``,
 VecNormalize statistics) and plays ``--n-episodes`` episodes, or ``-n/--n-timesteps`` steps of one ocean rounded
 up to whole episodes. rl_zoo3's flags keep their meaning: ``--load-best`` (``best_model.zip``),
-``--load-checkpoint N`` (``rl_model_N_steps.zip``, with the DSA learner saved beside it), ``--load-last-checkpoint``,
+``--load-checkpoint N`` (``rl_model_N_steps.zip``, with the DSA learner and the VecNormalize statistics saved
+beside it), ``--load-last-checkpoint``,
 ``--deterministic`` (the default, as in the zoo) or ``--stochastic``, and ``--no-render`` (no video). With
 ``--video PATH`` (``.mp4`` or ``.gif``) it writes the first episode: the mission map beside every UAV's annotated
 camera frame.
@@ -78,21 +79,33 @@ def run_spec(algo: str, env_id: str, config: dict[str, Any], args: dict[str, Any
 
 
 def build_env(env_id: str, run_dir: Path | None, config: dict[str, Any], args: dict[str, Any], seed: int, n_envs: int = 1,
-              algo: str | None = None, learner_path: Path | None = None):
+              algo: str | None = None, learner_path: Path | None = None, model_path: Path | None = None,
+              stats_path: Path | None = None):
     """The evaluation env of a saved run: the run builder's stack with the run's DSA learner and VecNormalize
-    statistics (frozen), seeded ``seed``."""
+    statistics (frozen), seeded ``seed``.
+
+    :param learner_path: the DSA learner (default: ``run_dir/dsa_learner.pt``)
+    :param model_path: the model that will play: the env gets the observation space it was saved with (a 0.1 run's
+        M̂ default, :meth:`~sb3_erppo.zoo.run.RunSpec.for_saved_model`); default ``run_dir/<env_id>.zip``
+    :param stats_path: the VecNormalize statistics (default: ``run_dir/<env_id>/vecnormalize.pkl``, the final ones)
+    """
     from sb3_erppo.dsa import DSALearner
 
     algo = algo or str(args.get("algo") or "erppo")
     spec = run_spec(algo, env_id, config, args, seed)
+    if model_path is None and run_dir is not None:
+        model_path = run_dir / f"{env_id}.zip"
+    if model_path is not None:
+        spec = spec.for_saved_model(model_path)
     if learner_path is None and run_dir is not None:
         learner_path = run_dir / "dsa_learner.pt"
     learner = None
     if spec.dsa is not None and learner_path is not None and learner_path.is_file():
         learner = DSALearner.load(learner_path)
-    stats = None if run_dir is None else run_dir / env_id / "vecnormalize.pkl"
+    if stats_path is None and run_dir is not None:
+        stats_path = run_dir / env_id / "vecnormalize.pkl"
     return spec.make_vec_env(n_envs, seed=seed, learner=learner, eval_env=True,
-                             normalize_stats=stats if stats is not None and stats.is_file() else None)
+                             normalize_stats=stats_path if stats_path is not None and stats_path.is_file() else None)
 
 
 def write_video(
@@ -170,8 +183,9 @@ def load_model(algo: str, model_path: Path, venv: Any) -> Any:
         raise ValueError(f"cannot load model {model_path}: the file is corrupt or not an SB3 model ({error})") from error
 
 
-def _checkpoint(run_dir: Path, steps: int | None) -> tuple[Path, Path | None]:
-    """The model file of checkpoint ``steps`` (None: the last one) and its DSA learner, if it has one."""
+def _checkpoint(run_dir: Path, steps: int | None) -> tuple[Path, Path | None, Path | None]:
+    """The model file of checkpoint ``steps`` (None: the last one), its DSA learner and its VecNormalize statistics
+    (named as :class:`~sb3_erppo.common.checkpoints.AtomicCheckpointCallback` writes them), each if it has one."""
     import re
 
     found = {int(m.group(1)): p for p in run_dir.glob("rl_model_*_steps.zip") if (m := re.search(r"_(\d+)_steps", p.name))}
@@ -182,7 +196,8 @@ def _checkpoint(run_dir: Path, steps: int | None) -> tuple[Path, Path | None]:
     if steps not in found:
         raise FileNotFoundError(f"no checkpoint at {steps} steps in {run_dir}; there are {sorted(found)}")
     learner = run_dir / f"dsa_{steps}_steps" / "dsa_learner.pt"
-    return found[steps], learner if learner.is_file() else None
+    stats = run_dir / f"rl_model_vecnormalize_{steps}_steps.pkl"
+    return found[steps], learner if learner.is_file() else None, stats if stats.is_file() else None
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
@@ -217,18 +232,19 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     video = None if args.no_render else args.video
 
     run_dir: Path | None
-    learner_path = None
+    learner_path = stats_path = None
     if args.model is not None:
         model_path = Path(args.model)
         run_dir = model_path.parent if (model_path.parent / args.env).is_dir() else None
     else:
         run_dir = find_run(args.folder, args.algo, args.env, args.exp_id)
         if args.load_checkpoint is not None or args.load_last_checkpoint:
-            model_path, learner_path = _checkpoint(run_dir, args.load_checkpoint)
+            model_path, learner_path, stats_path = _checkpoint(run_dir, args.load_checkpoint)
         else:
             model_path = run_dir / ("best_model.zip" if args.load_best else f"{args.env}.zip")
     config, run_args = load_run_config(run_dir, args.env) if run_dir is not None else ({}, {})
-    venv = build_env(args.env, run_dir, config, run_args, seed=args.seed, algo=args.algo, learner_path=learner_path)
+    venv = build_env(args.env, run_dir, config, run_args, seed=args.seed, algo=args.algo, learner_path=learner_path,
+                     model_path=model_path, stats_path=stats_path)
     model = load_model(args.algo, model_path, venv)
     if args.n_episodes is not None:
         n_episodes = args.n_episodes

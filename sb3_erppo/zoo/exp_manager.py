@@ -145,6 +145,8 @@ class MaritimeExperimentManager(ExperimentManager):
         env_kwargs = {**(hyperparams.get("env_kwargs") or {}), **(self.env_kwargs or {})}
         spec = RunSpec.from_hyperparams(self.algo, self.env_name.gym_id, hyperparams, env_kwargs=env_kwargs,
                                         seed=self.seed, n_timesteps=self.n_timesteps, source=self._source)
+        if self.trained_agent:  # `-i`: continue a saved model, on the observation space it was saved with (0.1's M̂)
+            spec = spec.for_saved_model(self.trained_agent)
         self.run_spec = spec
         self.n_envs, self.n_timesteps, self.env_kwargs = spec.n_envs, spec.n_timesteps, spec.env_kwargs
         if getattr(self, "_eval_env_kwargs_args", None) is None:

@@ -4,7 +4,8 @@ A run trained with ``--save-freq`` keeps, next to its model checkpoints, a manif
 (:mod:`sb3_erppo.common.checkpoints`). Resuming restores, from that checkpoint, the model with its step count, update
 count, hyperparameters and schedules (their progress continues where it stopped), the VecNormalize statistics,
 and the DSA learner with its record buffer and retrain counters; then it trains up to the run's total budget
-(or ``-n``), writing checkpoints into the same folder.
+(or ``-n``), writing checkpoints into the same folder, and at the end the model (``<env_id>.zip``) and, for a
+normalized env, its final statistics (``<env_id>/vecnormalize.pkl``), both atomically, as training does.
 
 The curves join: episodes the interrupted run logged after the checkpoint are dropped from its monitor file, and
 the resumed run logs into a new monitor file in the same folder, so ``sb3_erppo.plot`` draws one curve. The
@@ -23,7 +24,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_erppo.common.checkpoints import AtomicCheckpointCallback, check_model_file, read_manifest
+from sb3_erppo.common.checkpoints import (
+    AtomicCheckpointCallback,
+    atomic_save_model,
+    atomic_save_vecnormalize,
+    check_model_file,
+    read_manifest,
+)
 from sb3_erppo.common.files import atomic_write
 from sb3_erppo.zoo.run import RunSpec
 
@@ -80,10 +87,11 @@ def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = No
         dsa_callback = spec.dsa.resume_callback(folder, learner, spec.seed, verbose)
         dsa_callback.save_path = str(run_dir)  # the latest learner lives next to the model, as in the first run
         callbacks.append(dsa_callback)
+    model_file = check_model_file(run_dir / files["model"])
+    spec = spec.for_saved_model(model_file)  # a 0.1 model observed an unknown M̂ as 0.5, in Box(0, 1)
     stats = run_dir / files["vecnormalize"] if "vecnormalize" in files else None
     venv = spec.make_vec_env(seed=seed, learner=learner, monitor_dir=str(run_dir), monitor_name=f"resumed_{steps}",
                              normalize_stats=stats)
-    model_file = check_model_file(run_dir / files["model"])
     model = spec.algo_class.load(model_file, env=venv, device="cpu")
     if model.num_timesteps != steps:
         raise ValueError(f"{model_file} holds {model.num_timesteps} steps but the manifest says {steps}")
@@ -92,7 +100,10 @@ def resume_training(run_dir: str | os.PathLike, total_timesteps: int | None = No
     if verbose:
         print(f"Resuming {spec.algo} on {spec.env_id} from {steps} steps to {total} ({run_dir})")
     model.learn(total - steps, callback=callbacks, reset_num_timesteps=False)
-    model.save(run_dir / f"{spec.env_id}.zip")
+    atomic_save_model(model, run_dir / f"{spec.env_id}.zip")
+    vec_normalize = model.get_vec_normalize_env()
+    if vec_normalize is not None:  # the final statistics, beside the final model (as the zoo's training saves them)
+        atomic_save_vecnormalize(vec_normalize, run_dir / spec.env_id / "vecnormalize.pkl")
     return model
 
 

@@ -29,10 +29,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import yaml
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, sync_envs_normalization
 
 from sb3_erppo.dsa import AmbiguityObservation, DSACallback, DSALearner, survey
 from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY
@@ -40,6 +41,7 @@ from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY
 __all__ = [
     "EVAL_SEED_OFFSET",
     "HYPERPARAMS_DIR",
+    "LEGACY_DEFAULT_AMBIGUITY",
     "MARITIME_ENV_IDS",
     "DSASettings",
     "Run",
@@ -50,6 +52,7 @@ __all__ = [
     "convert_schedules",
     "default_config",
     "maritime_vec_env",
+    "saved_observation_space",
     "validate_hyperparameters",
 ]
 
@@ -63,6 +66,11 @@ MARITIME_ENV_IDS: dict[str, dict[str, Any]] = {
 
 #: seeds of evaluation envs are offset by this, so evaluation never replays training episodes
 EVAL_SEED_OFFSET = 10_000
+
+#: what the ambiguity key held for an unknown M̂ in 0.1 (AmbiguityObservation's ``default_value``), with the key's space
+#: Box(0, 1); 0.2 holds :data:`~sb3_erppo.erppo.erppo.UNKNOWN_AMBIGUITY` (−1) and Box(−1, 1). A run saved by 0.1 keeps
+#: its value (:meth:`RunSpec.for_saved_model`), so that its model loads and sees what it was trained on.
+LEGACY_DEFAULT_AMBIGUITY = 0.5
 
 #: hyperparameter keys that the workflow consumes itself (not constructor arguments of the algorithm)
 ZOO_KEYS = frozenset(
@@ -135,7 +143,8 @@ class DSASettings:
     weight_decay: float = _default(DSALearner.fit, "weight_decay")
     """The paper's λ, in the initial fit and in every retraining."""
     neighbourhood: float = _default(AmbiguityObservation.__init__, "neighbourhood")
-    default_value: float = _default(AmbiguityObservation.__init__, "default_value")
+    default_value: float | None = _default(AmbiguityObservation.__init__, "default_value")
+    """What the key holds for an unknown M̂: None, −1 (masked by ERPPO); a run saved by 0.1 used 0.5."""
     retrain_freq: int = _default(DSACallback.__init__, "retrain_freq")
     """Agent-steps between retrainings."""
     retrain_epochs: int = _default(DSACallback.__init__, "epochs")
@@ -345,6 +354,22 @@ def maritime_vec_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: Map
     return maritime_env.make_vec_env(int(n_envs), seed=seed, backend=backend, **kwargs)
 
 
+def saved_observation_space(model_path: str | os.PathLike) -> Any:
+    """The observation space a saved SB3 model was trained on (read from the zip's ``data``, without loading the
+    weights); None when the file is missing or unreadable (loading the model then reports why)."""
+    import json
+    import zipfile
+
+    from stable_baselines3.common.save_util import json_to_data
+
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            data = json.loads(archive.read("data").decode())
+        return json_to_data(json.dumps({"observation_space": data["observation_space"]}))["observation_space"]
+    except Exception:  # a missing, corrupt or foreign file: not this function's to report
+        return None
+
+
 @dataclass
 class RunSpec:
     """What defines a run: the algorithm, the env, the hyperparameters as the YAML writes them, and the seed.
@@ -484,6 +509,20 @@ class RunSpec:
     def replace(self, **changes: Any) -> RunSpec:
         return dataclasses.replace(self, **changes)
 
+    def for_saved_model(self, model_path: str | os.PathLike) -> RunSpec:
+        """This spec, with the env observation space the saved model was trained on (SB3 refuses to load a model
+        onto another): a model saved by 0.1 observed an unknown M̂ as 0.5, in ``Box(0, 1)``. If the model's
+        ``ambiguity`` space has ``low >= 0`` and the ``dsa`` block leaves ``default_value`` unset, the run gets
+        :data:`LEGACY_DEFAULT_AMBIGUITY`; otherwise (or without a readable model) the spec is returned unchanged."""
+        if self.dsa is None or self.dsa.default_value is not None:
+            return self
+        space = saved_observation_space(model_path)
+        ambiguity = getattr(space, "spaces", {}).get(AMBIGUITY_KEY) if space is not None else None
+        low = getattr(ambiguity, "low", None)
+        if low is None or float(np.min(low)) < 0.0:
+            return self
+        return self.replace(dsa=dataclasses.replace(self.dsa, default_value=LEGACY_DEFAULT_AMBIGUITY))
+
     # -- derived ------------------------------------------------------------------------------------------------
     @property
     def algo_class(self) -> type[BaseAlgorithm]:
@@ -616,8 +655,14 @@ class Run:
         return next((c for c in self.callbacks if isinstance(c, DSACallback)), None)
 
     def make_eval_env(self, n_envs: int | None = None, seed: int | None = None) -> VecEnv:
-        """An evaluation env of the same stack, sharing the DSA learner (seed: the run's + :data:`EVAL_SEED_OFFSET`)."""
-        return self.spec.make_vec_env(n_envs, seed=seed, learner=self.dsa_learner, eval_env=True)
+        """An evaluation env of the same stack, sharing the DSA learner (seed: the run's + :data:`EVAL_SEED_OFFSET`).
+
+        Its ``VecNormalize`` (if the run normalizes) is frozen (``training=False``, no reward normalization) and starts
+        from the training env's statistics; they move on while the model trains, so call SB3's
+        ``sync_envs_normalization(run.env, eval_env)`` before each evaluation (as ``EvalCallback`` does)."""
+        eval_env = self.spec.make_vec_env(n_envs, seed=seed, learner=self.dsa_learner, eval_env=True)
+        sync_envs_normalization(self.env, eval_env)  # the training statistics, frozen (training=False) from here
+        return eval_env
 
 
 def build_run(

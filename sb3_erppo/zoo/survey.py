@@ -28,20 +28,31 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's parser; its defaults are :func:`~sb3_erppo.dsa.survey`'s (those of a run's ``dsa:`` block,
+    :class:`~sb3_erppo.zoo.run.DSASettings`)."""
     from sb3_erppo.dsa import survey
+    from sb3_erppo.zoo.run import DSASettings, _default
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-n", "--n-samples", type=int, default=20_000, help="poses to survey (random mode)")
-    parser.add_argument("--preset", default="paper")
-    parser.add_argument("--detector", choices=["analytic", "image"], default="analytic")
-    parser.add_argument("--mode", choices=["random", "grid"], default="random")
-    parser.add_argument("--resolution", type=float, default=2.5, help="grid spacing in metres (grid mode)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("-n", "--n-samples", type=int, default=DSASettings.survey_samples,
+                        help="poses to survey (random mode; default %(default)s)")
+    parser.add_argument("--preset", default=_default(survey, "preset"))
+    parser.add_argument("--detector", choices=["analytic", "image"], default=DSASettings.detector)
+    parser.add_argument("--mode", choices=["random", "grid"], default=_default(survey, "mode"))
+    parser.add_argument("--resolution", type=float, default=_default(survey, "resolution"),
+                        help="grid spacing in metres (grid mode; default %(default)s)")
+    parser.add_argument("--seed", type=int, default=DSASettings.survey_seed)
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="simulator config overrides")
     parser.add_argument("-o", "--output", required=True, help="dataset file (.npz)")
     parser.add_argument("--no-progress", action="store_true")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    from sb3_erppo.dsa import survey
+
+    args = build_parser().parse_args(argv)
     dataset = survey(
         n_samples=args.n_samples if args.mode == "random" else None,
         preset=args.preset,

@@ -8,6 +8,18 @@ the folder, and let ``tests/test_saved_files.py`` load them forever after::
 It writes ``model.zip`` (ERPPO, CentralizedCriticPolicy, ERDictRolloutBuffer, on two UAVs of the ``easy`` preset with
 the ambiguity observation), ``dsa_learner.pt``, a checkpoint folder ``checkpoint/`` (manifest, model, DSA learner and
 buffer, run config) and ``expected.npz``: observations and the deterministic actions and M̂ the saving code gave.
+
+``zoo_run/erppo/MaritimeSearch-v0_1/`` is a whole run folder of 0.1's rl_zoo3 workflow (model, checkpoints at 80 and
+160 steps with their DSA learners and buffers, run config, the zoo's ``config.yml``/``args.yml``, monitor file; no
+TensorBoard files), trained with the 0.1 code checked out in ``/tmp/old`` (``PYTHONPATH`` makes it import that
+checkout's ``sb3_erppo`` and ``maritime_env``: check ``sb3_erppo.__file__``), from ``/tmp`` as the working directory::
+
+    PYTHONPATH=/tmp/old python -m sb3_erppo.train --algo erppo --env MaritimeSearch-v0 -n 160 --seed 0 \
+        -f <out> --eval-freq -1 --save-freq 80 --verbose 0 --env-kwargs max_steps:20 \
+        -params n_envs:1 n_steps:16 batch_size:40 \
+        "dsa:dict(survey_samples=400,fit_epochs=1,retrain_freq=80,min_records=20,buffer_size=2000,hidden_sizes=(8,))" \
+        "policy_kwargs:dict(net_arch=dict(pi=[8],vf=[8]))"
+    cp -r <out>/erppo/MaritimeSearch-v0_1 tests/data/legacy_0.x/zoo_run/erppo/
 """
 
 from __future__ import annotations
