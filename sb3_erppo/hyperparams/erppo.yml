@@ -16,8 +16,13 @@ MaritimeSearch-v0: &maritime
   vf_coef: 0.5
   max_grad_norm: 0.5
   er_coef: 1.0
-  ambiguity_threshold: 0.5
-  er_gating: batch
+  # The gate: M̂ is the probability that a look from the pose fails to confirm an object in view (DSA label
+  # "unconfirmed"); it is 0.9 on average on this preset, so σ = 0.5 sits below nearly every sample. At σ = 0.9 with
+  # per-sample gating the L1 fraction is 0.45 in `storm` against 0.04 in `easy`, and higher in rough storm episodes
+  # than in clear ones; at σ = 0.5 with batch gating (the paper's form) every minibatch is on L1 in both presets
+  # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json).
+  ambiguity_threshold: 0.9
+  er_gating: sample
   er_entropy: policy
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
   # DSA learner: survey + fit before training, retrained from the UAVs' detections during training.
