@@ -242,3 +242,21 @@ def test_each_episodes_first_mhat_anywhere_in_the_stack(learner, stack):
     assert dones.all()
     np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], obs_below[AMBIGUITY_KEY])
     np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], above.ambiguity_from_infos(base.reset_infos))
+
+
+def test_a_learner_whose_schema_the_env_cannot_feed_raises():
+    """A learner that reads the sun on an env whose infos do not report it: a clear error, not a silent M̂."""
+    from sb3_erppo.dsa import survey
+
+    learner = DSALearner(hidden_sizes=(4,))
+    learner.fit(survey(300, preset="easy", seed=0), epochs=1)
+    assert "sun_elevation" in learner.feature_names
+    venv = AmbiguityObservation(make_fake_vec_env(1), learner)
+    info = dict(venv.venv.envs[0].reset()[1])
+    info.pop("sun_elevation")
+    with pytest.raises(ValueError, match="feature schema does not match this env"):
+        venv.ambiguity_from_infos([info])
+    with pytest.raises(ValueError, match=r"unknown DSA feature\(s\) \['altitude'\]"):
+        from sb3_erppo.dsa.features import check_feature_names
+
+        check_feature_names(["x", "altitude"])
