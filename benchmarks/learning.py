@@ -414,6 +414,11 @@ def fit_dsa_learner(profile: Profile, path: Path) -> Any:
 
 
 # ====================================================================== one run
+#: ERPPO's own metrics, recorded per update in ``result.json`` (what explains whether the term acted)
+ER_METRICS = ("train/er_l1_fraction", "train/ambiguity_threshold", "train/ambiguity_unknown_fraction",
+              "train/ambiguity_mean", "train/er_loss", "train/entropy_change", "train/er_coef")
+
+
 class CurveCallback:
     """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``. Before each
     evaluation the eval env's VecNormalize (if any) gets the training env's statistics (SB3's
@@ -421,7 +426,7 @@ class CurveCallback:
 
     @staticmethod
     def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float,
-             progress: Progress | None = None) -> Any:
+             progress: Progress | None = None, updates: list[dict[str, float]] | None = None) -> Any:
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.vec_env import sync_envs_normalization
 
@@ -431,6 +436,13 @@ class CurveCallback:
             def __init__(self) -> None:
                 super().__init__()
                 self.next_eval = every
+
+            def _on_rollout_start(self) -> None:
+                # the previous update's train/* values are still in the logger (SB3 dumps before train())
+                values = self.model.logger.name_to_value
+                if updates is not None and any(k in values for k in ER_METRICS):
+                    updates.append({"timesteps": self.num_timesteps,
+                                    **{k.split("/", 1)[1]: float(values[k]) for k in ER_METRICS if k in values}})
 
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next_eval:
@@ -568,7 +580,9 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
                      **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
     every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
     progress = Progress(out, int(hp["n_timesteps"]))
-    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress), *run.callbacks]
+    updates: list[dict[str, float]] = []
+    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress, updates),
+                 *run.callbacks]
     from stable_baselines3.common.callbacks import CallbackList
 
     train_start = time.perf_counter()
@@ -590,11 +604,24 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     sync_envs_normalization(model.get_env(), eval_env)  # the final training statistics (frozen in eval_env)
     episodes = evaluate(model_policy(model), eval_env, profile.eval_episodes, on_step=record_ambiguity)
     ambiguity_stats = None
-    if ambiguity:  # how often the ER term's gate could open (M̂ >= ambiguity_threshold) on the evaluation episodes
+    if ambiguity:  # how often the ER term's gate could open (M̂ >= σ) on the evaluation episodes
         values = np.concatenate(ambiguity)
-        threshold = float(getattr(model, "ambiguity_threshold", 0.5))
-        ambiguity_stats = {"mean": float(values.mean()), "max": float(values.max()), "threshold": threshold,
-                           "fraction_at_or_above_threshold": float(np.mean(values >= threshold))}
+        known = values[values >= 0]  # UNKNOWN_AMBIGUITY (-1) is masked out of the term
+        # σ in force: the last update's (a quantile spec is computed per rollout), else the model's number
+        threshold = updates[-1].get("ambiguity_threshold") if updates else getattr(model, "ambiguity_threshold", None)
+        threshold = float(threshold) if isinstance(threshold, (int, float)) else float("nan")
+        ambiguity_stats = {
+            "mean": float(known.mean()) if len(known) else float("nan"),
+            "max": float(known.max()) if len(known) else float("nan"),
+            "quantiles": {f"q{q:g}": float(np.quantile(known, q)) for q in (0.1, 0.5, 0.9)} if len(known) else None,
+            "unknown_fraction": float(np.mean(values < 0)), "threshold": threshold,
+            "fraction_at_or_above_threshold": float(np.mean(known >= threshold)) if len(known) else float("nan"),
+        }
+    er_metrics = None
+    if updates:
+        er_metrics = {"per_update": updates,
+                      "mean": {k: float(np.nanmean([u[k] for u in updates if k in u]))
+                               for k in {key for u in updates for key in u} if k != "timesteps"}}
     if task.get("save_model"):
         model.save(out / "model.zip")
     with open(out / "curve.csv", "w", newline="") as handle:
@@ -604,7 +631,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             writer.writerows(rows)
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
             "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
-            "load_from": task.get("load_from"), "ambiguity_on_evaluation": ambiguity_stats}
+            "load_from": task.get("load_from"), "ambiguity_on_evaluation": ambiguity_stats, "er_metrics": er_metrics}
 
 
 def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], seed: int, start: float, out: Path

@@ -562,3 +562,20 @@ def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_p
     outcome = learning.run_one(task)
     assert outcome["status"] == "ok", outcome
     assert len(checks) == learning.PROFILES["smoke"].curve_points + 1 and all(checks), checks
+
+
+def test_an_erppo_run_records_what_explains_it(tmp_path):
+    """ERPPO's own metrics per update (L1 fraction, σ in force, unknown fraction) and M̂ on evaluation."""
+    profile = learning.PROFILES["smoke"]
+    dsa_path = tmp_path / "dsa_learner.pt"
+    learning.fit_dsa_learner(profile, dsa_path)
+    task = _task(tmp_path, "erppo", dsa_learner=str(dsa_path))
+    assert learning.run_one(task)["status"] == "ok"
+    result = json.loads((Path(task["dir"]) / "result.json").read_text())
+    updates = result["er_metrics"]["per_update"]
+    assert updates and all(0.0 <= u["er_l1_fraction"] <= 1.0 for u in updates)
+    assert all(u["ambiguity_threshold"] == result["hyperparameters"]["ambiguity_threshold"] for u in updates)
+    assert "ambiguity_unknown_fraction" in result["er_metrics"]["mean"]
+    evaluation = result["ambiguity_on_evaluation"]
+    assert evaluation["threshold"] == result["hyperparameters"]["ambiguity_threshold"]
+    assert 0.0 <= evaluation["unknown_fraction"] <= 1.0 and set(evaluation["quantiles"]) == {"q0.1", "q0.5", "q0.9"}
