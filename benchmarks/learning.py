@@ -3,14 +3,15 @@
 Contestants (names used in the result files)
 --------------------------------------------
 =================  ====================================================================================
-``erppo``          ERPPO (hyperparams/erppo.yml): policy entropy, batch gating, ambiguity observation (DSA)
-``erppo_detection`` the same with ``er_entropy="detection"`` (paper Eq. (exp_entropy), M̂ as detection entropy)
-``erppo_sample``   the same with ``er_gating="sample"``
+``erppo``          ERPPO (hyperparams/erppo.yml): policy entropy, per-sample gating at σ = 0.9 (since 0.2; 0.1's YAML
+                   gated the batch at 0.5), ambiguity observation (DSA)
+``erppo_detection`` the same with ``er_entropy="detection"`` (paper Eq. (exp_entropy): the change of the expected
+                   detection entropy, H_det = H_b(M̂) by default; docs/erppo.md "The detection variant")
+``erppo_sample``   the same with ``er_gating="sample"``: since 0.2 the same settings as ``erppo`` (the YAML gates per
+                   sample); kept so that the 0.1 result folders keep their names until the contestants are re-planned
 ``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
-``erppo_sigma``    sample gating with σ = 0.1 instead of 0.5: the learned M̂ rarely reaches 0.5 (quick profile, ``easy``:
-                   never, max 0.38; first full-profile runs, ``paper``: mean 0.04, on under 2 % of evaluation steps), so
-                   with σ = 0.5 the L1 branch (almost) never acts and ERPPO is MAPPO plus an L2 penalty; at 0.1 it
-                   acts where M̂ is in its upper tail. σ = 0.1 is a choice, not a fit: docs/erppo.md "Choosing σ"
+``erppo_sigma``    sample gating with σ = 0.1: chosen for 0.1's DSA learner, whose M̂ rarely reached 0.5 (mean 0.04 on
+                   ``paper``); with 0.2's learner (mean M̂ 0.9 on ``paper``) it puts nearly every sample on L1
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation

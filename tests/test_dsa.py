@@ -504,7 +504,9 @@ def test_default_survey_labels_what_went_unconfirmed():
     # every record saw a true object; the label is "one of them stayed below the confirmation threshold"
     n_objects = 3
     locational = ds.confidences[:, :n_objects]
-    assert np.all(ds.labels[locational.max(axis=1) < 0.7] == 1)
+    assert np.all(ds.labels[locational.max(axis=1) < 0.7] == 1)  # nothing confirmed: an object in view failed
+    assert np.all(locational[ds.labels == 0].max(axis=1) >= 0.7)  # a clear frame confirmed what it saw
+    assert 0.05 < ds.labels.mean() < 0.99  # both outcomes occur
     assert 0.5 < meta["label_agreement"]["detections_agrees_with_unconfirmed"] <= 1.0
     with pytest.raises(ValueError, match=r"label='guess': allowed"):
         survey(10, label="guess")

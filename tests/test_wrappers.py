@@ -242,6 +242,10 @@ def test_each_episodes_first_mhat_anywhere_in_the_stack(learner, stack):
     assert dones.all()
     np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], obs_below[AMBIGUITY_KEY])
     np.testing.assert_allclose(obs_above[AMBIGUITY_KEY], above.ambiguity_from_infos(base.reset_infos))
+    # and those infos are the new episode's: their poses are where the simulator's UAVs start it
+    if hasattr(base, "core"):
+        np.testing.assert_allclose([info["pose"] for info in base.reset_infos], base.core.uav_positions.reshape(-1, 3))
+    assert all(info["step"] == 0 for info in base.reset_infos)
 
 
 def test_a_learner_whose_schema_the_env_cannot_feed_raises():

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import inspect
 import os
+import warnings
 from typing import Any
 
 import numpy as np
@@ -228,9 +229,13 @@ class DSACallback(BaseCallback):
             infos, sigma=self.sigma, entropy_kind=self.entropy_kind, skip_incomplete=True, label="detections",
             confirm_threshold=self._confirm_threshold, context=context, names=self.feature_names,
         )
-        incomplete = sum(1 for info in infos if "pose" not in info or "detections" not in info)
-        if incomplete and not self._warned_missing and self.verbose:
-            print(f"DSACallback: {incomplete} info(s) lack pose/detections keys; skipped")
+        required = ["pose", "step", "weather", "detections", *(["sun_elevation"] if "sun_elevation" in self.feature_names
+                                                                else [])]
+        incomplete = [k for k in required if any(k not in info for info in infos)]
+        if incomplete and not self._warned_missing:
+            # an env that cannot feed the learner's columns would leave online retraining without records
+            warnings.warn(f"DSACallback: step infos lack the key(s) {incomplete} that the learner's records need "
+                          f"({required}); those frames are not recorded", stacklevel=2)
             self._warned_missing = True
         self.buffer.add(features, confidences, labels)
         return len(features)

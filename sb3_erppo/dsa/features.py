@@ -121,6 +121,12 @@ def compute_features(
     weather = np.asarray(weather, dtype=np.float64).reshape(n, len(WEATHER_KEYS))
     steps = np.asarray(steps, dtype=np.float64).reshape(n)
     z = poses[:, 2]
+    if "log_pixels_on_person" in names:
+        missing = [k for k in ("camera_fov_deg", "image_width", "person_critical_size") if k not in context]
+        if missing:
+            raise ValueError(f"the feature 'log_pixels_on_person' needs the camera context {missing} "
+                             "(sb3_erppo.dsa.features.camera_context of the env's config; a learner keeps its "
+                             "survey's as metadata['feature_context'])")
     columns: dict[str, Any] = {"x": poses[:, 0], "y": poses[:, 1], "z": z, "t": steps,
                                **{key: weather[:, i] for i, key in enumerate(WEATHER_KEYS)}}
     out = np.empty((n, len(names)), dtype=np.float32)

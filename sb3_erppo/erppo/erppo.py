@@ -195,11 +195,12 @@ class ERPPO(PPO):
     :param er_batch_statistic: the statistic of the minibatch's known M̂ that ``er_gating="batch"`` compares with
         σ (ignored by ``"sample"``): ``"mean"``, the paper's E[M̂], or a quantile spec ``"q<float>"``. Default
         ``"q0.9"``: the minibatch goes to L1 when about 10 % or more of its known samples have M̂ ≥ σ. The paper's
-        mean cannot open where ambiguous views are rare: M̂ is a probability of a rare event, so the mean of a
-        minibatch (a random shuffle of the rollout) sits near the rollout's mean M̂, 0.04–0.06 in the full
-        benchmark, and never reached σ = 0.5 there, so ``erppo`` never ran its L1 branch. A high quantile asks
-        whether a notable share of the minibatch sits where detection is ambiguous, which is what changes from
-        one rollout to the next. Since SB3 draws minibatches uniformly from the rollout, the batch gate is in
+        mean cannot open where ambiguous views are rare: the mean of a minibatch (a random shuffle of the rollout)
+        sits near the rollout's mean M̂ (0.04–0.06 with the DSA learner of sb3-erppo 0.1, which never reached
+        σ = 0.5). Where M̂ is high almost everywhere (the 0.2 learner's "unconfirmed" M̂ averages 0.9 on the
+        ``paper`` preset) any batch statistic at σ = 0.5 opens every minibatch: measured, the L1 fraction was 1.0 in
+        both ``easy`` and ``storm`` (``benchmarks/gate_weather.py``); the packaged ``erppo.yml`` therefore gates per
+        sample at σ = 0.9. Since SB3 draws minibatches uniformly from the rollout, the batch gate is in
         effect a gate per update. With a quantile σ, prefer ``"mean"`` or sample gating: the minibatch's 90th
         percentile is at or above a rollout's 80th almost always.
     :param er_entropy: ``"policy"`` (action entropy) or ``"detection"`` (the change of the expected detection
@@ -214,9 +215,11 @@ class ERPPO(PPO):
     :param detection_entropy_key: Dict key whose element 0 is the detection entropy H_det of the state (≥ 0, or
         :data:`UNKNOWN_AMBIGUITY`) for ``er_entropy="detection"``. ``None``: H_det is the binary entropy in bits
         of M̂, H_b(M̂), the entropy of the outcome "detection here is ambiguous" under the learner (1 bit at
-        M̂ = 0.5, 0 where the learner is sure either way). M̂ itself is a probability, not an entropy; where M̂ is
-        small, as on the maritime simulator (mostly below 0.5), H_b(M̂) grows with M̂, so it ranks states like M̂
-        does. Pass a key when the observation carries a real detection entropy (e.g. the belief map's).
+        M̂ = 0.5, 0 where the learner is sure either way). M̂ itself is a probability, not an entropy. H_b(M̂) does
+        not rank states as M̂ does: it rises with M̂ below 0.5 and falls above, so a pose where a look surely fails
+        (M̂ → 1, frequent with the 0.2 learner: its M̂ averages 0.9 on ``paper``) counts as low entropy, the
+        outcome being certain. Pass a key when the observation carries a real detection entropy (e.g. the belief
+        map's).
     :param value_loss: ``"mse"`` (PPO) or ``"huber"`` (the MAPPO recipe)
     :param huber_delta: the Huber loss's delta (MAPPO uses 10.0)
     """

@@ -19,7 +19,8 @@ MaritimeSearch-v0: &maritime
   # The gate: M̂ is the probability that a look from the pose fails to confirm an object in view (DSA label
   # "unconfirmed"); it is 0.9 on average on this preset, so σ = 0.5 sits below nearly every sample. At σ = 0.9 with
   # per-sample gating the L1 fraction is 0.45 in `storm` against 0.04 in `easy`, and higher in rough storm episodes
-  # than in clear ones; at σ = 0.5 with batch gating (the paper's form) every minibatch is on L1 in both presets
+  # than in clear ones (in `easy` it stays shut at evaluation); at σ = 0.5 with batch gating (the paper's form)
+  # every minibatch is on L1 in both presets
   # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json).
   ambiguity_threshold: 0.9
   er_gating: sample
