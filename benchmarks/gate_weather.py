@@ -9,8 +9,8 @@ For each run it records
 - ``train/er_l1_fraction`` and ``train/ambiguity_threshold`` of every update (the share of known samples on the L1
   branch, and σ in force), and ``train/ambiguity_unknown_fraction``;
 - after training, on evaluation episodes (seed + EVAL_SEED_OFFSET), M̂ at every UAV step and the episode's
-  weather: the share of steps with M̂ ≥ σ (where the gate opens for a sample) in the clearest and the roughest
-  third of the episodes, ranked by a severity index (fog, rain and wave amplitude, each scaled by the paper's
+  weather: the share of steps with M̂ ≥ σ (where the gate opens for a sample) and the mean M̂ in the clearest and
+  the roughest third of the episodes, ranked by a severity index (fog, rain and wave amplitude, each scaled by the paper's
   range: fog / 0.3 + rain + wave_amplitude / 80).
 
 The claim it checks (issue "ambiguity that acts"): at one fixed σ the L1 fraction in ``storm`` is at least twice
@@ -92,9 +92,16 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
     ranked = sorted((ep for ep in per_episode if ep in weathers), key=lambda ep: severity(weathers[ep]))
     third = max(1, len(ranked) // 3)
 
+    def values_of(eps: list[int]) -> np.ndarray:
+        return np.concatenate([per_episode[ep] for ep in eps]) if eps else np.zeros(0)
+
     def open_share(eps: list[int]) -> float:
-        values = np.concatenate([per_episode[ep] for ep in eps]) if eps else np.zeros(0)
+        values = values_of(eps)
         return float(np.mean(values >= sigma)) if len(values) else float("nan")
+
+    def mean_mhat(eps: list[int]) -> float:
+        values = values_of(eps)
+        return float(values.mean()) if len(values) else float("nan")
 
     l1 = [u["train/er_l1_fraction"] for u in updates]
     return {
@@ -104,6 +111,8 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
         "updates": updates, "er_l1_fraction_mean": float(np.mean(l1)) if l1 else float("nan"),
         "gate_open_share": {"clearest_third": open_share(ranked[:third]), "roughest_third": open_share(ranked[-third:]),
                             "all": open_share(ranked)},
+        "mean_mhat": {"clearest_third": mean_mhat(ranked[:third]), "roughest_third": mean_mhat(ranked[-third:]),
+                      "all": mean_mhat(ranked)},
         "episodes_ranked": len(ranked),
     }
 
@@ -140,7 +149,9 @@ def main() -> None:
     by_preset = {p: [r for r in runs if r["preset"] == p] for p in ("easy", "storm")}
     summary = {p: {"er_l1_fraction": float(np.mean([r["er_l1_fraction_mean"] for r in rs])),
                    "gate_open_clearest_third": float(np.nanmean([r["gate_open_share"]["clearest_third"] for r in rs])),
-                   "gate_open_roughest_third": float(np.nanmean([r["gate_open_share"]["roughest_third"] for r in rs]))}
+                   "gate_open_roughest_third": float(np.nanmean([r["gate_open_share"]["roughest_third"] for r in rs])),
+                   "mean_mhat_clearest_third": float(np.nanmean([r["mean_mhat"]["clearest_third"] for r in rs])),
+                   "mean_mhat_roughest_third": float(np.nanmean([r["mean_mhat"]["roughest_third"] for r in rs]))}
                for p, rs in by_preset.items()}
     easy, storm = summary["easy"]["er_l1_fraction"], summary["storm"]["er_l1_fraction"]
     result = {
