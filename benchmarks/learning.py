@@ -232,6 +232,16 @@ def _json_default(value: Any) -> Any:
     return repr(value)
 
 
+def _relative(path: str | os.PathLike | None) -> str | None:
+    """A path as the result files record it: relative to the repository when it lies inside it."""
+    if path is None:
+        return None
+    try:
+        return str(Path(path).resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
 def run_dir(profile: str, action_type: str, contestant: str, seed: int, scenario: str = "main") -> Path:
     base = RESULTS_ROOT / profile
     if scenario == "retrain":
@@ -498,10 +508,10 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     # one writer per run folder: a process sharing the results folder may be running or have finished this task
     with _locked(out / "run", wait=False) as held:
         if not held:
-            return {"dir": str(out), "status": "busy", "wall_s": 0.0,
+            return {"dir": _relative(out), "status": "busy", "wall_s": 0.0,
                     "error": "another process is running this task in the same folder"}
         if is_done(task):
-            return {"dir": str(out), "status": "skipped", "wall_s": 0.0}
+            return {"dir": _relative(out), "status": "skipped", "wall_s": 0.0}
         return _run_claimed(task, out)
 
 
@@ -520,11 +530,11 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
         result["git_commit"] = commit
         write_json_atomic(out / "result.json", result)
         (out / "error.txt").unlink(missing_ok=True)
-        return {"dir": str(out), "status": "ok", "wall_s": result["wall_s"]}
+        return {"dir": _relative(out), "status": "ok", "wall_s": result["wall_s"]}
     except Exception as exc:  # a failed run is reported, the others go on
         (out / "result.json").unlink(missing_ok=True)  # never leave a stale result next to the error
         (out / "error.txt").write_text(f"{type(exc).__name__}: {exc}\n\n{traceback.format_exc()}")
-        return {"dir": str(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
+        return {"dir": _relative(out), "status": "failed", "error": f"{type(exc).__name__}: {exc}",
                 "wall_s": time.perf_counter() - start}
     finally:  # the run is over: its result or its error says how it ended
         with contextlib.suppress(OSError):
@@ -632,7 +642,8 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             writer.writerows(rows)
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
             "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
-            "load_from": task.get("load_from"), "ambiguity_on_evaluation": ambiguity_stats, "er_metrics": er_metrics}
+            "load_from": _relative(task.get("load_from")), "ambiguity_on_evaluation": ambiguity_stats,
+            "er_metrics": er_metrics}
 
 
 def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], seed: int, start: float, out: Path
@@ -942,7 +953,7 @@ def main(argv: list[str] | None = None) -> int:
         outcomes = []
         for t in chain:
             if is_done(t):
-                outcomes.append({"dir": t["dir"], "status": "skipped"})
+                outcomes.append({"dir": _relative(t["dir"]), "status": "skipped"})
                 continue
             outcome = run_one(t)
             outcomes.append(outcome)
