@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +18,9 @@ __all__ = ["ACTION_TYPES", "DETECTORS", "PRESETS", "REWARDS", "WEATHER_SCALES", 
 
 #: Allowed values of the string-valued fields.
 ACTION_TYPES = ("continuous", "discrete")
-DETECTORS = ("analytic", "image")
+#: The built-in detector names; :func:`maritime_env.detectors.register_detector` adds more (the config accepts any
+#: name in :func:`maritime_env.detectors.registered_detectors`).
+DETECTORS = ("analytic", "image", "onnx")
 REWARDS = ("detections", "information")
 
 #: The scale of each weather/sea-state quantity (what a value *can* be, not what an episode draws).
@@ -73,7 +77,17 @@ class MaritimeSearchConfig:
     """``"continuous"``: Box(-1, 1, (3,)) velocity × max_speed; ``"discrete"``: Discrete(7) hover/±x/±y/±z."""
     detector: str = "analytic"
     """``"analytic"``: the vectorized physics detector; ``"image"``: render each camera frame and run the OpenCV
-    detector on it (slow, for validation and figures)."""
+    detector on it (slow, for validation and figures); ``"onnx"``: render and run a YOLOv8 / YOLO-World ONNX file
+    (``detector_weights``) through OpenCV's DNN module; or a name added by
+    :func:`maritime_env.detectors.register_detector`."""
+    detector_weights: str | None = None
+    """Path of the file-based detector's weights (``detector="onnx"``: the ``.onnx`` file; needed there). Never
+    downloaded; a missing file raises ``FileNotFoundError`` when the env is built. None for ``"analytic"``/``"image"``."""
+    detector_classes: tuple[tuple[str | int, int], ...] | None = None
+    """The model's classes mapped onto the project's, as ``(model class name or index, 0 person | 1 ship)`` pairs
+    (a dict is accepted and stored as its pairs, so the config stays hashable and serializable), e.g.
+    ``{"a person in water": 0, "ship": 1}``; unmapped model classes are dropped. None: the detector's default
+    (:class:`maritime_env.detectors.ONNXDetector`). None for ``"analytic"``/``"image"``."""
     reward: str = "detections"
     """``"detections"``: paper's reward, number of ground-truth objects detected (correct class) in the image;
     ``"information"``: increase of the team's best locational probability per object (paper Eq. (value))."""
@@ -154,6 +168,13 @@ class MaritimeSearchConfig:
             value = getattr(self, f.name)
             if isinstance(value, list):
                 object.__setattr__(self, f.name, tuple(value))
+        if self.detector_weights is not None and isinstance(self.detector_weights, os.PathLike):
+            object.__setattr__(self, "detector_weights", os.fspath(self.detector_weights))
+        classes = self.detector_classes
+        if isinstance(classes, Mapping):
+            object.__setattr__(self, "detector_classes", tuple(classes.items()))
+        elif isinstance(classes, tuple) and all(isinstance(p, (list, tuple)) for p in classes):
+            object.__setattr__(self, "detector_classes", tuple(tuple(p) for p in classes))
         self.validate()
 
     # ------------------------------------------------------------------ validation
@@ -183,7 +204,8 @@ class MaritimeSearchConfig:
             raise ValueError(
                 f"min_altitude={self.min_altitude!r} must be below max_altitude={self.max_altitude!r}"
             )
-        for name, allowed in (("action_type", ACTION_TYPES), ("detector", DETECTORS), ("reward", REWARDS)):
+        _check_detector(self)
+        for name, allowed in (("action_type", ACTION_TYPES), ("reward", REWARDS)):
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is unknown: allowed {', '.join(map(repr, allowed))}")
@@ -241,6 +263,34 @@ def _check_keys(overrides: dict[str, Any]) -> None:
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise ValueError(f"unknown config key(s) {unknown}: allowed {sorted(known)}")
+
+
+def _check_detector(cfg: MaritimeSearchConfig) -> None:
+    from maritime_env.detectors import registered_detectors
+
+    registered = registered_detectors()
+    if not isinstance(cfg.detector, str) or cfg.detector not in registered:
+        raise ValueError(f"detector={cfg.detector!r} is not registered: registered {', '.join(map(repr, registered))} "
+                         "(maritime_env.detectors.register_detector adds one)")
+    weights, classes = cfg.detector_weights, cfg.detector_classes
+    if weights is not None and (not isinstance(weights, str) or not weights):
+        raise ValueError(f"detector_weights={weights!r}: allowed None or a non-empty path string")
+    if classes is not None:
+        if not isinstance(classes, tuple) or not classes:
+            raise ValueError(f"detector_classes={classes!r}: allowed None or a non-empty mapping "
+                             "{model class name or index: 0 (person) | 1 (ship)}")
+        for pair in classes:
+            ok = isinstance(pair, tuple) and len(pair) == 2
+            key, value = pair if ok else (None, None)
+            if not ok or isinstance(key, bool) or not isinstance(key, (str, int)) or isinstance(value, bool) \
+                    or value not in (0, 1):
+                raise ValueError(f"detector_classes={classes!r}: entry {pair!r} must map a model class name (str) or "
+                                 "index (int) to 0 (person) or 1 (ship)")
+    if cfg.detector in ("analytic", "image") and (weights is not None or classes is not None):
+        raise ValueError(f"detector_weights={weights!r} / detector_classes={classes!r} are for file-based detectors "
+                         f"(e.g. 'onnx'); detector={cfg.detector!r} takes neither: leave them None")
+    if cfg.detector == "onnx" and weights is None:
+        raise ValueError("detector_weights=None: detector='onnx' needs the path of a YOLOv8 / YOLO-World ONNX file")
 
 
 def _is_number(value: Any) -> bool:

@@ -149,7 +149,13 @@ class SimulationCore:
         self.rewards = np.zeros((n_b, n_u), dtype=np.float32)
         self.terminated = np.zeros(n_b, dtype=bool)
         self.truncated = np.zeros(n_b, dtype=bool)
-        self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the image detector
+        self.camera_frames: list[list[np.ndarray] | None] = [None] * n_b  # filled by the frame detectors
+        # the config's frame detector (maritime_env.detectors), built now so that a missing weights file fails here
+        self._frame_detector: Any = None
+        if cfg.detector not in ("analytic", "image"):
+            from maritime_env.detectors import make_detector
+
+            self._frame_detector = make_detector(cfg)
         # large per-step results are written into arrays of earlier steps that nothing refers to any more
         self._rings = {"obs": BufferRing(), "state": BufferRing(), "detections": BufferRing()}
         self._weather_cache: list[dict[str, float]] = []
@@ -450,12 +456,12 @@ class SimulationCore:
         self.correct = self.correct.copy()
 
     def _sense(self, idx: np.ndarray | slice) -> None:
-        """Detections of every UAV in envs ``idx`` at the current step (analytic or image detector)."""
+        """Detections of every UAV in envs ``idx`` at the current step (analytic, or a frame detector on rendered frames)."""
         cfg = self.config
         n_u, n_o = self.n_uavs, self.n_objects
         visible = self._visible_fraction(idx)
         self.visible_fraction[idx] = visible
-        if cfg.detector == "image":
+        if cfg.detector != "analytic":
             result = self._sense_image(np.arange(self.n_envs)[idx])
         else:
             d = self.derived_weather(idx)
@@ -481,19 +487,31 @@ class SimulationCore:
             self.n_false_positives[idx] = result.n_false_positives
 
     def _sense_image(self, envs: np.ndarray) -> detection.DetectionResult:
+        """Render every UAV's camera frame in envs ``envs`` and run the config's frame detector on the batch
+        (:mod:`maritime_env.detectors`); the ``object_id`` column comes from matching each box to the true objects
+        (:func:`~maritime_env.image_detector.assign_object_ids`), bookkeeping for evaluation and surveys only."""
         cfg = self.config
         render_camera_frame, detect_objects = _image_pipeline()
         n_u, n_o, k = self.n_uavs, self.n_objects, cfg.max_detections
         dets = np.zeros((len(envs), n_u, k, 7), dtype=np.float32)
         dets[..., 6] = -1.0
-        for i, b in enumerate(envs):
-            frames = []
-            for u in range(n_u):
-                scene = self.camera_scene(int(b), u)
-                frame = render_camera_frame(scene, self._render_rngs[b])
-                frames.append(frame)
-                out = np.asarray(detect_objects(frame, scene, k), dtype=np.float32).reshape(-1, 7)[:k]
-                dets[i, u, :len(out)] = out
+        scenes = [[self.camera_scene(int(b), u) for u in range(n_u)] for b in envs]
+        all_frames = [[render_camera_frame(scene, self._render_rngs[b]) for scene in row]
+                      for b, row in zip(envs, scenes, strict=True)]
+        if cfg.detector == "image":  # the classical detector labels its own boxes (bit for bit as it always did)
+            for i, (frames, row) in enumerate(zip(all_frames, scenes, strict=True)):
+                for u, (frame, scene) in enumerate(zip(frames, row, strict=True)):
+                    out = np.asarray(detect_objects(frame, scene, k), dtype=np.float32).reshape(-1, 7)[:k]
+                    dets[i, u, :len(out)] = out
+        else:
+            flat_frames = [f for frames in all_frames for f in frames]
+            flat_scenes = [s for row in scenes for s in row]
+            results = list(self._frame_detector.detect(flat_frames, flat_scenes))
+            if len(results) != len(flat_frames):
+                raise ValueError(f"detector {cfg.detector!r} returned {len(results)} results for {len(flat_frames)} frames")
+            for j, (rows, scene) in enumerate(zip(results, flat_scenes, strict=True)):
+                dets[j // n_u, j % n_u] = _label_rows(rows, scene, k, cfg.detector)
+        for b, frames in zip(envs, all_frames, strict=True):
             self.camera_frames[b] = frames
         ids = dets[..., 6].astype(np.int64)
         conf = dets[..., 1]
@@ -679,6 +697,34 @@ class SimulationCore:
         """A generator for display-only rendering that never perturbs the simulation's streams."""
         b = env_index
         return np.random.default_rng([int(self._render_keys[b]), int(self.episodes[b]), int(self.steps[b]), uav_index])
+
+
+def _label_rows(rows: Any, scene: Any, k: int, name: str) -> np.ndarray:
+    """A frame detector's rows ``(n, 6)`` as the env's ``(k, 7)`` detections: by confidence, at most ``k``, the
+    ``object_id`` column from matching the boxes to the true objects (1 px margin, objects of the box's class first)."""
+    from maritime_env.image_detector import assign_object_ids, empty_detections
+
+    rows = np.asarray(rows, dtype=np.float64)
+    if rows.size == 0:
+        return empty_detections(k)
+    if rows.ndim != 2 or rows.shape[1] != 6 or not np.isfinite(rows).all():
+        raise ValueError(f"detector {name!r} returned rows of shape {rows.shape}: expected finite (n, 6) "
+                         "class_id, confidence, u, v, w, h")
+    if not np.isin(rows[:, 0], (0.0, 1.0)).all():
+        raise ValueError(f"detector {name!r} returned class ids {np.unique(rows[:, 0]).tolist()}: "
+                         "allowed 0 (person), 1 (ship)")
+    if (rows[:, 1] < 0).any() or (rows[:, 1] > 1).any():
+        raise ValueError(f"detector {name!r} returned confidences in [{rows[:, 1].min():.6g}, {rows[:, 1].max():.6g}]: "
+                         "allowed [0, 1]")
+    rows = rows[rows[:, 1] > 0]
+    rows = rows[np.argsort(-rows[:, 1], kind="stable")][:k]
+    out = empty_detections(k)
+    n = len(rows)
+    if n:
+        out[:n, :6] = rows
+        out[:n, 6] = assign_object_ids(rows[:, 2], rows[:, 3], rows[:, 4], rows[:, 5], scene,
+                                       class_ids=rows[:, 0].astype(np.int64))
+    return out
 
 
 def _image_pipeline():

@@ -263,7 +263,7 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
         raise RuntimeError(f"render_mode='rgb_array' needs maritime_env.rendering (opencv): {exc}") from exc
     cfg = core.config
     b = env_index
-    frames = core.camera_frames[b] if cfg.detector == "image" else None
+    frames = core.camera_frames[b] if cfg.detector != "analytic" else None
     if frames is None or len(frames) != core.n_uavs:
         frames = [rendering.render_camera_frame(core.camera_scene(b, u), core.display_rng(b, u))
                   for u in range(core.n_uavs)]

@@ -19,7 +19,10 @@ weights, e.g. prepared once on a machine with internet access::
 Pass ``set_classes=True`` to let ultralytics re-prompt the model (only where its CLIP weights are
 already in its local cache).
 
-Requires ``pip install ultralytics`` (not a dependency of this package).
+Requires ``pip install ultralytics`` (not a dependency of this package, not installed in CI: it needs torchvision,
+whose registry build failed to load under torch 2.13.0+cpu, and the non-headless opencv-python). The tested way to
+run the same models is to export them to ONNX with their classes baked in and use ``detector="onnx"``
+(:class:`maritime_env.detectors.ONNXDetector`, OpenCV's DNN module; ``docs/maritime_env.md``, "Detector weights").
 """
 
 from __future__ import annotations

@@ -293,3 +293,13 @@ def test_the_eval_env_starts_from_the_training_statistics(shared_learner: Path) 
     assert not same_statistics()  # training moved on ...
     sync_envs_normalization(train, eval_env)
     assert same_statistics()  # ... and the next evaluation syncs (the benchmark does, before each one)
+
+
+def test_the_survey_uses_the_dsa_blocks_detector() -> None:
+    """The env's detector is the env's; the DSA survey's is the dsa block's, with the weights only where it reads them."""
+    onnx = {"preset": "easy", "detector": "onnx", "detector_weights": "model.onnx"}
+    spec = RunSpec.from_config("erppo", "MaritimeSearch-v0", env_kwargs=onnx, n_timesteps=10)
+    assert spec.survey_config() == {"preset": "easy"}  # dsa detector "analytic": no weights, no env detector
+    spec = RunSpec.from_config("erppo", "MaritimeSearch-v0", overrides={"dsa": {"detector": "onnx"}}, env_kwargs=onnx,
+                               n_timesteps=10)
+    assert spec.survey_config() == {"preset": "easy", "detector_weights": "model.onnx"}

@@ -94,8 +94,11 @@ def _sample_poses(
 def _check_survey_arguments(
     detector: str, mode: str, scene: str, entropy_kind: str, sigma: float, near_fraction: float, n_envs: int
 ) -> None:
-    if detector not in ("analytic", "image"):
-        raise ValueError(f"detector must be 'analytic' or 'image', got {detector!r}")
+    from maritime_env.detectors import registered_detectors
+
+    if detector not in registered_detectors():
+        raise ValueError(f"detector={detector!r} is not registered: registered "
+                         f"{', '.join(map(repr, registered_detectors()))} (maritime_env.detectors.register_detector)")
     if mode not in SURVEY_MODES:
         raise ValueError(f"mode must be one of {SURVEY_MODES}, got {mode!r}")
     if scene not in SURVEY_SCENES:
@@ -206,7 +209,10 @@ def survey(  # noqa: C901  (one pass over the options, the poses and the episode
 
     :param n_samples: number of records (default 10 000). In ``mode="grid"`` None means one record per grid cell.
     :param preset: a ``maritime_env.PRESETS`` name or a ``MaritimeSearchConfig``
-    :param detector: ``"analytic"`` (vectorized) or ``"image"`` (render + OpenCV detector per frame; slow)
+    :param detector: ``"analytic"`` (vectorized), ``"image"`` (render + OpenCV detector per frame; slow), ``"onnx"``
+        (render + a YOLOv8 / YOLO-World ONNX file through OpenCV's DNN module: pass ``detector_weights=path`` and
+        optionally ``detector_classes={model class: 0 | 1}`` with the config overrides) or a name registered with
+        :func:`maritime_env.detectors.register_detector`
     :param seed: seed of everything (episodes, poses, the scene): the same seed gives the same dataset
     :param progress: tqdm progress bar over env steps
     :param mode: ``"random"``: poses sampled (see ``near_fraction``); ``"grid"``: the cell centres of a
@@ -291,7 +297,8 @@ def survey(  # noqa: C901  (one pass over the options, the poses and the episode
             scene_positions = np.asarray(object_positions, dtype=np.float64)
             maritime_env.core.validate_reset_options({"object_positions": scene_positions}, cfg)
         else:
-            probe = maritime_env.SimulationCore(cfg.replace(detector="analytic"), 1)
+            frameless = cfg.replace(detector="analytic", detector_weights=None, detector_classes=None)
+            probe = maritime_env.SimulationCore(frameless, 1)
             probe.reset([0], [int(np.random.default_rng([seed, 2]).integers(2**31))])
             scene_positions = probe.object_positions[0].copy()
     elif object_positions is not None:

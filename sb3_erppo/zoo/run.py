@@ -542,8 +542,13 @@ class RunSpec:
         return self.n_envs * self.n_uavs
 
     def survey_config(self) -> dict[str, Any]:
-        """The simulator overrides the DSA survey uses (it places the cameras itself: no action type, no backend)."""
-        return {k: v for k, v in self.env_kwargs.items() if k not in ("backend", "action_type")}
+        """The simulator overrides the DSA survey uses: it places the cameras itself (no action type, no backend),
+        and its detector is the ``dsa:`` block's (the env's ``detector_weights``/``detector_classes`` go along only
+        when that detector reads weights, e.g. ``"onnx"``)."""
+        dropped = {"backend", "action_type", "detector"}
+        if self.dsa is None or self.dsa.detector in ("analytic", "image"):
+            dropped |= {"detector_weights", "detector_classes"}
+        return {k: v for k, v in self.env_kwargs.items() if k not in dropped}
 
     def model_kwargs(self) -> dict[str, Any]:
         """The algorithm's constructor arguments (without ``env``, ``seed``, ``verbose``, ``device``): schedules,

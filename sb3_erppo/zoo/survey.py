@@ -38,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-n", "--n-samples", type=int, default=DSASettings.survey_samples,
                         help="poses to survey (random mode; default %(default)s)")
     parser.add_argument("--preset", default=_default(survey, "preset"))
-    parser.add_argument("--detector", choices=["analytic", "image"], default=DSASettings.detector)
+    parser.add_argument("--detector", choices=["analytic", "image", "onnx"], default=DSASettings.detector,
+                        help="onnx: also --set detector_weights=PATH (and optionally detector_classes)")
     parser.add_argument("--mode", choices=["random", "grid"], default=_default(survey, "mode"))
     parser.add_argument("--resolution", type=float, default=_default(survey, "resolution"),
                         help="grid spacing in metres (grid mode; default %(default)s)")
