@@ -100,7 +100,7 @@ def test_no_import_circle_between_sb3_erppo_modules() -> None:
 
 
 def test_the_public_names_keep_working() -> None:
-    from sb3_erppo import (  # noqa: F401
+    from sb3_erppo import (
         ERPPO,
         AmbiguityObservation,
         CentralizedCriticPolicy,
@@ -109,6 +109,13 @@ def test_the_public_names_keep_working() -> None:
         DSALearner,
         survey,
     )
+
+    homes = {ERPPO: "sb3_erppo.erppo.erppo", CentralizedCriticPolicy: "sb3_erppo.erppo.policies",
+             AmbiguityObservation: "sb3_erppo.dsa.wrappers", DSACallback: "sb3_erppo.dsa.callbacks",
+             DSALearner: "sb3_erppo.dsa.learner", DetectionDataset: "sb3_erppo.dsa.dataset",
+             survey: "sb3_erppo.dsa.surveying"}
+    assert {obj.__module__ for obj in homes} == set(homes.values())
+    assert all(obj.__module__ == home for obj, home in homes.items())
 
 
 def test_survey_stays_the_function_after_every_command_is_imported() -> None:
