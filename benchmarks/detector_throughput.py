@@ -23,7 +23,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -34,6 +33,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__)))) 
 
 import maritime_env
 from benchmarks.render_throughput import _machine, _rate, make_scenes
+from sb3_erppo.common.files import atomic_write_json
 from maritime_env.detectors import ClassicalDetector, ONNXDetector
 from maritime_env.rendering import render_camera_frame
 
@@ -164,8 +164,7 @@ def main() -> None:
     args = parser.parse_args()
     report = run(args.duration)
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w") as fh:
-        json.dump(report, fh, indent=2)
+    atomic_write_json(args.out, report)  # never half a result file
     for kind, res in report["results"].items():
         print(kind, "; ".join(f"{k}: {v['fps_wall']:.0f} wall / {v['fps_cpu']:.0f} cpu fps" for k, v in res.items()))
     print("wrote", args.out)

@@ -35,6 +35,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import git_commit, machine_info
+from sb3_erppo.common.files import atomic_write_json
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
 from sb3_erppo.dsa.features import compute_features
 from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices, plot_ambiguity_map
@@ -173,8 +174,7 @@ def main() -> None:
         "directions": directions(learner),
         "wall_seconds": time.perf_counter() - t_start,
     }
-    with open(os.path.join(RESULTS, "dsa_quality.json"), "w") as handle:
-        json.dump(result, handle, indent=2)
+    atomic_write_json(os.path.join(RESULTS, "dsa_quality.json"), result)  # never half a result file
     print(json.dumps({k: v["roc_auc"] for k, v in protocols.items()}, indent=1))
 
 

@@ -31,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import git_commit, machine_info
+from sb3_erppo.common.files import atomic_write_json
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
@@ -168,8 +169,7 @@ def main() -> None:
     os.makedirs(RESULTS, exist_ok=True)
     suffix = "".join(f"_{k}_{v}" for k, v in sorted(overrides.items()))
     name = f"gate_weather{'_quick' if args.quick else ''}{suffix}.json"
-    with open(os.path.join(RESULTS, name), "w") as handle:
-        json.dump(result, handle, indent=2)
+    atomic_write_json(os.path.join(RESULTS, name), result)  # never half a result file
     print(json.dumps({"summary": summary, "claims": result["claims"]}, indent=1))
 
 
