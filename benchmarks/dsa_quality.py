@@ -79,7 +79,7 @@ def fit_pair(train: DetectionDataset, epochs: int, seed: int = 0) -> tuple[DSALe
 
 
 def directions(learner: DSALearner) -> dict:
-    """M̂ from ``predict`` as one factor varies, at the area's centre and t = 0, and the mean M̂ of
+    """M̂ from ``predict`` as one factor varies, at the area's centre (the datum) and t = 0, and the mean M̂ of
     :func:`plot_ambiguity_map`'s weather rows at each altitude."""
     area = float(learner.metadata.get("area_size", 500.0))
     context = learner.metadata.get("feature_context") or {}
@@ -87,7 +87,8 @@ def directions(learner: DSALearner) -> dict:
     def mhat(z: float, weather: dict) -> float:
         features = compute_features(np.array([[area / 2, area / 2, z]]), np.zeros(1),
                                     np.array([[weather[k] for k in ("rain", "fog", "wave_length", "wave_amplitude")]]),
-                                    context, np.array([weather["sun_elevation"]]), learner.feature_names)
+                                    context, np.array([weather["sun_elevation"]]), learner.feature_names,
+                                    datum=np.array([area / 2, area / 2]))
         return float(learner.predict(features)[0])
 
     sweeps = {

@@ -644,21 +644,24 @@ class SimulationCore:
         lps = list(self.locational_probabilities[idx].reshape(-1, self.n_objects))
         n_fp = self.n_false_positives[idx].reshape(-1).tolist()
         sun = np.repeat(np.rad2deg(self.sun_elevation[idx]), n_u).tolist()  # degrees: what a UAV knows of the sun
+        # the search datum (the ship's initial position, the reference of obs[4:6]): what a UAV is told at launch
+        datum = list(np.repeat(self.ship_initial_position[idx], n_u, axis=0))
         gc_was_enabled = gc.isenabled()
         gc.disable()  # thousands of short-lived dicts: a collection here would scan the whole heap for nothing
         try:
             if time_limit_truncated is None:
                 return [
                     {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
-                     "n_false_positives": n, "sun_elevation": e}
-                    for d, p, w, s, lp, n, e in zip(dets, poses, per_agent_weather, steps, lps, n_fp, sun, strict=True)
+                     "n_false_positives": n, "sun_elevation": e, "datum": dt}
+                    for d, p, w, s, lp, n, e, dt in zip(dets, poses, per_agent_weather, steps, lps, n_fp, sun, datum,
+                                                        strict=True)
                 ]
             truncated = np.repeat(np.asarray(time_limit_truncated, dtype=bool)[idx], n_u).tolist()
             return [
                 {"detections": d, "pose": p, "weather": w, "step": s, "locational_probabilities": lp,
-                 "n_false_positives": n, "sun_elevation": e, "TimeLimit.truncated": t}
-                for d, p, w, s, lp, n, e, t in zip(dets, poses, per_agent_weather, steps, lps, n_fp, sun, truncated,
-                                                   strict=True)
+                 "n_false_positives": n, "sun_elevation": e, "datum": dt, "TimeLimit.truncated": t}
+                for d, p, w, s, lp, n, e, dt, t in zip(dets, poses, per_agent_weather, steps, lps, n_fp, sun, datum,
+                                                       truncated, strict=True)
             ]
         finally:
             if gc_was_enabled:

@@ -80,7 +80,9 @@ Infos (per agent)
 object_id -1 = false positive); ``pose`` (3,) float64 metres; ``weather`` {fog, rain, wave_length, wave_amplitude};
 ``step`` int; ``locational_probabilities`` (O,) float32 (0 when not seen, or seen with the wrong class; ground
 truth: nothing that runs in flight may read it, nor ``object_id``); ``n_false_positives`` int; ``sun_elevation``
-float degrees (the episode's sun, which a UAV knows from the time and its position: it sets the glint).
+float degrees (the episode's sun, which a UAV knows from the time and its position: it sets the glint); ``datum``
+(2,) float64 metres, the search datum (the ship's initial position, the reference of the observation's datum offset),
+which a search team is told at launch.
 
 Rendering
 ---------
@@ -106,7 +108,7 @@ Version history
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
   info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers); the info
-  key ``sun_elevation`` (same trajectories).
+  keys ``sun_elevation`` and ``datum`` (same trajectories).
 """
 
 from __future__ import annotations

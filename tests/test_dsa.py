@@ -369,7 +369,7 @@ def test_survey_deterministic_and_well_formed():
     a = survey(3000, seed=7, n_envs=8, label="entropy", scene="fixed")
     b = survey(3000, seed=7, n_envs=8, label="entropy", scene="fixed")
     c = survey(3000, seed=8, n_envs=8, label="entropy", scene="fixed")
-    assert len(a) == 3000 and a.features.shape == (3000, 11) and a.confidences.shape == (3000, 3 + 8)
+    assert len(a) == 3000 and a.features.shape == (3000, 12) and a.confidences.shape == (3000, 3 + 8)
     np.testing.assert_array_equal(a.features, b.features)
     np.testing.assert_array_equal(a.confidences, b.confidences)
     np.testing.assert_array_equal(a.labels, b.labels)
@@ -466,7 +466,8 @@ def _mhat(learner, z, **weather):
     w = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0, "sun_elevation": 50.0, **weather}
     features = compute_features(np.array([[250.0, 250.0, z]]), np.zeros(1),
                                 np.array([[w["rain"], w["fog"], w["wave_length"], w["wave_amplitude"]]]),
-                                learner.metadata["feature_context"], np.array([w["sun_elevation"]]), learner.feature_names)
+                                learner.metadata["feature_context"], np.array([w["sun_elevation"]]), learner.feature_names,
+                                datum=np.array([250.0, 250.0]))
     return float(learner.predict(features)[0])
 
 
@@ -485,7 +486,7 @@ def _check_directions(learner):
 def test_the_committed_learner_rises_with_each_factor():
     """The learner `python benchmarks/dsa_quality.py` fits with the defaults (new scenes, label 'unconfirmed')."""
     learner = DSALearner.load(COMMITTED_LEARNER)
-    assert learner.feature_names[-3:] == ("sun_elevation", "log_pixels_on_person", "optical_depth")
+    assert learner.feature_names[-4:] == ("sun_elevation", "log_pixels_on_person", "optical_depth", "datum_distance")
     assert learner.metadata["scene"] == "random" and learner.metadata["label"] == "unconfirmed"
     _check_directions(learner)
 
@@ -512,3 +513,32 @@ def test_default_survey_labels_what_went_unconfirmed():
         survey(10, label="guess")
     with pytest.raises(ValueError, match="target_classes"):
         survey(10, target_classes=(2,))
+
+
+def test_the_datum_distance_column_and_the_map_of_a_learner_that_reads_it():
+    """``datum_distance`` is the horizontal distance from the look to the search datum the env infos report, and
+    ``predict_map`` (which folds the first layer per axis) gives what ``predict`` gives at every cell."""
+    from sb3_erppo.dsa import survey
+    from sb3_erppo.dsa.features import compute_features
+
+    data = survey(600, preset="easy", seed=3, n_envs=4)
+    assert data.feature_names[-1] == "datum_distance"
+    d = data.features[:, -1]
+    assert d.min() >= 0 and d.max() <= np.hypot(*[data.metadata["area_size"]] * 2)
+    learner = DSALearner(hidden_sizes=(8,), seed=0)
+    learner.fit(data, epochs=1)
+    weather = {**WEATHER, "sun_elevation": 40.0}
+    datum = (120.0, 310.0)
+    m = learner.predict_map(50.0, t=5, weather=weather, datum=datum)
+    xs, ys, zs = learner.map_axes(50.0)
+    grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    feats = compute_features(grid, np.full(len(grid), 5.0), np.tile([weather[k] for k in ("rain", "fog", "wave_length",
+                             "wave_amplitude")], (len(grid), 1)), learner.metadata["feature_context"],
+                             np.full(len(grid), 40.0), learner.feature_names, datum=np.array(datum))
+    np.testing.assert_allclose(feats[:, -1], np.hypot(grid[:, 0] - 120.0, grid[:, 1] - 310.0), rtol=1e-6)
+    np.testing.assert_allclose(learner.predict(feats).reshape(m.shape), m, atol=2e-6)
+    with pytest.raises(ValueError, match="datum must be a finite"):
+        learner.predict_map(50.0, t=5, weather=weather, datum=(1.0, float("nan")))
+    with pytest.raises(ValueError, match="needs the search datum"):
+        compute_features(grid[:2], np.zeros(2), np.zeros((2, 4)), learner.metadata["feature_context"], np.zeros(2),
+                         learner.feature_names)

@@ -145,3 +145,17 @@ def test_resume_continues_a_0_1_zoo_run(tmp_path: Path) -> None:
     # and the resumed run still plays
     enjoy = _cli("sb3_erppo.enjoy", "--algo", "erppo", "--env", ENV_ID, "-f", str(run_dir.parents[1]), "-n", "20")
     assert enjoy.returncode == 0, enjoy.stderr[-3000:]
+
+
+def test_a_0_2_0_learner_without_the_datum_column_still_feeds_the_wrapper() -> None:
+    """0.2.0's default columns had no ``datum_distance``: such a learner computes its own 11 columns on today's env."""
+    import maritime_env
+    from sb3_erppo.dsa import AmbiguityObservation
+    from sb3_erppo.dsa.features import FEATURE_NAMES_0_2
+
+    learner = DSALearner.load(LEGACY / "dsa_learner_0.2.0.pt")
+    assert learner.feature_names == FEATURE_NAMES_0_2
+    venv = AmbiguityObservation(maritime_env.make_vec_env(n_envs=2, preset="easy", seed=0), learner)
+    obs = venv.reset()
+    assert np.isfinite(obs["ambiguity"]).all() and (obs["ambiguity"] >= 0).all()
+    venv.close()

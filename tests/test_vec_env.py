@@ -16,7 +16,7 @@ from maritime_env.vec_env import SuperSuitVecEnv
 BACKENDS = ["supersuit", "batched"]
 ACTION_TYPES = ["continuous", "discrete"]
 INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives",
-             "sun_elevation", "TimeLimit.truncated"}
+             "sun_elevation", "datum", "TimeLimit.truncated"}
 
 
 def _actions(venv, rng):

@@ -56,6 +56,7 @@ class FakeUAVEnv(gym.Env):
             "detections": detections,
             "n_false_positives": int(detections[1, 1] > 0),
             "sun_elevation": 45.0,
+            "datum": np.array([25.0, 25.0]),
         }
 
     def _obs(self):
@@ -259,6 +260,10 @@ def test_a_learner_whose_schema_the_env_cannot_feed_raises():
     info = dict(venv.venv.envs[0].reset()[1])
     info.pop("sun_elevation")
     with pytest.raises(ValueError, match="feature schema does not match this env"):
+        venv.ambiguity_from_infos([info])
+    info = dict(venv.venv.envs[0].reset()[1])
+    info.pop("datum")
+    with pytest.raises(ValueError, match="lack 'datum'"):
         venv.ambiguity_from_infos([info])
     with pytest.raises(ValueError, match=r"unknown DSA feature\(s\) \['altitude'\]"):
         from sb3_erppo.dsa.features import check_feature_names

@@ -229,8 +229,9 @@ class DSACallback(BaseCallback):
             infos, sigma=self.sigma, entropy_kind=self.entropy_kind, skip_incomplete=True, label="detections",
             confirm_threshold=self._confirm_threshold, context=context, names=self.feature_names,
         )
-        required = ["pose", "step", "weather", "detections", *(["sun_elevation"] if "sun_elevation" in self.feature_names
-                                                                else [])]
+        required = ["pose", "step", "weather", "detections",
+                    *(["sun_elevation"] if "sun_elevation" in self.feature_names else []),
+                    *(["datum"] if "datum_distance" in self.feature_names else [])]
         incomplete = [k for k in required if any(k not in info for info in infos)]
         if incomplete and not self._warned_missing:
             # an env that cannot feed the learner's columns would leave online retraining without records

@@ -105,7 +105,7 @@ def records_from_infos(
 
     :param infos: one info dict per UAV frame, with ``"pose"`` (3,), ``"step"``, ``"weather"`` (dict),
         ``"detections"`` (k, 7) rows ``class_id, confidence, u, v, w, h, object_id``, ``"sun_elevation"`` (degrees,
-        when ``names`` holds it) and, for ``label="entropy"`` only, the ground truth ``"locational_probabilities"``.
+        when ``names`` holds it), ``"datum"`` (2,) metres (when ``names`` holds ``"datum_distance"``) and, for ``label="entropy"`` only, the ground truth ``"locational_probabilities"``.
     :param sigma: ambiguity threshold σ for ``label="entropy"``
     :param entropy_kind: ``"binary"`` or ``"paper"`` (see :mod:`sb3_erppo.common.ambiguity`)
     :param skip_incomplete: drop infos that lack one of the keys instead of raising
@@ -127,6 +127,8 @@ def records_from_infos(
         keys.append("locational_probabilities")
     if "sun_elevation" in names:
         keys.append("sun_elevation")
+    if "datum_distance" in names:
+        keys.append("datum")
     usable = []
     for i, info in enumerate(infos):
         missing = [k for k in keys if k not in info]
@@ -149,8 +151,11 @@ def records_from_infos(
         locational = np.asarray([info["locational_probabilities"] for info in usable], dtype=np.float32)
         locational = locational.reshape(len(usable), -1)
     sun = np.asarray([info["sun_elevation"] for info in usable], dtype=np.float64) if "sun_elevation" in names else None
+    datum = (np.asarray([info["datum"] for info in usable], dtype=np.float64).reshape(len(usable), 2)
+             if "datum_distance" in names else None)
     return records_from_arrays(pose, step, weather, locational, detections, sigma, entropy_kind, label=label,
-                               confirm_threshold=confirm_threshold, sun_elevation=sun, context=context, names=names)
+                               confirm_threshold=confirm_threshold, sun_elevation=sun, context=context, names=names,
+                               datum=datum)
 
 
 def records_from_arrays(
@@ -168,10 +173,12 @@ def records_from_arrays(
     sun_elevation: np.ndarray | None = None,
     context: Mapping[str, float] | None = None,
     names: Sequence[str] = LEGACY_FEATURE_NAMES,
+    datum: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Vectorized core of :func:`records_from_infos` for n frames: ``poses`` (n, 3), ``steps`` (n,), ``weather``
     (n, 4) in :data:`WEATHER_KEYS` order (rain, fog, wave_length, wave_amplitude), ``locational_probabilities``
-    (n, n_objects; the ground truth, None for ``label="detections"``), ``detections`` (n, k, 7).
+    (n, n_objects; the ground truth, None for ``label="detections"``), ``detections`` (n, k, 7), ``datum`` (n, 2)
+    the search datum (for the ``datum_distance`` column).
 
     The labels (paper Eq. (amb) and the choices it leaves):
 
@@ -202,10 +209,10 @@ def records_from_arrays(
     detections = np.asarray(detections, dtype=np.float32)
     if detections.ndim != 3 or detections.shape[-1] != 7:
         raise ValueError(f"detections must be (n, k, 7) arrays, got shape {detections.shape}")
-    derived = [name for name in names if name not in LEGACY_FEATURE_NAMES and name != "sun_elevation"]
+    derived = [name for name in names if name in ("log_pixels_on_person", "optical_depth")]
     if derived and context is None:
         raise ValueError(f"the feature(s) {derived} need the camera context (sb3_erppo.dsa.features.camera_context)")
-    features = compute_features(poses, steps, weather, context or {}, sun_elevation, names)
+    features = compute_features(poses, steps, weather, context or {}, sun_elevation, names, datum=datum)
     if label == "detections":
         confidences = np.clip(detections[..., 1], 0.0, 1.0)
         seen = confidences > 0

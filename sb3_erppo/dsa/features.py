@@ -15,6 +15,12 @@ Neither is the simulator's detector: they are the textbook inputs of a sensor-pe
 a UAV knows in flight. The position (x, y) stays a column (clutter is patchy, and a fixed-scene map is positional);
 ``t`` is the step index since the episode's reset.
 
+Where a look is made matters relative to the search datum (IAMSAR's last known position, which a team is told at
+launch: the env infos' ``datum``, the reference of the observation's datum offset): persons in the water spread from
+it and drift with time, so how many objects a footprint holds, and with them the chance that one of them goes
+unconfirmed, follows the distance to the datum and ``t``. ``datum_distance`` is that horizontal distance [m]. On new
+scenes, where every episode draws a new datum, it carries what a map of absolute positions cannot.
+
 Learners fitted before these columns existed (sb3-erppo 0.1, :data:`LEGACY_FEATURE_NAMES`) keep working: a learner
 records the names of its columns, and every consumer computes exactly those.
 """
@@ -28,6 +34,7 @@ import numpy as np
 
 __all__ = [
     "FEATURE_NAMES",
+    "FEATURE_NAMES_0_2",
     "LEGACY_FEATURE_NAMES",
     "NON_NEGATIVE",
     "WEATHER_KEYS",
@@ -41,12 +48,15 @@ __all__ = [
 #: the feature columns of sb3-erppo 0.1 (position, step index, weather)
 LEGACY_FEATURE_NAMES: tuple[str, ...] = ("x", "y", "z", "t", "rain", "fog", "wave_length", "wave_amplitude")
 #: the default feature columns, in order
-FEATURE_NAMES: tuple[str, ...] = (*LEGACY_FEATURE_NAMES, "sun_elevation", "log_pixels_on_person", "optical_depth")
+FEATURE_NAMES: tuple[str, ...] = (*LEGACY_FEATURE_NAMES, "sun_elevation", "log_pixels_on_person", "optical_depth",
+                                  "datum_distance")
+#: the default columns of sb3-erppo 0.2.0 (before ``datum_distance``); learners fitted with them keep working
+FEATURE_NAMES_0_2: tuple[str, ...] = FEATURE_NAMES[:-1]
 #: weather keys of the env infos, in feature order
 WEATHER_KEYS: tuple[str, ...] = ("rain", "fog", "wave_length", "wave_amplitude")
 #: columns that can never be negative
 NON_NEGATIVE: tuple[str, ...] = ("z", "t", "rain", "fog", "wave_length", "wave_amplitude", "sun_elevation",
-                                 "optical_depth")
+                                 "optical_depth", "datum_distance")
 _KNOWN = frozenset(FEATURE_NAMES)
 
 
@@ -103,6 +113,7 @@ def compute_features(
     context: Mapping[str, float],
     sun_elevation: np.ndarray | None = None,
     names: Sequence[str] = FEATURE_NAMES,
+    datum: np.ndarray | None = None,
 ) -> np.ndarray:
     """The (n, len(names)) float32 feature rows of n looks.
 
@@ -112,6 +123,8 @@ def compute_features(
     :param context: :func:`camera_context` of the env (or of the survey a learner was fitted on)
     :param sun_elevation: (n,) degrees; needed only when ``names`` holds ``"sun_elevation"``
     :param names: the columns, in order
+    :param datum: (n, 2) or (2,) search datum [m] (the env infos' ``datum``); needed only when ``names`` holds
+        ``"datum_distance"``
     """
     from maritime_env import camera
     from maritime_env import weather as atmosphere
@@ -142,6 +155,12 @@ def compute_features(
             gsd = camera.ground_sampling_distance(np.maximum(z, 1e-3), context["camera_fov_deg"],
                                                   int(context["image_width"]))
             out[:, i] = np.log(context["person_critical_size"] / gsd)
+        elif name == "datum_distance":
+            if datum is None:
+                raise ValueError("the feature 'datum_distance' needs the search datum (the env infos' 'datum', metres), "
+                                 "and none was given")
+            d = np.broadcast_to(np.asarray(datum, dtype=np.float64), (n, 2))
+            out[:, i] = np.hypot(poses[:, 0] - d[:, 0], poses[:, 1] - d[:, 1])
         elif name == "optical_depth":
             out[:, i] = atmosphere.total_extinction(columns["fog"], columns["rain"]) * z
         else:  # check_feature_names keeps this unreachable

@@ -326,6 +326,7 @@ class DSALearner:
         chunk_points: int = 131_072,
         precision: str = "float32",
         num_threads: int | None = 1,
+        datum: Sequence[float] | None = None,
     ) -> np.ndarray:
         """The dense ambiguity map M̂ over the area × altitude at time ``t`` under ``weather``, float32 array
         indexed ``[ix, iy, iz]`` at the cell centres of :meth:`map_axes` (paper: 200×200×200 at 2.5 m).
@@ -343,6 +344,8 @@ class DSALearner:
             Default 1: the map is many small GEMMs, and on a CPU shared with other jobs OpenMP workers that get
             descheduled made 2 threads 4× slower than 1 in ``benchmarks/dsa_throughput.py`` (20.6 s vs 4.9 s); on a
             quiet machine 2 threads were 2× faster (3.1 s vs 6.2 s)
+        :param datum: (x, y) search datum [m] of the scene the map is drawn for, for a learner that reads
+            ``datum_distance``; None: the centre of the area
         :raises ValueError: on a resolution that does not divide the area, missing/invalid weather or t
         """
         if self.net is None:
@@ -360,6 +363,7 @@ class DSALearner:
             raise ValueError(f"predict_map needs a learner whose first columns are x, y; this one has {list(names)}")
         if "sun_elevation" in names and "sun_elevation" not in weather:
             raise ValueError("this learner reads the sun: weather needs 'sun_elevation' (degrees) too")
+        datum_xy = self.map_datum(datum)
         assert self.input_mean is not None and self.input_std is not None
         first = self.net[0]
         assert isinstance(first, nn.Linear)
@@ -372,16 +376,18 @@ class DSALearner:
         # fold the normalization into the first layer: pre = W·((f − μ)/s) + b = (W/s)·f + (b − (W/s)·μ)
         w = first.weight.detach().double().cpu() / torch.as_tensor(self.input_std, dtype=torch.float64)[None, :]
         b = first.bias.detach().double().cpu() - w @ torch.as_tensor(self.input_mean, dtype=torch.float64)
-        # every column but x and y depends on the altitude, the step and the weather alone: one row per altitude
-        # (x = y = 0) gives its part of the pre-activation, and x, y enter as two affine terms
+        # every column but x, y and the datum distance depends on the altitude, the step and the weather alone: one
+        # row per altitude (x = y = 0, at the datum) gives its part of the pre-activation, x and y enter as two affine
+        # terms, and the datum distance (a function of x and y alone) as a third, per (x, y) cell
         n_z = len(zs)
         rows = compute_features(
             np.column_stack([np.zeros(n_z), np.zeros(n_z), zs]), np.full(n_z, float(t)),
             np.tile([float(weather[k]) for k in WEATHER_KEYS], (n_z, 1)), self.metadata.get("feature_context") or {},
-            np.full(n_z, float(weather.get("sun_elevation", 0.0))), names)
+            np.full(n_z, float(weather.get("sun_elevation", 0.0))), names, datum=np.zeros(2))
         ax = (torch.as_tensor(xs, dtype=torch.float64)[:, None] * w[:, 0][None, :]).float().to(self.device)
         ay = (torch.as_tensor(ys, dtype=torch.float64)[:, None] * w[:, 1][None, :]).float().to(self.device)
         az = (torch.as_tensor(rows, dtype=torch.float64) @ w.T + b[None, :]).float().to(self.device)
+        w_datum = w[:, names.index("datum_distance")] if "datum_distance" in names else None
         nx, ny, nz = len(xs), len(ys), len(zs)
         out = np.empty((nx, ny, nz), dtype=np.float32)
         rows_per_chunk = max(1, int(chunk_points) // nz)  # y rows of one x plane per chunk
@@ -392,8 +398,12 @@ class DSALearner:
         try:
             for ix in range(nx):
                 base = az + ax[ix][None, :]  # (nz, h)
+                ay_x = ay
+                if w_datum is not None:
+                    distance = torch.as_tensor(np.hypot(xs[ix] - datum_xy[0], ys - datum_xy[1]), dtype=torch.float64)
+                    ay_x = ay + (distance[:, None] * w_datum[None, :]).float().to(self.device)
                 for iy in range(0, ny, rows_per_chunk):
-                    pre = ay[iy : iy + rows_per_chunk, None, :] + base[None, :, :]  # (rows, nz, h)
+                    pre = ay_x[iy : iy + rows_per_chunk, None, :] + base[None, :, :]  # (rows, nz, h)
                     pre = pre.reshape(-1, pre.shape[-1])
                     if dtype != torch.float32:
                         pre = pre.to(dtype)
@@ -403,6 +413,16 @@ class DSALearner:
             if num_threads is not None:
                 torch.set_num_threads(threads_before)
         return out
+
+    def map_datum(self, datum: Sequence[float] | None = None) -> np.ndarray:
+        """The (x, y) datum a map is drawn for: ``datum``, checked, or the centre of the learner's area."""
+        if datum is None:
+            area = float(self.metadata.get("area_size", 500.0))
+            return np.array([area / 2.0, area / 2.0])
+        xy = np.asarray(datum, dtype=np.float64).reshape(-1)
+        if xy.shape != (2,) or not np.isfinite(xy).all():
+            raise ValueError(f"datum must be a finite (x, y) pair of metres, got {datum!r}")
+        return xy
 
     # -- persistence -----------------------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:

@@ -31,9 +31,11 @@ def ambiguity_slices(
     weather: Mapping[str, float],
     t: float = 0.0,
     resolution: float = 5.0,
+    datum: Sequence[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M̂ on horizontal slices: returns ``(values (n_alt, nx, ny), xs, ys)`` at the cell centres of
-    :meth:`DSALearner.map_axes` (only the requested altitudes are evaluated, not the whole 3-D map)."""
+    :meth:`DSALearner.map_axes` (only the requested altitudes are evaluated, not the whole 3-D map). ``datum``: the
+    (x, y) search datum of the scene, for a learner that reads ``datum_distance`` (None: the area's centre)."""
     missing = [k for k in WEATHER_KEYS if k not in weather]
     if missing:
         raise ValueError(f"weather lacks the key(s) {missing}; expected {list(WEATHER_KEYS)}")
@@ -48,7 +50,8 @@ def ambiguity_slices(
     for i, z in enumerate(altitudes):
         poses = np.column_stack([gx.ravel(), gy.ravel(), np.full(n, float(z))])
         features = compute_features(poses, np.full(n, float(t)), np.tile([float(weather[k]) for k in WEATHER_KEYS], (n, 1)),
-                                    context, np.full(n, float(weather.get("sun_elevation", 0.0))), names)
+                                    context, np.full(n, float(weather.get("sun_elevation", 0.0))), names,
+                                    datum=learner.map_datum(datum))
         out[i] = learner.predict(features).reshape(gx.shape)
     return out, xs, ys
 
@@ -63,10 +66,13 @@ def plot_ambiguity_map(
     object_positions: np.ndarray | None = None,
     title: str | None = None,
     dpi: int = 110,
+    datum: Sequence[float] | None = None,
 ) -> str:
     """Save a grid of M̂ heat maps (rows: weathers, columns: altitudes) as a PNG; returns the path.
 
     :param object_positions: optional (n, 2) positions to mark (e.g. the surveyed scene's objects)
+    :param datum: the (x, y) search datum of the scene drawn, for a learner that reads ``datum_distance`` (None: the
+        area's centre); it is marked with a cross
     """
     import matplotlib
 
@@ -80,7 +86,7 @@ def plot_ambiguity_map(
     )
     image: Any = None
     for r, (name, weather) in enumerate(weathers.items()):
-        values, xs, ys = ambiguity_slices(learner, altitudes, weather, t=t, resolution=resolution)
+        values, xs, ys = ambiguity_slices(learner, altitudes, weather, t=t, resolution=resolution, datum=datum)
         extent = (xs[0] - resolution / 2, xs[-1] + resolution / 2, ys[0] - resolution / 2, ys[-1] + resolution / 2)
         for c, z in enumerate(altitudes):
             ax = axes[r, c]
@@ -88,6 +94,9 @@ def plot_ambiguity_map(
             if object_positions is not None:
                 pos = np.asarray(object_positions)
                 ax.scatter(pos[:, 0], pos[:, 1], s=14, facecolors="none", edgecolors="cyan", linewidths=0.8)
+            if "datum_distance" in learner.feature_names:
+                xy = learner.map_datum(datum)
+                ax.plot([xy[0]], [xy[1]], marker="+", color="cyan", markersize=7, linewidth=0)
             ax.set_xticks([])
             ax.set_yticks([])
             if r == 0:

@@ -351,7 +351,8 @@ def survey(  # noqa: C901  (one pass over the options, the poses and the episode
                   core.locational_probabilities.reshape(n_frames, -1),
                   core.detections.reshape(n_frames, *core.detections.shape[2:]))
         common = {"confirm_threshold": confirm_threshold, "sun_elevation": np.repeat(np.rad2deg(core.sun_elevation), n_u),
-                  "context": context, "names": feature_names}
+                  "context": context, "names": feature_names,
+                  "datum": np.repeat(core.ship_initial_position, n_u, axis=0)}
         f, c, lab = records_from_arrays(*arrays, sigma, entropy_kind, label=label, in_view=in_view, **common)
         if label == "entropy" and missed_in_view and in_view is not None:
             missed = (in_view & (core.locational_probabilities.reshape(n_frames, -1) <= 0)).any(axis=-1)

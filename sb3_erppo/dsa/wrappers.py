@@ -141,12 +141,20 @@ class AmbiguityObservation(VecEnvWrapper):
             except KeyError:
                 raise ValueError("the DSA learner reads the sun ('sun_elevation'), but the env infos lack it: the "
                                  "learner's feature schema does not match this env") from None
+        datum = None
+        if "datum_distance" in names:
+            try:
+                datum = np.asarray([infos[i]["datum"] for i in rows], dtype=np.float64).reshape(len(rows), 2)
+            except KeyError:
+                raise ValueError("the DSA learner reads the distance to the search datum ('datum_distance'), but the "
+                                 "env infos lack 'datum': the learner's feature schema does not match this env") from None
         lo, hi = self._clip_bounds()
         points = np.clip(pose[:, None, :] + self.offsets[None, :, :], lo, hi)  # (r, m, 3)
         m = self.n_values
         context = self._context if self._context is not None else self.learner.metadata.get("feature_context") or {}
         features = compute_features(points.reshape(-1, 3), np.repeat(step, m), np.repeat(weather, m, axis=0), context,
-                                    None if sun is None else np.repeat(sun, m), names)
+                                    None if sun is None else np.repeat(sun, m), names,
+                                    datum=None if datum is None else np.repeat(datum, m, axis=0))
         values = self.learner.predict(features).reshape(len(rows), m)
         out[rows] = np.clip(values, 0.0, 1.0)
         return out
