@@ -12,6 +12,8 @@ Protocols (each: fit on one survey, score on an independent survey of other seed
 
 - ``new_scenes`` (the default survey, ``scene="random"``): every episode draws new objects, as training episodes do;
   the test survey has another seed, so its scenes were never seen.
+- ``new_scenes_50k``: the same with a quarter of the training records (50 000) and 10 000 test records, and
+  ``new_scenes_50k_without_datum`` with 0.2.0's columns (no ``datum_distance``), to show what that column adds.
 - ``fixed_scene`` (``scene="fixed"``): the paper's survey of one ocean; the test survey flies over the same scene.
 
 The target does not move with the label option: on held-out poses with at least one true object in the footprint,
@@ -37,7 +39,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import git_commit, machine_info
 from sb3_erppo.common.files import atomic_write_json
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
-from sb3_erppo.dsa.features import compute_features
+from sb3_erppo.dsa.features import FEATURE_NAMES_0_2, compute_features
 from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices, plot_ambiguity_map
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
@@ -133,6 +135,17 @@ def main() -> None:
     plot_ambiguity_map(learner, os.path.join(RESULTS, "dsa_map.png"),
                        title=f"M̂ (preset {PRESET}, new scenes, label 'unconfirmed'): rows by weather, columns by altitude")
     print("new_scenes", json.dumps(protocols["new_scenes"]["roc_auc"]), flush=True)
+
+    # the smaller protocol (fit on 50k records of seed 0, score on 10k of seed 1), with and without the datum column
+    small_train, small_test = survey(n_train // 4, preset=PRESET, seed=0), survey(n_test // 5, preset=PRESET, seed=1)
+    small, small_baseline, _ = fit_pair(small_train, epochs)
+    protocols["new_scenes_50k"] = score(small, small_baseline, small_train, small_test)
+    old_train = survey(n_train // 4, preset=PRESET, seed=0, feature_names=FEATURE_NAMES_0_2)
+    old_test = survey(n_test // 5, preset=PRESET, seed=1, feature_names=FEATURE_NAMES_0_2)
+    old, old_baseline, _ = fit_pair(old_train, epochs)
+    protocols["new_scenes_50k_without_datum"] = score(old, old_baseline, old_train, old_test)
+    print("new_scenes_50k", json.dumps(protocols["new_scenes_50k"]["roc_auc"]),
+          json.dumps(protocols["new_scenes_50k_without_datum"]["roc_auc"]), flush=True)
 
     # the paper's fixed scene
     fixed_train = survey(n_train, preset=PRESET, seed=0, scene="fixed")
