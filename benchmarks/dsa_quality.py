@@ -1,6 +1,6 @@
 """DSA learner quality on the scenes a user meets: held-out ROC AUC and Brier skill against a logistic-regression
-baseline, on new scenes and on the paper's fixed scene, whether M̂ rises with fog, rain, sea state and altitude, and
-how often the in-flight label agrees with the survey's.
+baseline, on new scenes and on the paper's fixed scene, whether M̂ rises with fog, rain, sea state and altitude
+(partial dependence over held-out looks), and how often the in-flight label agrees with the survey's.
 
     python benchmarks/dsa_quality.py            # full run (about 15 min on 2 cores)
     python benchmarks/dsa_quality.py --quick    # smoke run
@@ -39,8 +39,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import git_commit, machine_info
 from sb3_erppo.common.files import atomic_write_json
 from sb3_erppo.dsa import DetectionDataset, DSALearner, roc_auc, survey
-from sb3_erppo.dsa.features import FEATURE_NAMES_0_2, compute_features
-from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices, plot_ambiguity_map
+from sb3_erppo.dsa.features import FEATURE_NAMES_0_2
+from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, plot_ambiguity_map
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 PRESET = "paper"
@@ -80,38 +80,65 @@ def fit_pair(train: DetectionDataset, epochs: int, seed: int = 0) -> tuple[DSALe
     return mlp, logistic, fit_s
 
 
-def directions(learner: DSALearner) -> dict:
-    """M̂ from ``predict`` as one factor varies, at the area's centre (the datum) and t = 0, and the mean M̂ of
-    :func:`plot_ambiguity_map`'s weather rows at each altitude."""
-    area = float(learner.metadata.get("area_size", 500.0))
-    context = learner.metadata.get("feature_context") or {}
+#: a step down smaller than this counts as flat: M̂ saturates near 0 or 1, where a fit wiggles by about 0.01
+FLAT = 0.02
 
-    def mhat(z: float, weather: dict) -> float:
-        features = compute_features(np.array([[area / 2, area / 2, z]]), np.zeros(1),
-                                    np.array([[weather[k] for k in ("rain", "fog", "wave_length", "wave_amplitude")]]),
-                                    context, np.array([weather["sun_elevation"]]), learner.feature_names,
-                                    datum=np.array([area / 2, area / 2]))
-        return float(learner.predict(features)[0])
 
+def _rises(series: list[float]) -> dict:
+    steps = np.diff(series)
+    return {"mhat": series, "rises": bool(series[-1] > series[0]), "monotone_within_flat": bool(np.all(steps >= -FLAT)),
+            "strictly_increasing": bool(np.all(steps >= 0))}
+
+
+def _near(probe: DetectionDataset, altitude: float) -> np.ndarray:
+    """The looks of ``probe`` made within a factor 1.3 of ``altitude``."""
+    z = probe.features[:, probe.feature_names.index("z")]
+    return probe.features[np.abs(np.log(z / altitude)) < np.log(1.3)]
+
+
+def directions(learner: DSALearner, probe: DetectionDataset, quick: bool = False) -> dict:
+    """Each factor's direction as partial dependence (:meth:`DSALearner.partial_dependence`): mean M̂ over the
+    held-out looks of ``probe`` made near the altitude in question (their own positions, times, datum distances and
+    sun), with the weather set, one factor varied from calm; the weather rows of :func:`plot_ambiguity_map` at each
+    altitude; and beside them the survey's own rate of the target in each row's weather (the truth the rows
+    estimate), from a survey with that weather fixed."""
     sweeps = {
         "fog": ("fog", (0.0, 0.1, 0.2, 0.3)),
         "rain": ("rain", (0.0, 0.33, 0.67, 1.0)),
         "wave_amplitude": ("wave_amplitude", (4.0, 30.0, 55.0, 80.0)),
     }
-    out: dict = {}
+    calm = {k: v for k, v in CALM.items() if k != "sun_elevation"}
+    pd = learner.partial_dependence
+    out: dict = {"probe_records": len(probe), "flat": FLAT, "altitude_band": "within a factor 1.3"}
+    n_truth = 8_000 if quick else 40_000
+
+    def rate(weather: dict, z: float) -> float:  # the survey's own rate of the target near z in that weather
+        data = survey(n_truth, preset=PRESET, seed=3, weather=weather)
+        zs = data.features[:, data.feature_names.index("z")]
+        return float(data.labels[np.abs(np.log(zs / z)) < np.log(1.3)].mean())
+
     for z in (15.0, 30.0, 60.0):
+        near = _near(probe, z)
         for name, (key, values) in sweeps.items():
-            series = [mhat(z, {**CALM, key: v}) for v in values]
-            out[f"{name}@z={z:g}"] = {"values": list(values), "mhat": series,
-                                      "increasing": bool(np.all(np.diff(series) >= 0))}
+            out[f"{name}@z={z:g}"] = {"values": list(values), **_rises([pd(near, **{**calm, key: v}) for v in values]),
+                                      "survey_rate": [rate({**calm, key: v}, z) for v in values]}
     altitudes = [10.0, 15.0, 25.0, 40.0, 60.0, 100.0, 200.0, 400.0]
-    series = [mhat(z, {**CALM, "fog": 0.15, "rain": 0.5, "wave_amplitude": 40.0}) for z in altitudes]
-    out["altitude (moderate)"] = {"values": altitudes, "mhat": series, "increasing": bool(np.all(np.diff(series) >= 0))}
+    for label, weather in (("calm", calm), ("moderate", {**calm, "fog": 0.15, "rain": 0.5, "wave_amplitude": 40.0})):
+        out[f"altitude ({label})"] = {"values": altitudes,
+                                      **_rises([pd(_near(probe, z), **weather) for z in altitudes])}
+    row_altitudes = (20.0, 50.0, 100.0, 200.0, 400.0)
+    truth_surveys = [survey(n_truth, preset=PRESET, seed=3,
+                            weather={k: v for k, v in w.items() if k != "sun_elevation"})
+                     for w in DEFAULT_WEATHERS.values()]
     rows = {}
-    for z in (20.0, 50.0, 100.0, 200.0, 400.0):
-        means = [float(ambiguity_slices(learner, [z], w, resolution=25.0)[0].mean()) for w in DEFAULT_WEATHERS.values()]
-        rows[f"z={z:g}"] = {"rows": list(DEFAULT_WEATHERS), "mean_mhat": means,
-                            "increasing": bool(np.all(np.diff(means) >= 0))}
+    for z in row_altitudes:
+        means = [pd(_near(probe, z), **{k: v for k, v in w.items() if k != "sun_elevation"})
+                 for w in DEFAULT_WEATHERS.values()]
+        truth = []
+        for data in truth_surveys:
+            zs = data.features[:, data.feature_names.index("z")]
+            truth.append(float(data.labels[np.abs(np.log(zs / z)) < np.log(1.3)].mean()))
+        rows[f"z={z:g}"] = {"rows": list(DEFAULT_WEATHERS), **_rises(means), "survey_rate": truth}
     out["map_rows"] = rows
     return out
 
@@ -185,7 +212,7 @@ def main() -> None:
         "baselines": "logistic regression (same trainer, lr 1e-2, no penalty) and the constant train-mean predictor",
         "target": "held-out poses with >= 1 true object in the footprint: did an object go unconfirmed",
         "protocols": protocols,
-        "directions": directions(learner),
+        "directions": directions(learner, test, quick=args.quick),
         "wall_seconds": time.perf_counter() - t_start,
     }
     atomic_write_json(os.path.join(RESULTS, "dsa_quality.json"), result)  # never half a result file

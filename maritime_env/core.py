@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import gc
 import warnings
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
-__all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "SimulationCore", "validate_reset_options"]
+__all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays", "SimulationCore", "validate_reset_options"]
 
 RNG_CHUNK = 32
 N_CLUTTER_MODES = 3
@@ -36,6 +36,38 @@ DISCRETE_MOVES = np.array(
     [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
 _RESET_OPTION_KEYS = ("weather", "uav_positions", "object_positions")
+
+
+class FrameArrays(NamedTuple):
+    """What the per-agent infos say about N camera frames, as arrays (no per-frame Python objects).
+
+    Row ``i`` is sub-env ``i`` of a parameter-sharing VecEnv (UAV ``i % n_uavs`` of copy ``i // n_uavs``), the order of
+    :meth:`SimulationCore.agent_infos`; every field is the info key of the same name. The arrays are fresh or
+    read-only views of result arrays the simulator never writes again: they stay valid after later steps.
+    """
+
+    #: (N, 3) float64 UAV positions [m]
+    pose: np.ndarray
+    #: (N,) int64 step index since the episode's reset
+    step: np.ndarray
+    #: (N, 4) float64 weather, columns in :data:`WEATHER_KEYS` order (fog, rain, wave_length, wave_amplitude)
+    weather: np.ndarray
+    #: (N,) float64 sun elevation [degrees]
+    sun_elevation: np.ndarray
+    #: (N, 2) float64 search datum [m]
+    datum: np.ndarray
+    #: (N, k, 7) float32 detection rows ``class_id, confidence, u, v, w, h, object_id``
+    detections: np.ndarray
+    #: (N, O) float32 ground truth: nothing that runs in flight may read it (nor ``object_id``)
+    locational_probabilities: np.ndarray
+    #: (N,) int64 false positives in the frame
+    n_false_positives: np.ndarray
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def validate_reset_options(options: Any, cfg: MaritimeSearchConfig) -> dict[str, Any]:
@@ -622,6 +654,21 @@ class SimulationCore:
         if isinstance(idx, slice):
             return self._weather_cache[idx]
         return [self._weather_cache[b] for b in np.asarray(idx).tolist()]
+
+    def frame_arrays(self) -> FrameArrays:
+        """:class:`FrameArrays` of every (env, UAV) now, env-major (index b·U + u): the content of
+        :meth:`agent_infos` without building a dict per frame."""
+        n_u = self.n_uavs
+        return FrameArrays(
+            pose=_read_only(self.uav_positions.reshape(-1, 3)),
+            step=np.repeat(self.steps, n_u),
+            weather=np.repeat(self.weather, n_u, axis=0),
+            sun_elevation=np.repeat(np.rad2deg(self.sun_elevation), n_u),
+            datum=np.repeat(self.ship_initial_position, n_u, axis=0),
+            detections=_read_only(self.detections.reshape(-1, *self.detections.shape[2:])),
+            locational_probabilities=_read_only(self.locational_probabilities.reshape(-1, self.n_objects)),
+            n_false_positives=np.asarray(self.n_false_positives).reshape(-1).astype(np.int64),
+        )
 
     def agent_infos(self, env_indices: np.ndarray | None = None,
                     time_limit_truncated: np.ndarray | None = None) -> list[dict[str, Any]]:

@@ -37,6 +37,15 @@ the same seed and actions (tested).
     (:class:`~sb3_erppo.dsa.AmbiguityObservation`, :class:`~sb3_erppo.dsa.DSACallback`,
     :func:`~sb3_erppo.search.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
 
+Frame arrays (batched backend)
+    ``venv.step_frames`` and ``venv.current_frames`` are :class:`~maritime_env.core.FrameArrays`: the simulator's
+    info keys of every sub-env as arrays, whatever ``infos`` says, so that what reads detections, poses and weather
+    (the DSA wrapper and callback, the evaluation) runs at minimal-info speed. ``step_frames``: the frames of the
+    last step, what its infos hold (for an episode that ended, its terminal frame). ``current_frames``: the frames
+    the observations just returned were made from (after the auto-reset; equal to ``step_frames`` except in the rows
+    of an episode that ended, and after ``reset()`` the reset frames, which ``reset_infos`` hold). Wrappers forward
+    the attributes (SB3's ``VecEnvWrapper.__getattr__``).
+
 Arrays handed out
     Observations, states and the infos' arrays stay as they were for as long as anything holds them (the array, a
     view of it, a tensor made from it, a weak reference); the simulator writes a step's results either into fresh
@@ -61,11 +70,12 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvO
 
 from maritime_env._buffers import BufferRing
 from maritime_env.config import MaritimeSearchConfig, make_config
-from maritime_env.core import SimulationCore
+from maritime_env.core import FrameArrays, SimulationCore
 from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, render_rgb
 from maritime_env.viewer import HumanViewer, import_pygame
 
-__all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "make_vec_env", "require_full_infos"]
+__all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "frames_source", "make_vec_env",
+           "require_full_infos"]
 
 BACKENDS = ("supersuit", "batched")
 INFO_MODES = ("full", "minimal")
@@ -99,6 +109,17 @@ def require_full_infos(venv: Any, user: str) -> None:
         raise ValueError(f"{user} reads the simulator's info keys (detections, pose, weather, step, "
                          "locational_probabilities): build the VecEnv with maritime_env.make_vec_env(..., infos='full'), "
                          f"got infos={mode!r}")
+
+
+def frames_source(venv: Any) -> Any:
+    """The VecEnv down a stack of VecEnv wrappers that hands out :class:`~maritime_env.core.FrameArrays`
+    (``step_frames``, ``current_frames``: the batched backend; module docs), else None (read the infos then)."""
+    env = venv
+    while env is not None:
+        if "step_frames" in vars(env):
+            return env
+        env = vars(env).get("venv")
+    return None
 
 
 def _indices(indices: VecEnvIndices, n: int) -> list[int]:
@@ -158,6 +179,8 @@ class BatchedMaritimeVecEnv(VecEnv):
         self.seed(_fresh_seed() if seed is None else _check_seed(seed))
         self._actions: np.ndarray | None = None
         self._views = [_SubEnvView(self.core, i // self.n_uavs, i % self.n_uavs) for i in range(self.num_envs)]
+        self.step_frames: FrameArrays | None = None  # module docs: "Frame arrays"
+        self.current_frames: FrameArrays | None = None
 
     # ------------------------------------------------------------------ seeding / reset
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -174,6 +197,7 @@ class BatchedMaritimeVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = self._infos(None)
+        self.step_frames = self.current_frames = self.core.frame_arrays()
         obs, state = self.core.observe()
         return self._flatten(obs, state)
 
@@ -211,6 +235,7 @@ class BatchedMaritimeVecEnv(VecEnv):
         terminated, truncated = core.terminated, core.truncated
         done_envs = np.flatnonzero(terminated | truncated)
         infos = self._infos(None, truncated)
+        self.step_frames = self.current_frames = core.frame_arrays()
         rewards = core.rewards.reshape(-1).copy()
         dones = np.repeat(terminated | truncated, n_u)
         obs, state = core.observe()
@@ -222,6 +247,7 @@ class BatchedMaritimeVecEnv(VecEnv):
             reset_infos = self._infos(done_envs)
             for j, b in enumerate(done_envs.tolist()):
                 self.reset_infos[b * n_u:(b + 1) * n_u] = reset_infos[j * n_u:(j + 1) * n_u]
+            self.current_frames = core.frame_arrays()
             obs, state = core.observe()
         return self._flatten(obs, state), rewards, dones, infos
 

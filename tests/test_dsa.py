@@ -460,27 +460,34 @@ def test_plots_write_png(tmp_path, fitted):
 COMMITTED_LEARNER = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "dsa_learner_paper.pt"
 
 
-def _mhat(learner, z, **weather):
-    from sb3_erppo.dsa.features import compute_features
-
-    w = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0, "sun_elevation": 50.0, **weather}
-    features = compute_features(np.array([[250.0, 250.0, z]]), np.zeros(1),
-                                np.array([[w["rain"], w["fog"], w["wave_length"], w["wave_amplitude"]]]),
-                                learner.metadata["feature_context"], np.array([w["sun_elevation"]]), learner.feature_names,
-                                datum=np.array([250.0, 250.0]))
-    return float(learner.predict(features)[0])
+CALM = {"fog": 0.0, "rain": 0.0, "wave_length": 3000.0, "wave_amplitude": 10.0}
 
 
 def _check_directions(learner):
-    from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS, ambiguity_slices
+    """Each factor's direction as partial dependence over held-out looks made near the altitude in question
+    (``benchmarks/dsa_quality.py`` reports the whole sweeps and the survey's own rates): from a calm sea, each of
+    fog, rain and waves raises M̂; so does altitude; and in the weather rows
+    of ``plot_ambiguity_map`` clear weather is below the other two, and the storm above moderate weather at 100 m.
+    (Below 50 m the survey's own rates of moderate weather and the storm are equal, about 0.67: persons cannot be
+    confirmed in either, ships in both.)"""
+    from sb3_erppo.dsa.plotting import DEFAULT_WEATHERS
 
-    for factor, worst in (("fog", 0.3), ("rain", 1.0), ("wave_amplitude", 80.0)):
-        assert _mhat(learner, 15.0, **{factor: worst}) > _mhat(learner, 15.0) + 0.05, factor
-    assert _mhat(learner, 400.0, fog=0.15, rain=0.5, wave_amplitude=40.0) > \
-        _mhat(learner, 10.0, fog=0.15, rain=0.5, wave_amplitude=40.0) + 0.2  # altitude
-    for z in (20.0, 100.0):  # the rows of plot_ambiguity_map: clear < moderate < storm
-        means = [float(ambiguity_slices(learner, [z], w, resolution=50.0)[0].mean()) for w in DEFAULT_WEATHERS.values()]
-        assert means[0] < means[1] < means[2], (z, means)
+    probe = survey(10_000, preset="paper", seed=11).features
+    z = probe[:, 2]
+
+    def pd(altitude, **weather):
+        near = probe[np.abs(np.log(z / altitude)) < np.log(1.3)]
+        return learner.partial_dependence(near, **weather)
+
+    # each factor where the survey's own rate moves most: fog at 30 m (0.61 -> 0.68), rain and waves at 15 m
+    for factor, worst, altitude in (("fog", 0.3, 30.0), ("rain", 1.0, 15.0), ("wave_amplitude", 80.0, 15.0)):
+        assert pd(altitude, **{**CALM, factor: worst}) > pd(altitude, **CALM) + 0.02, factor
+    assert pd(200.0, **CALM) > pd(15.0, **CALM) + 0.3  # altitude
+    rows = {altitude: [pd(altitude, **{k: v for k, v in w.items() if k != "sun_elevation"})
+                       for w in DEFAULT_WEATHERS.values()] for altitude in (20.0, 100.0)}
+    for altitude, (clear, moderate, storm) in rows.items():
+        assert clear < moderate and clear < storm, (altitude, rows)
+    assert rows[100.0][2] > rows[100.0][1], rows
 
 
 def test_the_committed_learner_rises_with_each_factor():
@@ -494,7 +501,7 @@ def test_the_committed_learner_rises_with_each_factor():
 @pytest.mark.slow
 def test_a_fresh_default_learner_rises_with_each_factor():
     learner = DSALearner()
-    learner.fit(survey(100_000, seed=0), epochs=10)
+    learner.fit(survey(100_000, seed=0))
     _check_directions(learner)
 
 

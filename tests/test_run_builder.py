@@ -132,13 +132,19 @@ def test_the_ambiguity_observation_sees_every_episodes_first_pose(shared_learner
     venv = spec.make_vec_env(learner=learner)
     wrapper = venv.venv
     assert isinstance(venv, VecMonitor) and isinstance(wrapper, AmbiguityObservation)
+    # the same run with full infos, to read each episode's reset infos
+    full = RunSpec.from_config("erppo", "MaritimeSearch-v0", overrides={"n_envs": 1},
+                               env_kwargs={"preset": "easy", "n_uavs": 2, "max_steps": 5, "infos": "full"},
+                               n_timesteps=100).make_vec_env(learner=learner).venv.venv
     obs = venv.reset()
-    np.testing.assert_allclose(obs["ambiguity"], wrapper.ambiguity_from_infos(wrapper.venv.reset_infos))
+    full.reset()
+    np.testing.assert_allclose(obs["ambiguity"], wrapper.ambiguity_from_infos(full.reset_infos))
     for _ in range(5):  # the episode ends at step 5: the returned observation is the next episode's first
-        obs, _, dones, _ = venv.step(np.zeros((venv.num_envs, *venv.action_space.shape), dtype=np.float32))
+        action = np.zeros((venv.num_envs, *venv.action_space.shape), dtype=np.float32)
+        obs, _, dones, _ = venv.step(action)
+        full.step(action)
     assert dones.all()
-    expected = wrapper.ambiguity_from_infos(wrapper.venv.reset_infos)
-    np.testing.assert_allclose(obs["ambiguity"], expected)
+    np.testing.assert_allclose(obs["ambiguity"], wrapper.ambiguity_from_infos(full.reset_infos))
 
 
 def test_dsa_settings_reach_the_fit_and_the_retraining() -> None:

@@ -137,13 +137,14 @@ def test_minimal_infos_same_trajectory_and_only_sb3_keys(backend):
     assert all(info == {} for r in minimal[3::2] for info in r)
 
 
-def test_minimal_infos_refused_by_what_reads_the_simulator_keys():
+def test_minimal_infos_refused_where_nothing_else_gives_the_simulator_keys():
+    """SuperSuit's minimal infos have no frame arrays: what reads the simulator's keys refuses them."""
     from sb3_erppo.dsa.callbacks import DSACallback
     from sb3_erppo.dsa import DSALearner
     from sb3_erppo.search.evaluation import evaluate, random_policy
     from sb3_erppo.dsa.wrappers import AmbiguityObservation
 
-    venv = make_vec_env(1, seed=0, backend="batched", preset="easy", infos="minimal")
+    venv = make_vec_env(1, seed=0, backend="supersuit", preset="easy", infos="minimal")
     with pytest.raises(ValueError, match=r"AmbiguityObservation.*infos='full'\), got infos='minimal'"):
         AmbiguityObservation(venv, DSALearner())
     with pytest.raises(ValueError, match=r"evaluate.*infos='full'"):
@@ -151,6 +152,93 @@ def test_minimal_infos_refused_by_what_reads_the_simulator_keys():
     model = PPO("MultiInputPolicy", VecMonitor(venv), n_steps=8, batch_size=8, n_epochs=1)
     with pytest.raises(ValueError, match=r"DSACallback.*infos='full'"):
         model.learn(8, callback=DSACallback(DSALearner()))
+
+
+def _frame_rows(frames, i):
+    from maritime_env.core import WEATHER_KEYS
+
+    return {"pose": frames.pose[i], "step": frames.step[i], "weather": dict(zip(WEATHER_KEYS, frames.weather[i])),
+            "sun_elevation": frames.sun_elevation[i], "datum": frames.datum[i], "detections": frames.detections[i],
+            "locational_probabilities": frames.locational_probabilities[i],
+            "n_false_positives": frames.n_false_positives[i]}
+
+
+def _assert_same_info(frame_row, info):
+    for key, value in frame_row.items():
+        if key == "weather":
+            assert value == pytest.approx(info[key]), key
+        else:
+            np.testing.assert_array_equal(np.asarray(value), np.asarray(info[key]), err_msg=key)
+
+
+@pytest.mark.parametrize("infos", ["full", "minimal"])
+def test_frame_arrays_hold_what_the_infos_hold(infos):
+    """``step_frames`` = the step's infos (terminal frames included), ``current_frames`` = the frames behind the
+    returned observations (``reset_infos`` where an episode just ended), in either infos mode; and they keep their
+    values after later steps."""
+    reference = make_vec_env(2, seed=5, backend="batched", preset="easy", max_steps=4)
+    venv = make_vec_env(2, seed=5, backend="batched", preset="easy", max_steps=4, infos=infos)
+    reference.reset()
+    venv.reset()
+    for i in range(venv.num_envs):
+        _assert_same_info(_frame_rows(venv.current_frames, i), reference.reset_infos[i])
+    rng = np.random.default_rng(0)
+    kept, any_done = [], False
+    for _ in range(9):
+        actions = _actions(venv, rng)
+        _, _, dones, ref_infos = reference.step(actions)
+        venv.step(actions)
+        for i in range(venv.num_envs):
+            _assert_same_info(_frame_rows(venv.step_frames, i), ref_infos[i])
+            _assert_same_info(_frame_rows(venv.current_frames, i),
+                              reference.reset_infos[i] if dones[i] else ref_infos[i])
+        kept.append((venv.step_frames, [dict(i) for i in ref_infos]))
+        any_done |= bool(dones.any())
+    assert any_done
+    for frames, ref in kept:  # nothing later wrote into them
+        for i in range(venv.num_envs):
+            _assert_same_info(_frame_rows(frames, i), ref[i])
+    with pytest.raises(ValueError):
+        venv.step_frames.detections[0, 0, 0] = 1.0  # read-only
+
+
+def test_what_reads_the_simulator_keys_gives_the_same_from_frames_and_from_infos():
+    """The DSA wrapper, the DSA callback's records and the evaluation on the batched env with minimal infos (frame
+    arrays) equal what they give from SuperSuit's full infos on the same episodes."""
+    from sb3_erppo.dsa import DSALearner, survey
+    from sb3_erppo.dsa.callbacks import DSACallback
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
+    from sb3_erppo.search.evaluation import evaluate, random_policy
+
+    learner = DSALearner(hidden_sizes=(8,), seed=0)
+    learner.fit(survey(2000, preset="easy", seed=0), epochs=1)
+    kwargs = dict(seed=3, preset="easy", max_steps=6)
+    by_infos = AmbiguityObservation(VecMonitor(make_vec_env(2, backend="supersuit", **kwargs)), learner)
+    by_frames = AmbiguityObservation(VecMonitor(make_vec_env(2, backend="batched", infos="minimal", **kwargs)), learner)
+    np.testing.assert_allclose(by_infos.reset()["ambiguity"], by_frames.reset()["ambiguity"], atol=1e-6)
+    records = [DSACallback(learner), DSACallback(learner)]
+    for callback in records:
+        callback.set_env_config(by_frames.get_attr("config", [0])[0])
+    rng = np.random.default_rng(1)
+    ended = 0
+    for _ in range(14):
+        actions = _actions(by_infos, rng)
+        obs_i, _, dones, infos_i = by_infos.step(actions)
+        obs_f, _, _, infos_f = by_frames.step(actions)
+        np.testing.assert_allclose(obs_i["ambiguity"], obs_f["ambiguity"], atol=1e-6)
+        for i in np.flatnonzero(dones):
+            ended += 1
+            np.testing.assert_allclose(infos_i[i]["terminal_observation"]["ambiguity"],
+                                       infos_f[i]["terminal_observation"]["ambiguity"], atol=1e-6)
+        records[0].add_infos(list(infos_i))
+        records[1].add_frames(by_frames.venv.venv.step_frames)
+    assert ended and len(records[0].buffer) == len(records[1].buffer) > 0
+    for name in ("features", "confidences", "labels"):
+        np.testing.assert_array_equal(getattr(records[0].buffer, name), getattr(records[1].buffer, name))
+    episodes = [evaluate(random_policy(v, seed=2), VecMonitor(v), n_episodes=4)
+                for v in (make_vec_env(2, backend="supersuit", **kwargs),
+                          make_vec_env(2, backend="batched", infos="minimal", **kwargs))]
+    np.testing.assert_equal(episodes[0], episodes[1])
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

@@ -1,8 +1,8 @@
 """DSACallback: keep the DSA learner up to date with what the UAVs see during training (paper Alg. 1, line
 "Estimate Spatiotemporal Ambiguity Map").
 
-Every env step the callback turns the step infos (``self.locals["infos"]``) into DSA records of what a UAV knows in
-flight: its pose, the step, the weather and sun, and its own detections, never the ground truth
+Every env step the callback turns the step's frames (the batched VecEnv's ``step_frames`` arrays; on other VecEnvs
+the step infos, ``self.locals["infos"]``) into DSA records of what a UAV knows in flight: its pose, the step, the weather and sun, and its own detections, never the ground truth
 (:func:`sb3_erppo.dsa.records_from_infos` with ``label="detections"``, see :meth:`DSACallback.add_infos`), and
 appends them to a
 bounded ring buffer (numpy, vectorized: one slice write per step). Every ``retrain_freq`` env steps (once
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, DetectionDataset, records_from_infos
+from maritime_env.vec_env import frames_source, require_full_infos
+from sb3_erppo.dsa.dataset import DEFAULT_SIGMA, DetectionDataset, records_from_frames, records_from_infos
 from sb3_erppo.dsa.features import FEATURE_NAMES, camera_context, env_config
 from sb3_erppo.dsa.learner import DSALearner
 
@@ -267,17 +267,34 @@ class DSACallback(BaseCallback):
             )
         return history
 
+    def add_frames(self, frames: Any) -> int:
+        """:meth:`add_infos` for the batched VecEnv's :class:`~maritime_env.core.FrameArrays` of one step (its
+        ``step_frames``): the same records (the detections only, no ground truth), no dict per frame."""
+        context = self._context if self._context is not None else self.learner.metadata.get("feature_context")
+        features, confidences, labels = records_from_frames(
+            frames, sigma=self.sigma, entropy_kind=self.entropy_kind, label="detections",
+            confirm_threshold=self._confirm_threshold, context=context, names=self.feature_names,
+        )
+        self.buffer.add(features, confidences, labels)
+        return len(features)
+
     # -- SB3 hooks -------------------------------------------------------------------------------------------
     def _init_callback(self) -> None:
-        require_full_infos(self.training_env, "DSACallback")
+        self._frames = frames_source(self.training_env)
+        if self._frames is None:
+            require_full_infos(self.training_env, "DSACallback")  # the step infos are what it reads
         config = env_config(self.training_env)
         if config is not None:
             self.set_env_config(config)
 
     def _on_step(self) -> bool:
-        infos = self.locals.get("infos")
-        if infos:
-            self.add_infos(list(infos))
+        frames = None if getattr(self, "_frames", None) is None else self._frames.step_frames
+        if frames is not None:
+            self.add_frames(frames)
+        else:
+            infos = self.locals.get("infos")
+            if infos:
+                self.add_infos(list(infos))
         self.logger.record("dsa/records", len(self.buffer))
         if len(self.buffer):
             self.logger.record("dsa/ambiguous_fraction", float(self.buffer.labels[: len(self.buffer)].mean()))

@@ -25,6 +25,7 @@ from sb3_erppo.common.ambiguity import ENTROPY_KINDS, ambiguity_mask
 
 from sb3_erppo.common.files import atomic_write, json_safe
 from sb3_erppo.dsa.features import (
+    CORE_TO_FEATURE_WEATHER,
     FEATURE_NAMES,
     LEGACY_FEATURE_NAMES,
     NON_NEGATIVE,
@@ -46,6 +47,7 @@ __all__ = [
     "WEATHER_KEYS",
     "DetectionDataset",
     "records_from_arrays",
+    "records_from_frames",
     "records_from_infos",
     "roc_auc",
 ]
@@ -156,6 +158,29 @@ def records_from_infos(
     return records_from_arrays(pose, step, weather, locational, detections, sigma, entropy_kind, label=label,
                                confirm_threshold=confirm_threshold, sun_elevation=sun, context=context, names=names,
                                datum=datum)
+
+
+def records_from_frames(
+    frames: Any,
+    sigma: float = DEFAULT_SIGMA,
+    entropy_kind: str = "binary",
+    *,
+    label: str = "detections",
+    confirm_threshold: float = 0.7,
+    context: Mapping[str, float] | None = None,
+    names: Sequence[str] = LEGACY_FEATURE_NAMES,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`records_from_infos` for the batched VecEnv's :class:`~maritime_env.core.FrameArrays` (its
+    ``step_frames``): the same records, without a dict per frame. ``label="entropy"`` reads the frames' ground
+    truth ``locational_probabilities``; the in-flight ``"detections"`` label reads only the detections."""
+    if label not in ("entropy", "detections"):
+        raise ValueError(f"label={label!r}: records from step frames are labelled 'detections' (in flight) or 'entropy' "
+                         "(the paper's, from ground truth); 'unconfirmed' needs the survey's view of the true objects")
+    weather = np.asarray(frames.weather, dtype=np.float64)[:, CORE_TO_FEATURE_WEATHER]
+    return records_from_arrays(
+        frames.pose, frames.step, weather, frames.locational_probabilities if label == "entropy" else None,
+        frames.detections, sigma, entropy_kind, label=label, confirm_threshold=confirm_threshold,
+        sun_elevation=frames.sun_elevation, context=context, names=names, datum=frames.datum)
 
 
 def records_from_arrays(

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "CORE_TO_FEATURE_WEATHER",
     "FEATURE_NAMES",
     "FEATURE_NAMES_0_2",
     "LEGACY_FEATURE_NAMES",
@@ -54,6 +55,9 @@ FEATURE_NAMES: tuple[str, ...] = (*LEGACY_FEATURE_NAMES, "sun_elevation", "log_p
 FEATURE_NAMES_0_2: tuple[str, ...] = FEATURE_NAMES[:-1]
 #: weather keys of the env infos, in feature order
 WEATHER_KEYS: tuple[str, ...] = ("rain", "fog", "wave_length", "wave_amplitude")
+#: the columns of the simulator's weather arrays (``maritime_env.core.WEATHER_KEYS``: fog, rain, wave_length,
+#: wave_amplitude) that give :data:`WEATHER_KEYS` order
+CORE_TO_FEATURE_WEATHER: list[int] = [1, 0, 2, 3]
 #: columns that can never be negative
 NON_NEGATIVE: tuple[str, ...] = ("z", "t", "rain", "fog", "wave_length", "wave_amplitude", "sun_elevation",
                                  "optical_depth", "datum_distance")

@@ -414,6 +414,36 @@ class DSALearner:
                 torch.set_num_threads(threads_before)
         return out
 
+    def partial_dependence(self, features: np.ndarray, **columns: float) -> float:
+        """Mean M̂ over the looks ``features`` (rows of this learner's columns, e.g. a held-out survey) with some raw
+        columns set to one value for every look: ``partial_dependence(test.features, z=30.0, fog=0.2)``. The derived
+        columns (``log_pixels_on_person``, ``optical_depth``) are recomputed from the set values; the others keep
+        each look's own (position, time, distance to the datum, sun). This is how a factor's direction is read off a
+        map whose M̂ also depends on where and when a look is made.
+
+        :raises ValueError: on a column this learner does not read, or one that is derived
+        """
+        names = self.feature_names
+        derived = ("log_pixels_on_person", "optical_depth", "datum_distance")
+        bad = [k for k in columns if k not in names or k in derived]
+        if bad:
+            raise ValueError(f"partial_dependence sets raw columns of this learner {[n for n in names if n not in derived]}, "
+                             f"got {bad}")
+        rows = np.array(features, dtype=np.float32, copy=True).reshape(-1, len(names))
+        for key, value in columns.items():
+            rows[:, names.index(key)] = float(value)
+        recompute = [n for n in ("log_pixels_on_person", "optical_depth") if n in names]
+        if recompute:
+            col = {n: rows[:, i].astype(np.float64) for i, n in enumerate(names)}
+            zeros = np.zeros(len(rows))
+            poses = np.column_stack([col.get("x", zeros), col.get("y", zeros), col["z"]])
+            weather = np.column_stack([col.get(k, zeros) for k in ("rain", "fog", "wave_length", "wave_amplitude")])
+            values = compute_features(poses, col.get("t", zeros), weather, self.metadata.get("feature_context") or {},
+                                      None, recompute)
+            for j, n in enumerate(recompute):
+                rows[:, names.index(n)] = values[:, j]
+        return float(self.predict(rows).mean())
+
     def map_datum(self, datum: Sequence[float] | None = None) -> np.ndarray:
         """The (x, y) datum a map is drawn for: ``datum``, checked, or the centre of the learner's area."""
         if datum is None:

@@ -3,9 +3,10 @@
 :class:`AmbiguityObservation` adds the key ``"ambiguity"`` to each sub-env's Dict observation: element 0 is
 M̂ = q_Θ(x, t, W) at the UAV's own pose (the value ERPPO gates its L1/L2 term on), the next elements M̂ at a few
 offsets around it (by default ±``neighbourhood`` metres along x, y and z: 7 values), so the actor can see in which
-direction ambiguity falls. Poses, step index and weather come from the step infos (and ``venv.reset_infos`` after a
-reset: SB3's ``VecEnv.reset`` returns no infos), all sub-envs are predicted in one batched call in the main
-process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal step's own info).
+direction ambiguity falls. Poses, step index and weather come from the batched simulator's frame arrays
+(``current_frames``, ``step_frames``: no per-sub-env dicts, so any ``infos`` mode works), else from the step infos (and
+``venv.reset_infos`` after a reset: SB3's ``VecEnv.reset`` returns no infos); all sub-envs are predicted in one
+batched call in the main process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal step's own info).
 
 It may sit anywhere in a stack of VecEnv wrappers: SB3's wrappers do not forward ``reset_infos``, so the first
 pose of an episode is read from the simulator underneath when the wrapped env's reset infos lack it. The run builder
@@ -23,8 +24,9 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from maritime_env.vec_env import require_full_infos
-from sb3_erppo.dsa.features import WEATHER_KEYS, camera_context, compute_features, env_config
+from maritime_env.core import FrameArrays
+from maritime_env.vec_env import frames_source, require_full_infos
+from sb3_erppo.dsa.features import CORE_TO_FEATURE_WEATHER, WEATHER_KEYS, camera_context, compute_features, env_config
 from sb3_erppo.erppo.erppo import DEFAULT_AMBIGUITY_KEY, UNKNOWN_AMBIGUITY
 from sb3_erppo.dsa.learner import DSALearner
 
@@ -77,7 +79,8 @@ class AmbiguityObservation(VecEnvWrapper):
             raise ValueError(
                 f"AmbiguityObservation needs a Dict observation space, got {type(venv.observation_space).__name__}"
             )
-        require_full_infos(venv, "AmbiguityObservation")
+        if frames_source(venv) is None:
+            require_full_infos(venv, "AmbiguityObservation")  # the infos are what it reads
         if AMBIGUITY_KEY in venv.observation_space.spaces:
             raise ValueError(f"the observation space already has a key {AMBIGUITY_KEY!r}")
         if not isinstance(learner, DSALearner):
@@ -134,36 +137,54 @@ class AmbiguityObservation(VecEnvWrapper):
         step = np.asarray([infos[i].get("step", 0) for i in rows], dtype=np.float64)
         weather = np.asarray([[float(infos[i]["weather"][k]) for k in WEATHER_KEYS] for i in rows], dtype=np.float64)
         names = self.learner.feature_names
-        sun = None
+        sun = datum = None
         if "sun_elevation" in names:
             try:
                 sun = np.asarray([infos[i]["sun_elevation"] for i in rows], dtype=np.float64)
             except KeyError:
                 raise ValueError("the DSA learner reads the sun ('sun_elevation'), but the env infos lack it: the "
                                  "learner's feature schema does not match this env") from None
-        datum = None
         if "datum_distance" in names:
             try:
                 datum = np.asarray([infos[i]["datum"] for i in rows], dtype=np.float64).reshape(len(rows), 2)
             except KeyError:
                 raise ValueError("the DSA learner reads the distance to the search datum ('datum_distance'), but the "
                                  "env infos lack 'datum': the learner's feature schema does not match this env") from None
-        lo, hi = self._clip_bounds()
-        points = np.clip(pose[:, None, :] + self.offsets[None, :, :], lo, hi)  # (r, m, 3)
-        m = self.n_values
-        context = self._context if self._context is not None else self.learner.metadata.get("feature_context") or {}
-        features = compute_features(points.reshape(-1, 3), np.repeat(step, m), np.repeat(weather, m, axis=0), context,
-                                    None if sun is None else np.repeat(sun, m), names,
-                                    datum=None if datum is None else np.repeat(datum, m, axis=0))
-        values = self.learner.predict(features).reshape(len(rows), m)
-        out[rows] = np.clip(values, 0.0, 1.0)
+        out[rows] = self._predict(pose, step, weather, sun, datum)
         return out
 
+    def ambiguity_from_frames(self, frames: FrameArrays, rows: np.ndarray | None = None) -> np.ndarray:
+        """(n, m) float32 M̂ values of the frames' rows ``rows`` (all by default): the batched env's
+        :class:`~maritime_env.core.FrameArrays`, no per-sub-env dicts."""
+        pick = slice(None) if rows is None else np.asarray(rows, dtype=np.int64)
+        pose = frames.pose[pick]
+        if not self.learner.is_fitted or len(pose) == 0:
+            return np.full((len(pose), self.n_values), self.default_value, dtype=np.float32)
+        weather = frames.weather[pick][:, CORE_TO_FEATURE_WEATHER]
+        return self._predict(pose, frames.step[pick], weather, frames.sun_elevation[pick], frames.datum[pick])
+
+    def _predict(self, pose: np.ndarray, step: np.ndarray, weather: np.ndarray, sun: np.ndarray | None,
+                 datum: np.ndarray | None) -> np.ndarray:
+        """M̂ at the poses and their offsets, (r, m), one ``predict`` call; ``weather`` (r, 4) in feature order."""
+        lo, hi = self._clip_bounds()
+        points = np.clip(np.asarray(pose, dtype=np.float64)[:, None, :] + self.offsets[None, :, :], lo, hi)  # (r, m, 3)
+        m, r = self.n_values, len(points)
+        context = self._context if self._context is not None else self.learner.metadata.get("feature_context") or {}
+        names = self.learner.feature_names
+        features = compute_features(points.reshape(-1, 3), np.repeat(step, m), np.repeat(weather, m, axis=0), context,
+                                    None if sun is None or "sun_elevation" not in names else np.repeat(sun, m), names,
+                                    datum=None if datum is None or "datum_distance" not in names
+                                    else np.repeat(datum, m, axis=0))
+        return np.clip(self.learner.predict(features).reshape(r, m), 0.0, 1.0)
+
     def _augment(self, obs: VecEnvObs, infos: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+        return self._with_ambiguity(obs, self.ambiguity_from_infos(infos))
+
+    def _with_ambiguity(self, obs: VecEnvObs, values: np.ndarray) -> dict[str, np.ndarray]:
         if not isinstance(obs, dict):
             raise ValueError(f"expected Dict observations from the wrapped VecEnv, got {type(obs).__name__}")
         out = dict(obs)
-        out[AMBIGUITY_KEY] = self.ambiguity_from_infos(infos)
+        out[AMBIGUITY_KEY] = values
         return out
 
     def _reset_infos(self) -> list[dict[str, Any]]:
@@ -183,25 +204,38 @@ class AmbiguityObservation(VecEnvWrapper):
     # -- VecEnv API ------------------------------------------------------------------------------------------
     def reset(self) -> VecEnvObs:
         obs = self.venv.reset()
+        source = frames_source(self.venv)
+        if source is not None:
+            self.reset_infos = list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
+            return self._with_ambiguity(obs, self.ambiguity_from_frames(source.current_frames))
         self.reset_infos = self._reset_infos()
         return self._augment(obs, self.reset_infos)
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        reset_infos = self._reset_infos()
-        # the observation of a finished sub-env is already the next episode's first: its pose is in reset_infos
-        # (fall back to the step info where the venv does not fill reset_infos)
-        current = [
-            reset_infos[i] if dones[i] and i < len(reset_infos) and "pose" in reset_infos[i] else infos[i]
-            for i in range(self.num_envs)
-        ]
-        obs = self._augment(obs, current)
-        done_idx = [i for i in range(self.num_envs) if dones[i] and isinstance(infos[i].get("terminal_observation"), dict)]
-        if done_idx:
-            terminal_values = self.ambiguity_from_infos([infos[i] for i in done_idx])
-            for row, i in enumerate(done_idx):
+        source = frames_source(self.venv)
+        if source is not None:  # the batched simulator: arrays, whatever its infos mode
+            obs = self._with_ambiguity(obs, self.ambiguity_from_frames(source.current_frames))
+            done_idx = np.flatnonzero(dones)
+            done_idx = np.asarray([i for i in done_idx.tolist()
+                                   if isinstance(infos[i].get("terminal_observation"), dict)], dtype=np.int64)
+            terminal_values = self.ambiguity_from_frames(source.step_frames, done_idx) if done_idx.size else None
+        else:
+            reset_infos = self._reset_infos()
+            # the observation of a finished sub-env is already the next episode's first: its pose is in
+            # reset_infos (fall back to the step info where the venv does not fill reset_infos)
+            current = [
+                reset_infos[i] if dones[i] and i < len(reset_infos) and "pose" in reset_infos[i] else infos[i]
+                for i in range(self.num_envs)
+            ]
+            obs = self._augment(obs, current)
+            done_idx = np.asarray([i for i in range(self.num_envs)
+                                   if dones[i] and isinstance(infos[i].get("terminal_observation"), dict)], dtype=np.int64)
+            terminal_values = self.ambiguity_from_infos([infos[i] for i in done_idx.tolist()]) if done_idx.size else None
+            self.reset_infos = reset_infos
+        if terminal_values is not None:
+            for row, i in enumerate(done_idx.tolist()):
                 terminal = dict(infos[i]["terminal_observation"])
                 terminal[AMBIGUITY_KEY] = terminal_values[row]
                 infos[i]["terminal_observation"] = terminal
-        self.reset_infos = reset_infos
         return obs, rewards, dones, infos

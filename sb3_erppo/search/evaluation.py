@@ -1,4 +1,5 @@
-"""Task metrics of the search, measured on the parameter-sharing VecEnv from the step infos alone.
+"""Task metrics of the search, measured on the parameter-sharing VecEnv from what its steps report (the batched
+backend's frame arrays, or the step infos).
 
 Sub-env ``i`` of a maritime VecEnv is UAV ``i % n_uavs`` of environment copy ``i // n_uavs`` (both backends).
 Per episode of each copy, :class:`EpisodeTracker` reports:
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from maritime_env.vec_env import require_full_infos
+from maritime_env.vec_env import frames_source, require_full_infos
 
 METRIC_NAMES = (
     "return",
@@ -63,12 +64,22 @@ class EpisodeTracker:
         self._length[copies] = 0
         self._false[copies] = 0
 
-    def update(self, rewards: np.ndarray, dones: np.ndarray, infos: Sequence[Mapping[str, Any]]) -> list[dict[str, float]]:
-        """Feed one VecEnv step; returns the metrics of the episodes that ended in it."""
+    def update(self, rewards: np.ndarray, dones: np.ndarray, infos: Sequence[Mapping[str, Any]] | None,
+               frames: Any = None) -> list[dict[str, float]]:
+        """Feed one VecEnv step; returns the metrics of the episodes that ended in it. The step's detections and
+        locational probabilities come from ``frames`` (the batched VecEnv's ``step_frames``) when given, else from
+        the infos."""
         n_u = self.n_uavs
-        probabilities = np.stack([np.asarray(info["locational_probabilities"], dtype=np.float64) for info in infos])
+        if frames is not None:
+            probabilities = np.asarray(frames.locational_probabilities, dtype=np.float64)
+            detections = np.asarray(frames.detections)
+        else:
+            if infos is None:
+                raise ValueError("EpisodeTracker.update needs the step's infos or its frames")
+            probabilities = np.stack([np.asarray(info["locational_probabilities"], dtype=np.float64) for info in infos])
+            detections = np.stack([np.asarray(info["detections"]) for info in infos])
         probabilities = probabilities.reshape(self.n_copies, n_u, self.n_objects).max(axis=1)
-        detections = np.stack([np.asarray(info["detections"]) for info in infos]).reshape(self.n_copies, n_u, -1, 7)
+        detections = detections.reshape(self.n_copies, n_u, -1, 7)
         false_hits = (detections[..., 6] < 0) & (detections[..., 1] >= self.confirm_threshold)
         self._length += 1
         self._return += np.asarray(rewards, dtype=np.float64).reshape(self.n_copies, n_u)[:, 0]
@@ -118,6 +129,7 @@ def maritime_dims(venv: VecEnv) -> tuple[int, int, int, float]:
 Policy = Callable[[Any], np.ndarray]
 
 
+
 def evaluate(
     policy: Policy,
     venv: VecEnv,
@@ -131,7 +143,9 @@ def evaluate(
     """
     if n_episodes < 1:
         raise ValueError(f"n_episodes={n_episodes!r} must be >= 1")
-    require_full_infos(venv, "evaluate")
+    source = frames_source(venv)
+    if source is None:
+        require_full_infos(venv, "evaluate")  # the step infos are what it reads
     tracker = EpisodeTracker(*maritime_dims(venv))
     obs = venv.reset()
     if on_step is not None:
@@ -139,7 +153,7 @@ def evaluate(
     while len(tracker.episodes) < n_episodes:
         actions = policy(obs)
         obs, rewards, dones, infos = venv.step(actions)
-        tracker.update(rewards, dones, infos)
+        tracker.update(rewards, dones, infos, None if source is None else source.step_frames)
         if on_step is not None:
             on_step(venv, obs, actions, infos)
     return tracker.episodes[:n_episodes]

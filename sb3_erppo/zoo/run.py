@@ -344,14 +344,17 @@ def _evaluate(value: Any) -> Any:
 # ---------------------------------------------------------------------------------------------------------------
 def maritime_vec_env(env_id: str, n_envs: int, seed: int | None, env_kwargs: Mapping[str, Any] | None = None) -> VecEnv:
     """The bare parameter-sharing VecEnv of a registered maritime id: ``n_envs`` oceans × ``n_uavs`` sub-envs.
-    ``env_kwargs`` are simulator config overrides, plus ``backend`` (``"batched"``, default, or ``"supersuit"``)."""
+    ``env_kwargs`` are simulator config overrides, plus ``backend`` (``"batched"``, default, or ``"supersuit"``) and
+    ``infos`` (default ``"minimal"`` on the batched backend, whose frame arrays give the DSA wrapper, the DSA callback
+    and the evaluation what they read, and ``"full"`` on SuperSuit's)."""
     import maritime_env
 
     if env_id not in MARITIME_ENV_IDS:
         raise ValueError(f"{env_id!r} is not a maritime env id; choose one of {sorted(MARITIME_ENV_IDS)}")
     kwargs = {**MARITIME_ENV_IDS[env_id], **(env_kwargs or {})}
     backend = kwargs.pop("backend", "batched")
-    return maritime_env.make_vec_env(int(n_envs), seed=seed, backend=backend, **kwargs)
+    infos = kwargs.pop("infos", "minimal" if backend == "batched" else "full")
+    return maritime_env.make_vec_env(int(n_envs), seed=seed, backend=backend, infos=infos, **kwargs)
 
 
 def saved_observation_space(model_path: str | os.PathLike) -> Any:
@@ -532,7 +535,7 @@ class RunSpec:
     def n_uavs(self) -> int:
         import maritime_env
 
-        config = {k: v for k, v in self.env_kwargs.items() if k != "backend"}
+        config = {k: v for k, v in self.env_kwargs.items() if k not in ("backend", "infos")}
         preset = config.pop("preset", "paper")
         return int(maritime_env.make_config(preset, **config).n_uavs)
 
@@ -545,7 +548,7 @@ class RunSpec:
         """The simulator overrides the DSA survey uses: it places the cameras itself (no action type, no backend),
         and its detector is the ``dsa:`` block's (the env's ``detector_weights``/``detector_classes`` go along only
         when that detector reads weights, e.g. ``"onnx"``)."""
-        dropped = {"backend", "action_type", "detector"}
+        dropped = {"backend", "infos", "action_type", "detector"}
         if self.dsa is None or self.dsa.detector in ("analytic", "image"):
             dropped |= {"detector_weights", "detector_classes"}
         return {k: v for k, v in self.env_kwargs.items() if k not in dropped}
