@@ -1,7 +1,7 @@
 """All throughput benchmarks side by side in one session, gathered into one report.
 
 Runs, one after the other on the same machine and commit, ``env_throughput.py`` (simulator: ParallelEnv, SuperSuit,
-batched; analytic and image detector; render + image detection), ``train_throughput.py`` (ERPPO against PPO) and
+batched; analytic and image detector; render + image detection), ``er_overhead.py`` (ERPPO against PPO) and
 ``dsa_throughput.py`` (survey, fit, predict_map); each writes its own JSON in ``benchmarks/results/`` as usual.
 Then it writes ``throughput_report.json`` and ``throughput_report.md`` with the headline numbers against the
 issues' targets, the load average around each run, and the machine.
@@ -222,7 +222,7 @@ def main() -> None:
         return
     if args.rebuild:
         previous = load("throughput_report.json")
-        rows = headline(load("env_throughput.json"), load("train_throughput.json"), load("dsa_throughput.json"))
+        rows = headline(load("env_throughput.json"), load("er_overhead.json"), load("dsa_throughput.json"))
         write_json("throughput_report.json", {**previous, "rows": rows})
         (RESULTS_DIR / "throughput_report.md").write_text(markdown(rows, previous["runs"], previous["machine"]))
         print("rebuilt the report;", "table rewritten" if write_performance_table() else "no table markers")
@@ -231,15 +231,15 @@ def main() -> None:
     commands = [
         ["-m", "benchmarks.env_throughput", "--duration", "0.3" if args.quick else "1.5",
          "--rounds", "1" if args.quick else "3", "--output", f"env_throughput{suffix}.json"],
-        ["-m", "benchmarks.train_throughput", "--repeats", "1" if args.quick else "5",
+        ["-m", "benchmarks.er_overhead", "--repeats", "1" if args.quick else "5",
          "--updates", "1" if args.quick else "10", "--train-repeats", "2" if args.quick else "12",
-         "--output", f"train_throughput{suffix}.json"],
+         "--output", f"er_overhead{suffix}.json"],
     ]
     if not args.quick:
         commands.append(["-m", "benchmarks.dsa_throughput"])
     runs = [run(command) for command in commands]
     env = load(f"env_throughput{suffix}.json")
-    train = load(f"train_throughput{suffix}.json")
+    train = load(f"er_overhead{suffix}.json")
     dsa = load("dsa_throughput.json")
     rows = headline(env, train, dsa)
     machine = machine_info()

@@ -1,228 +1,211 @@
-"""Training throughput of ERPPO against SB3's PPO on the same environment and settings.
+"""Training throughput against its bound: ERPPO (DSA observation, DSA callback, centralized critic) and SB3's PPO
+at the packaged ``erppo.yml`` settings, each term of the bound measured in the same run.
 
-Frames per second of ``learn()`` (environment steps collected and trained on, per wall-clock second) for:
+    python benchmarks/train_throughput.py                 # about 4 min on 2 cores
+    python benchmarks/train_throughput.py --quick         # smoke run
+    python benchmarks/train_throughput.py --device cuda   # the same on a GPU (never required)
 
-- ``ppo``: SB3's PPO with SB3's ``MultiInputPolicy``;
-- ``erppo_off``: ERPPO with ``er_coef=0`` (the drop-in: must cost nothing);
-- ``erppo_policy``: ERPPO with ``er_entropy="policy"`` (one extra actor forward pass over the rollout per update);
-- ``erppo_detection``: ERPPO with ``er_entropy="detection"``;
-- ``erppo_cc``: ERPPO with ``CentralizedCriticPolicy`` (MAPPO-style routing).
+Writes ``benchmarks/results/train_throughput.json`` (``train_throughput_cuda.json`` with ``--device cuda``).
 
-The contestants run interleaved, in a rotating order, ``--repeats`` times each, so that drifts of the machine's
-speed hit all of them alike; the report gives the median frames/s and the median of the per-round ratios to PPO.
+For each algorithm, on the run that ``python -m sb3_erppo.train`` builds (:func:`sb3_erppo.zoo.run.build_run`:
+the batched simulator with minimal infos, ``AmbiguityObservation`` on it, ``VecMonitor``), per agent-step (one UAV's
+step, SB3's ``num_timesteps``):
 
-The environment is ``maritime_env.make_vec_env`` (batched backend, paper preset) wrapped with the DSA ambiguity
-observation of a learner fitted on a small survey, for every contestant; ``--env dict`` uses a small synthetic
-Dict env instead (tests/dict_envs.py).
+- ``t_env``: ``venv.step`` of the whole env stack (physics, frame arrays, M̂ of every sub-env and its neighbours);
+- ``t_forward``: the rollout's policy call (``obs_as_tensor`` + ``policy(obs)``, as ``collect_rollouts`` does);
+- ``t_update``: one update pass, per sample and epoch (``model.train()`` on a full rollout buffer, divided by
+  ``n_epochs × buffer size``);
+- ``bound = 1 / (t_env + t_forward + n_epochs · t_update)`` agent-steps/s, and the measured end-to-end rate of
+  ``model.learn`` (SB3's ``fps``), whose ratio to the bound says how much time goes to everything else (rollout
+  buffer, GAE, callbacks, logging);
+- ERPPO also through the users' launcher in a subprocess, ``python -m sb3_erppo.train --algo erppo --env
+  MaritimeSearch-v0`` (the packaged YAML and its DSA survey), SB3's own ``time/fps`` from its log.
 
-Run: ``python benchmarks/train_throughput.py`` (writes ``benchmarks/results/train_throughput.json``).
+It also measures what the frame arrays (``step_frames``/``current_frames``, what DSA reads) cost the batched env at
+1024 oceans: its minimal-info step with them against the same step with them switched off, and against full infos.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
+import os
+import re
+import subprocess
 import sys
+import tempfile
 import time
-import warnings
-from pathlib import Path
 from typing import Any
 
-import torch as th
+import numpy as np
+import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecEnv
-
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import machine_info, write_json
-from sb3_erppo import ERPPO
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ENV_ID = "MaritimeSearch-v0"
+TARGET_FPS = 50_000
+TARGET_BOUND_RATIO = 0.8
 
 
-_LEARNER = None
+def _per_agent_step(seconds: float, agent_steps: int) -> float:
+    return seconds / max(agent_steps, 1)
 
 
-def _fitted_learner():
-    """A DSA learner fitted once on a small survey (the same object for every contestant)."""
-    global _LEARNER
-    if _LEARNER is None:
-        from sb3_erppo.dsa import DSALearner, survey
+def measure_algo(algo: str, device: str, learn_steps: int, env_steps: int, overrides: dict[str, Any]) -> dict[str, Any]:
+    """The bound's terms and the end-to-end rate of ``algo`` at the packaged erppo.yml settings."""
+    from stable_baselines3.common.utils import obs_as_tensor
 
-        _LEARNER = DSALearner()
-        _LEARNER.fit(survey(n_samples=4_000, seed=0), epochs=3)
-    return _LEARNER
+    from sb3_erppo.zoo.run import RunSpec, build_run
+
+    spec = RunSpec.from_config(algo, ENV_ID, overrides=overrides, seed=0)
+    t0 = time.perf_counter()
+    run = build_run(spec, device=device)
+    setup_s = time.perf_counter() - t0
+    model, venv = run.model, run.env
+    n_envs = venv.num_envs
+    rng = np.random.default_rng(0)
+
+    # t_env: the whole stack's step
+    venv.reset()
+    actions = rng.uniform(-1, 1, (env_steps, n_envs, *venv.action_space.shape)).astype(np.float32)
+    venv.step(actions[0])
+    t0 = time.perf_counter()
+    for a in actions[1:]:
+        obs, *_ = venv.step(a)
+    t_env = _per_agent_step(time.perf_counter() - t0, (env_steps - 1) * n_envs)
+
+    # t_forward: the rollout's policy call
+    policy = model.policy
+    policy.set_training_mode(False)
+    with torch.no_grad():
+        policy(obs_as_tensor(obs, model.device))
+        t0 = time.perf_counter()
+        for _ in range(env_steps - 1):
+            out = policy(obs_as_tensor(obs, model.device))
+            out[0].cpu().numpy()
+        t_forward = _per_agent_step(time.perf_counter() - t0, (env_steps - 1) * n_envs)
+
+    # one learn() to warm up, a fresh rollout, t_update on it, then the end-to-end rate
+    model.learn(model.n_steps * n_envs, callback=run.callbacks)
+    _, callback = model._setup_learn(model.n_steps * n_envs, None, False, "throughput", False)
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=model.n_steps)
+    t0 = time.perf_counter()
+    model.train()
+    update_s = time.perf_counter() - t0
+    buffer_size = model.n_steps * n_envs
+    t_update = update_s / (model.n_epochs * buffer_size)
+    rollouts = max(1, learn_steps // buffer_size)
+    t0 = time.perf_counter()
+    model.learn(rollouts * buffer_size, callback=run.callbacks, reset_num_timesteps=False)
+    learn_s = time.perf_counter() - t0
+    fps = rollouts * buffer_size / learn_s
+    bound = 1.0 / (t_env + t_forward + model.n_epochs * t_update)
+    venv.close()
+    return {
+        "algo": algo,
+        "class": type(model).__name__,
+        "policy": type(model.policy).__name__,
+        "n_envs_oceans": spec.n_envs,
+        "num_envs": n_envs,
+        "n_steps": model.n_steps,
+        "batch_size": model.batch_size,
+        "n_epochs": model.n_epochs,
+        "dsa": run.dsa_learner is not None,
+        "setup_s": setup_s,
+        "t_env_us": t_env * 1e6,
+        "t_forward_us": t_forward * 1e6,
+        "t_update_us_per_sample_epoch": t_update * 1e6,
+        "bound_agent_steps_per_s": bound,
+        "learn_agent_steps": rollouts * buffer_size,
+        "learn_agent_steps_per_s": fps,
+        "bound_ratio": fps / bound,
+    }
 
 
-def make_env(kind: str, n_envs: int, seed: int) -> tuple[VecEnv, str]:
-    """The benchmark env: every contestant sees the same observations (with the key ``"ambiguity"``)."""
-    if kind == "maritime":
-        import maritime_env
-
-        from sb3_erppo.dsa.wrappers import AmbiguityObservation
-
-        venv = AmbiguityObservation(maritime_env.make_vec_env(n_envs, seed=seed, backend="batched"), _fitted_learner())
-        return venv, (
-            f"AmbiguityObservation(maritime_env.make_vec_env({n_envs}, backend='batched')), paper preset, "
-            f"{venv.num_envs} sub-envs"
-        )
-    from stable_baselines3.common.env_util import make_vec_env
-
-    from tests.dict_envs import AmbiguityDictEnv
-
-    return make_vec_env(AmbiguityDictEnv, n_envs=n_envs, seed=seed, env_kwargs={"ambiguity_value": None}), (
-        f"tests.dict_envs.AmbiguityDictEnv x {n_envs} (DummyVecEnv)"
-    )
+def measure_launcher(n_timesteps: int, device: str) -> dict[str, Any]:
+    """``python -m sb3_erppo.train`` with the packaged YAML: SB3's last ``time/fps`` in its log."""
+    with tempfile.TemporaryDirectory() as folder:
+        command = [sys.executable, "-m", "sb3_erppo.train", "--algo", "erppo", "--env", ENV_ID, "-n", str(n_timesteps),
+                   "-f", folder, "--eval-freq", "-1", "--seed", "0", "--device", device]
+        t0 = time.perf_counter()
+        proc = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=1800)
+        wall_s = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(command)} failed:\n{proc.stderr[-3000:]}")
+    fps = [int(v) for v in re.findall(r"\|\s+fps\s+\|\s+(\d+)", proc.stdout)]
+    return {"command": " ".join(["python", *command[1:]]).replace(folder, "<tmp>"), "n_timesteps": n_timesteps,
+            "sb3_fps_last": fps[-1] if fps else None, "sb3_fps_logged": fps, "wall_s_with_survey_and_setup": wall_s}
 
 
-CONTESTANTS: dict[str, tuple[type, str, dict[str, Any]]] = {
-    "ppo": (PPO, "MultiInputPolicy", {}),
-    "erppo_off": (ERPPO, "MultiInputPolicy", {"er_coef": 0.0}),
-    "erppo_policy": (ERPPO, "MultiInputPolicy", {"er_coef": 1.0, "er_entropy": "policy"}),
-    "erppo_detection": (ERPPO, "MultiInputPolicy", {"er_coef": 1.0, "er_entropy": "detection"}),
-    "erppo_cc": (ERPPO, "CentralizedCriticPolicy", {"er_coef": 1.0}),
-}
+def measure_frames(n_envs: int, steps: int, rounds: int) -> dict[str, Any]:
+    """The batched env's step at ``n_envs`` oceans: minimal infos with frame arrays, the same with them off, full
+    infos; interleaved over ``rounds``."""
+    import maritime_env
 
+    def rate(infos: str, frames: bool) -> float:
+        venv = maritime_env.make_vec_env(n_envs, seed=0, backend="batched", infos=infos)
+        if not frames:
+            venv.core.frame_arrays = lambda: None  # what the env cost before it handed out frames
+        venv.reset()
+        rng = np.random.default_rng(0)
+        acts = rng.uniform(-1, 1, (steps, venv.num_envs, 3)).astype(np.float32)
+        venv.step(acts[0])
+        t0 = time.perf_counter()
+        for a in acts[1:]:
+            venv.step(a)
+        out = (steps - 1) * venv.num_envs / (time.perf_counter() - t0)
+        venv.close()
+        return out
 
-def time_one(
-    name: str, venv: VecEnv, timesteps: int, n_steps: int, batch_size: int, n_epochs: int, seed: int
-) -> tuple[float, float]:
-    """(frames per wall-clock second, frames per CPU second of this process)."""
-    cls, policy, extra = CONTESTANTS[name]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, seed=seed, device="cpu",
-                    **extra)
-        model.learn(n_steps * venv.num_envs)  # warm-up: first rollout, allocations
-        start, start_cpu = time.perf_counter(), time.process_time()
-        model.learn(timesteps, reset_num_timesteps=False)
-        elapsed, elapsed_cpu = time.perf_counter() - start, time.process_time() - start_cpu
-    return timesteps / elapsed, timesteps / elapsed_cpu
-
-
-def update_costs(venv: VecEnv, contestants: list[str], n_steps: int, batch_size: int, n_epochs: int,
-                 repeats: int) -> dict[str, dict[str, float]]:
-    """CPU seconds of one rollout and of one ``train()`` on it, per contestant.
-
-    End-to-end frames/s mix the algorithm's cost with the environment's, and the environment costs more when
-    the policy flies where there is more to detect, so contestants that learn differently pay different env
-    costs. Here every contestant collects one rollout from the same seed (their untrained policies act
-    alike), then ``train()`` runs ``repeats`` times on a fresh copy of that rollout, interleaved across
-    contestants: the ratio of these times is the algorithm's own overhead.
-    """
-    import copy
-
-    models, rollouts, collect = {}, {}, {}
-    for name in contestants:
-        cls, policy, extra = CONTESTANTS[name]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            model = cls(policy, venv, n_steps=n_steps, batch_size=batch_size, n_epochs=n_epochs, seed=0, device="cpu",
-                        **extra)
-        _, callback = model._setup_learn(n_steps * venv.num_envs, None, True, "bench", False)
-        start = time.process_time()
-        model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=n_steps)
-        collect[name] = time.process_time() - start
-        models[name], rollouts[name] = model, copy.deepcopy(model.rollout_buffer)
-    train_times: dict[str, list[float]] = {name: [] for name in contestants}
-    for _ in range(repeats):
-        for name, model in models.items():
-            model.rollout_buffer = copy.deepcopy(rollouts[name])
-            start = time.process_time()
-            model.train()
-            train_times[name].append(time.process_time() - start)
-    out = {}
-    for name in contestants:
-        train = statistics.median(train_times[name])
-        out[name] = {"collect_cpu_s": collect[name], "train_cpu_s_median": train, "train_cpu_s_all": train_times[name]}
-    if "ppo" in out:
-        base_collect, base_train = out["ppo"]["collect_cpu_s"], out["ppo"]["train_cpu_s_median"]
-        for entry in out.values():
-            entry["train_ratio_to_ppo"] = base_train / entry["train_cpu_s_median"]
-            # a whole update = the same rollout code (PPO's collect_rollouts) + this algorithm's train()
-            entry["update_ratio_to_ppo"] = (base_collect + base_train) / (base_collect + entry["train_cpu_s_median"])
-    return out
+    cases = {"minimal_with_frames": ("minimal", True), "minimal_without_frames": ("minimal", False),
+             "full_infos": ("full", True)}
+    per_round: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(rounds):
+        for name, (infos, frames) in cases.items():
+            per_round[name].append(rate(infos, frames))
+    med = {k: float(np.median(v)) for k, v in per_round.items()}
+    return {"n_envs": n_envs, "steps_per_case": steps, "rounds": rounds, "agent_steps_per_s_per_round": per_round,
+            "agent_steps_per_s_median": med,
+            "with_frames_over_without": med["minimal_with_frames"] / med["minimal_without_frames"],
+            "with_frames_over_full_infos": med["minimal_with_frames"] / med["full_infos"]}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", choices=["maritime", "dict"], default="maritime")
-    parser.add_argument("--n-envs", type=int, default=8, help="vectorized environments (maritime: x n_uavs sub-envs)")
-    parser.add_argument("--n-steps", type=int, default=200, help="as in the packaged erppo.yml")
-    parser.add_argument("--batch-size", type=int, default=1000, help="as in the packaged erppo.yml")
-    parser.add_argument("--n-epochs", type=int, default=10, help="as in the packaged erppo.yml")
-    parser.add_argument("--updates", type=int, default=4, help="timed PPO updates per contestant and round")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--contestants", nargs="+", default=list(CONTESTANTS), choices=list(CONTESTANTS))
-    parser.add_argument("--train-repeats", type=int, default=10, help="train() repetitions on a fixed rollout")
-    parser.add_argument("--output", default="train_throughput.json")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="small sizes (smoke run)")
+    parser.add_argument("--device", default="cpu", help="torch device of the models (cpu, cuda)")
     args = parser.parse_args()
-
-    th.set_num_threads(1)  # the same for every contestant; the env and torch share the machine's cores
-    fps: dict[str, list[float]] = {name: [] for name in args.contestants}
-    cpu_fps: dict[str, list[float]] = {name: [] for name in args.contestants}
-    ratios: dict[str, list[float]] = {name: [] for name in args.contestants if name != "ppo"}
-    cpu_ratios: dict[str, list[float]] = {name: [] for name in args.contestants if name != "ppo"}
-    description = ""
-    for round_index in range(args.repeats):
-        shift = round_index % len(args.contestants)
-        order = args.contestants[shift:] + args.contestants[:shift]
-        this_round = {}
-        for name in order:
-            venv, description = make_env(args.env, args.n_envs, seed=round_index)
-            timesteps = args.updates * args.n_steps * venv.num_envs
-            this_round[name] = time_one(name, venv, timesteps, args.n_steps, args.batch_size, args.n_epochs, seed=round_index)
-            venv.close()
-            wall, cpu = this_round[name]
-            print(f"round {round_index} {name:16s} {wall:10.0f} frames/s wall {cpu:10.0f} frames/CPU-s", flush=True)
-        for name, (wall, cpu) in this_round.items():
-            fps[name].append(wall)
-            cpu_fps[name].append(cpu)
-            if name != "ppo" and "ppo" in this_round:
-                ratios[name].append(wall / this_round["ppo"][0])
-                cpu_ratios[name].append(cpu / this_round["ppo"][1])
-
-    summary = {}
-    for name, values in fps.items():
-        entry: dict[str, Any] = {
-            "median_fps": statistics.median(values),
-            "all_fps": values,
-            "median_cpu_fps": statistics.median(cpu_fps[name]),
-            "all_cpu_fps": cpu_fps[name],
-        }
-        if ratios.get(name):
-            entry |= {
-                "median_ratio_to_ppo": statistics.median(ratios[name]),
-                "all_ratios_to_ppo": ratios[name],
-                "median_cpu_ratio_to_ppo": statistics.median(cpu_ratios[name]),
-                "all_cpu_ratios_to_ppo": cpu_ratios[name],
-            }
-        summary[name] = entry
-    venv, _ = make_env(args.env, args.n_envs, seed=0)
-    costs = update_costs(venv, args.contestants, args.n_steps, args.batch_size, args.n_epochs, args.train_repeats)
-    venv.close()
-    payload = {
-        "benchmark": "train_throughput",
-        "update_costs": costs,
-        "env": description,
-        "settings": vars(args) | {"torch_threads": 1},
-        "results": summary,
-        "target": "erppo_policy frames/s >= 0.95 x PPO's (update_costs.erppo_policy.update_ratio_to_ppo is the "
-        "noise-free estimate; results.*.median_ratio_to_ppo the end-to-end one)",
-        "note": (
-            "fps = frames per wall-clock second; cpu_fps = frames per CPU second of the (single-threaded) process, "
-            "which other processes on a shared machine disturb much less. Ratios are per round, contestants interleaved."
-        ),
-        "machine": machine_info(),
+    if args.device == "cpu":
+        torch.set_num_threads(os.cpu_count() or 1)
+    overrides: dict[str, Any] = {"n_envs": 16, "n_steps": 16} if args.quick else {}
+    learn_steps = 20_000 if args.quick else 1_000_000
+    env_steps = 10 if args.quick else 40
+    t_start = time.perf_counter()
+    algos = {algo: measure_algo(algo, args.device, learn_steps, env_steps, overrides) for algo in ("erppo", "ppo")}
+    for name, row in algos.items():
+        print(name, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    launcher = measure_launcher(40_000 if args.quick else 1_000_000, args.device)
+    print("launcher", launcher["sb3_fps_last"], flush=True)
+    frames = measure_frames(64 if args.quick else 1024, 10 if args.quick else 40, 1 if args.quick else 3)
+    print("frames", frames["agent_steps_per_s_median"], flush=True)
+    device_name = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else None
+    result = {
+        "command": "python benchmarks/train_throughput.py" + (" --quick" if args.quick else "")
+                   + (f" --device {args.device}" if args.device != "cpu" else ""),
+        "machine": {**machine_info(), "torch_threads": torch.get_num_threads(), "device": args.device,
+                    "device_name": device_name},
+        "preset": "paper (MaritimeSearch-v0), the packaged YAML's settings" + (" (quick: smaller)" if args.quick else ""),
+        "targets": {"launcher_fps": TARGET_FPS, "bound_ratio": TARGET_BOUND_RATIO,
+                    "frames_over_minimal": 0.9},
+        "algos": algos,
+        "erppo_over_ppo_fps": algos["erppo"]["learn_agent_steps_per_s"] / algos["ppo"]["learn_agent_steps_per_s"],
+        "launcher": launcher,
+        "frames": frames,
+        "wall_seconds": time.perf_counter() - t_start,
     }
-    path = write_json(args.output, payload)
-    for name, entry in summary.items():
-        ratio, cpu_ratio = entry.get("median_ratio_to_ppo"), entry.get("median_cpu_ratio_to_ppo")
-        print(f"{name:16s} median {entry['median_fps']:8.0f} frames/s, {entry['median_cpu_fps']:8.0f} frames/CPU-s"
-              + (f"   ratio to PPO {ratio:.3f} (wall) {cpu_ratio:.3f} (CPU)" if ratio else ""))
-    for name, entry in costs.items():
-        print(f"{name:16s} collect {entry['collect_cpu_s']:6.3f} s, train {entry['train_cpu_s_median']:6.3f} s"
-              + (f", update ratio to PPO {entry['update_ratio_to_ppo']:.3f}" if "update_ratio_to_ppo" in entry else ""))
-    print(f"wrote {path}")
+    name = "train_throughput.json" if args.device == "cpu" else f"train_throughput_{args.device.split(':')[0]}.json"
+    print(write_json(name, result))
 
 
 if __name__ == "__main__":

@@ -1,13 +1,16 @@
 # ERPPO on the maritime simulator (paper: gamma 0.99, GAE lambda 0.95, learning rate 5e-4, clip 0.2).
-# n_envs counts oceans: the VecEnv has n_envs x n_uavs sub-envs (8 x 5 = 40 with the paper preset), so one
-# rollout of n_steps=200 (one paper episode) is 8000 agent-steps.
+# n_envs counts oceans: the VecEnv has n_envs x n_uavs sub-envs (256 x 5 = 1280 with the paper preset), so one
+# rollout of n_steps=32 is 40,960 agent-steps. Many oceans on the batched back-end, few epochs: an update pass costs
+# about 4 us per sample and epoch on 2 cores, so the epochs bound training (benchmarks/train_throughput.py). The
+# settings before 0.3 (8 oceans, n_steps 200, batch 1000, 10 epochs) are compared with these in
+# benchmarks/yaml_efficiency.py.
 MaritimeSearch-v0: &maritime
-  n_envs: 8
+  n_envs: 256
   n_timesteps: !!float 2e6
   policy: CentralizedCriticPolicy
-  n_steps: 200
-  batch_size: 1000
-  n_epochs: 10
+  n_steps: 32
+  batch_size: 4096
+  n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4
@@ -32,7 +35,7 @@ MaritimeSearch-v0: &maritime
     detector: analytic
     fit_epochs: 30
     neighbourhood: 10.0
-    retrain_freq: 200000
+    retrain_freq: 1000000
     retrain_epochs: 2
     buffer_size: 200000
 

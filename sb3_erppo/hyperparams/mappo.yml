@@ -1,14 +1,16 @@
 # MAPPO: ERPPO's machinery with the entropy term off and the official recipe's options
 # (Yu et al. 2022, marlbenchmark/on-policy): centralized critic on the global state, value normalization,
-# Huber value loss (delta 10), LayerNorm MLPs, one minibatch x 15 epochs, max_grad_norm 10.
-# Not used from the recipe: separate gradient clipping per network (one clip over all parameters here).
+# Huber value loss (delta 10), LayerNorm MLPs, max_grad_norm 10.
+# Not used from the recipe: separate gradient clipping per network (one clip over all parameters here), and its one
+# minibatch x 15 epochs: the rollout, batch and epochs are ERPPO's (256 oceans, n_steps 32, batch 4096, 2 epochs), so
+# the two differ only where the algorithms do.
 MaritimeSearch-v0: &maritime
-  n_envs: 8
+  n_envs: 256
   n_timesteps: !!float 2e6
   policy: CentralizedCriticPolicy
-  n_steps: 200
-  batch_size: 8000
-  n_epochs: 15
+  n_steps: 32
+  batch_size: 4096
+  n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4

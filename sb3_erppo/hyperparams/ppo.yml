@@ -1,11 +1,11 @@
 # IPPO: SB3's PPO with parameter sharing on the local observation only (actor and critic read "obs").
 MaritimeSearch-v0: &maritime
-  n_envs: 8
+  n_envs: 256
   n_timesteps: !!float 2e6
   policy: sb3_erppo.erppo.CentralizedCriticPolicy
-  n_steps: 200
-  batch_size: 1000
-  n_epochs: 10
+  n_steps: 32
+  batch_size: 4096
+  n_epochs: 2
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4
