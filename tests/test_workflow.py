@@ -211,14 +211,21 @@ def test_optimize_samplers_are_registered() -> None:
 
     install()
     assert {"erppo", "mappo", "ddqn"} <= set(hyperparams_opt.HYPERPARAMS_SAMPLER)
-    fixed = {"batch_size_pow": 6, "n_steps_pow": 7, "one_minus_gamma": 0.01, "one_minus_gae_lambda": 0.05,
-             "learning_rate": 3e-4, "ent_coef": 1e-3, "clip_range": 0.2, "n_epochs": 5, "max_grad_norm": 0.5,
+    fixed = {"batch_size_pow": 12, "n_steps_pow": 5, "one_minus_gamma": 0.01, "one_minus_gae_lambda": 0.05,
+             "learning_rate": 3e-4, "ent_coef": 1e-3, "clip_range": 0.2, "n_epochs": 2, "max_grad_norm": 0.5,
              "net_arch": "small", "activation_fn": "tanh", "er_coef": 0.5, "ambiguity_threshold": 0.4,
              "er_gating": "sample"}
     params = sample_erppo_params(optuna.trial.FixedTrial(fixed), 3, 1, {})
     assert (params["er_coef"], params["ambiguity_threshold"], params["er_gating"]) == (0.5, 0.4, "sample")
-    assert (params["n_steps"], params["batch_size"]) == (128, 64)
+    assert (params["n_steps"], params["batch_size"], params["n_epochs"]) == (32, 4096, 2)
     validate_hyperparameters(ERPPO, params, "sampled")
+    # the search space is the fast YAMLs' knobs: short rollouts, large minibatches, few epochs (erppo and mappo)
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for sampler in (hyperparams_opt.HYPERPARAMS_SAMPLER["erppo"], hyperparams_opt.HYPERPARAMS_SAMPLER["mappo"]):
+        for _ in range(20):
+            params = sampler(study.ask(), 3, 256, {})
+            assert 16 <= params["n_steps"] <= 128 and 1024 <= params["batch_size"] <= 16384
+            assert 1 <= params["n_epochs"] <= 5
 
 
 @pytest.mark.slow

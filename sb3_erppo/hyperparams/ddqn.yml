@@ -1,6 +1,6 @@
 # Double DQN (sb3_erppo.ddqn.DoubleDQN) with parameter sharing on the local observation (discrete actions only).
 MaritimeSearchDiscrete-v0:
-  n_envs: 4
+  n_envs: 64
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   vec_env_wrapper:
@@ -12,7 +12,10 @@ MaritimeSearchDiscrete-v0:
   batch_size: 256
   gamma: 0.99
   train_freq: 1
-  gradient_steps: 2
+  # update-to-data ratio: gradient_steps / (n_envs x n_uavs) = 32 / 320 = 0.1 gradient steps per agent-step, as
+  # before 0.3 (4 oceans, 2 gradient steps); many sub-envs per call only make the collection cheap
+  # (benchmarks/offpolicy_throughput.py)
+  gradient_steps: 32
   target_update_interval: 2000
   exploration_fraction: 0.2
   exploration_final_eps: 0.05

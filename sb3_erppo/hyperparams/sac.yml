@@ -1,6 +1,6 @@
 # SAC with parameter sharing on the local observation (continuous actions only).
 MaritimeSearch-v0:
-  n_envs: 4
+  n_envs: 64
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   vec_env_wrapper:
@@ -13,5 +13,8 @@ MaritimeSearch-v0:
   gamma: 0.99
   tau: 0.005
   train_freq: 1
-  gradient_steps: 4
+  # update-to-data ratio: gradient_steps / (n_envs x n_uavs) = 64 / 320 = 0.2 gradient steps per agent-step, as
+  # before 0.3 (4 oceans, 4 gradient steps); many sub-envs per call only make the collection cheap
+  # (benchmarks/offpolicy_throughput.py)
+  gradient_steps: 64
   policy_kwargs: "dict(net_arch=[128, 128])"

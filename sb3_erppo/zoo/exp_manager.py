@@ -63,11 +63,36 @@ def register_envs() -> None:
             gym.register(env_id, entry_point="sb3_erppo.zoo.exp_manager:_not_single_agent")
 
 
-def sample_erppo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """rl_zoo3's PPO search space plus ERPPO's coefficient, threshold and gating (for ``-optimize``)."""
-    from rl_zoo3.hyperparams_opt import sample_ppo_params
+def sample_fast_onpolicy_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """rl_zoo3's PPO search space with the knobs of the fast YAMLs: many sub-envs (the YAML's ``n_envs`` oceans stay),
+    short rollouts, large minibatches and few epochs. An update pass costs about 4 µs per sample and epoch on 2 cores,
+    so ``n_epochs`` sets the training rate (``benchmarks/train_throughput.py``), and small minibatches waste the
+    GEMMs: ``n_steps`` 16-128, ``batch_size`` 1024-16384, ``n_epochs`` 1-5. The rest is rl_zoo3's (γ, λ, learning
+    rate, entropy and clip ranges, gradient norm, net size and activation)."""
+    from rl_zoo3.hyperparams_opt import convert_onpolicy_params
 
-    params = sample_ppo_params(trial, n_actions, n_envs, additional_args)
+    sampled = {
+        "n_steps_pow": trial.suggest_int("n_steps_pow", 4, 7),
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 10, 14),
+        "n_epochs": trial.suggest_int("n_epochs", 1, 5),
+        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
+        "one_minus_gae_lambda": trial.suggest_float("one_minus_gae_lambda", 0.0001, 0.1, log=True),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 0.002, log=True),
+        "ent_coef": trial.suggest_float("ent_coef", 1e-8, 0.1, log=True),
+        "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3, 0.4]),
+        "max_grad_norm": trial.suggest_float("max_grad_norm", 0.3, 2),
+        "net_arch": trial.suggest_categorical("net_arch", ["tiny", "small", "medium"]),
+        "activation_fn": trial.suggest_categorical("activation_fn", ["tanh", "relu"]),
+    }
+    trial.set_user_attr("gamma", 1 - sampled["one_minus_gamma"])
+    trial.set_user_attr("n_steps", 2 ** sampled["n_steps_pow"])
+    trial.set_user_attr("batch_size", 2 ** sampled["batch_size_pow"])
+    return convert_onpolicy_params(sampled)
+
+
+def sample_erppo_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+    """:func:`sample_fast_onpolicy_params` plus ERPPO's coefficient, threshold and gating (for ``-optimize``)."""
+    params = sample_fast_onpolicy_params(trial, n_actions, n_envs, additional_args)
     params["er_coef"] = trial.suggest_float("er_coef", 1e-3, 10.0, log=True)
     params["ambiguity_threshold"] = trial.suggest_float("ambiguity_threshold", 0.1, 0.9)
     params["er_gating"] = trial.suggest_categorical("er_gating", ["batch", "sample"])
@@ -83,7 +108,7 @@ def register_algos() -> None:
     zoo_utils.ALGOS["mappo"] = ERPPO
     zoo_utils.ALGOS["ddqn"] = DoubleDQN
     hyperparams_opt.HYPERPARAMS_SAMPLER["erppo"] = sample_erppo_params
-    hyperparams_opt.HYPERPARAMS_SAMPLER["mappo"] = hyperparams_opt.HYPERPARAMS_SAMPLER["ppo"]  # term stays off
+    hyperparams_opt.HYPERPARAMS_SAMPLER["mappo"] = sample_fast_onpolicy_params  # the term stays off
     hyperparams_opt.HYPERPARAMS_SAMPLER["ddqn"] = hyperparams_opt.HYPERPARAMS_SAMPLER["dqn"]
     for algo, like in (("erppo", "ppo"), ("mappo", "ppo"), ("ddqn", "dqn")):
         hyperparams_opt.HYPERPARAMS_CONVERTER[algo] = hyperparams_opt.HYPERPARAMS_CONVERTER[like]
@@ -246,5 +271,6 @@ __all__ = [
     "register_algos",
     "register_envs",
     "sample_erppo_params",
+    "sample_fast_onpolicy_params",
     "validate_hyperparameters",
 ]

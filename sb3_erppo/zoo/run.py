@@ -13,8 +13,9 @@ Meanings fixed here, once:
   counts agent-steps. ``--eval-freq`` and ``--save-freq`` are agent-steps, like ``-n``.
 - ``--algo mappo`` is ERPPO with the entropy term off (``er_coef = 0``), whatever YAML it reads; asking it for a
   term raises.
-- The stack, from the simulator up: the batched (or SuperSuit) VecEnv → :class:`~sb3_erppo.dsa.AmbiguityObservation`
-  (directly on the simulator, whose ``reset_infos`` carry each new episode's pose and weather) → ``VecMonitor`` →
+- The stack, from the simulator up: the batched VecEnv with ``infos="minimal"`` (or SuperSuit's, with full infos) →
+  :class:`~sb3_erppo.dsa.AmbiguityObservation` (directly on the simulator, whose frame arrays, or reset infos, carry
+  each new episode's pose and weather) → ``VecMonitor`` →
   the YAML's ``vec_env_wrapper`` list → ``VecNormalize`` (``normalize``; M̂ is never normalized).
 - The defaults of the YAML ``dsa:`` block are the defaults of the functions they feed (:class:`DSASettings`).
 - Evaluation envs are seeded ``seed + EVAL_SEED_OFFSET``, so evaluation never replays training episodes.

@@ -1,0 +1,139 @@
+"""Time to target: the wall-clock minutes each contestant, at its packaged YAML, needs on this machine to reach the
+lawnmower's return, side by side in one session.
+
+    python benchmarks/time_to_target.py                   # 6 contestants x 4 min on 2 cores, about 30 min
+    python benchmarks/time_to_target.py --budget 120      # seconds of training per contestant
+    python benchmarks/time_to_target.py --quick           # smoke run
+
+The target is the best non-privileged reference that exists: the lawnmower (``sb3_erppo.search.policies``) until
+the references of the issue "search that learns" land, scored on the same evaluation episodes as the contestants
+(its continuous or discrete form, as the contestant's actions). Each contestant trains with its packaged YAML on
+the ``easy`` preset (where the learners learn), and every ``--eval-every`` seconds of training its greedy policy is
+scored on 32 evaluation episodes, the same initial states every time (an eval env seeded ``EVAL_SEED`` afresh).
+Training time excludes the evaluations and the setup (the DSA survey and fit are reported as ``setup_s``). A
+contestant that does not reach the target within ``--budget`` seconds is reported as not reaching it, with its best
+score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
+this session. Writes ``benchmarks/results/time_to_target.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks._machine import machine_info, write_json
+
+PRESET = "easy"
+EVAL_SEED = 7_000_000
+EVAL_EPISODES = 32
+#: contestant → (algo, env id)
+CONTESTANTS: dict[str, tuple[str, str]] = {
+    "ppo": ("ppo", "MaritimeSearch-v0"),
+    "erppo": ("erppo", "MaritimeSearch-v0"),
+    "mappo": ("mappo", "MaritimeSearch-v0"),
+    "sac": ("sac", "MaritimeSearch-v0"),
+    "erppo_discrete": ("erppo", "MaritimeSearchDiscrete-v0"),
+    "ddqn": ("ddqn", "MaritimeSearchDiscrete-v0"),
+}
+
+
+def lawnmower_return(env_id: str, episodes: int) -> float:
+    from sb3_erppo.search.evaluation import evaluate, summarize
+    from sb3_erppo.search.policies import lawnmower_policy
+    from sb3_erppo.zoo.run import RunSpec
+
+    spec = RunSpec.from_config("erppo", env_id, overrides={"dsa": None}, env_kwargs={"preset": PRESET})
+    venv = spec.make_vec_env(episodes, seed=EVAL_SEED, eval_env=True)
+    score = summarize(evaluate(lawnmower_policy(venv), venv, episodes))["return"]
+    venv.close()
+    return float(score)
+
+
+def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval_every_s: float,
+         episodes: int) -> dict[str, Any]:
+    from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
+    from sb3_erppo.zoo.run import RunSpec, build_run
+
+    t0 = time.perf_counter()
+    spec = RunSpec.from_config(algo, env_id, env_kwargs={"preset": PRESET}, seed=0)
+    run = build_run(spec, device="cpu")
+    setup_s = time.perf_counter() - t0
+    model = run.model
+    unit = model.n_steps * run.env.num_envs if hasattr(model, "n_steps") else run.env.num_envs
+
+    def score() -> float:
+        eval_env = run.make_eval_env(n_envs=episodes, seed=EVAL_SEED)
+        try:
+            return float(summarize(evaluate(model_policy(model), eval_env, episodes))["return"])
+        finally:
+            eval_env.close()
+
+    points = [{"wall_s": 0.0, "agent_steps": 0, "return": score()}]
+    wall, chunk, reached_s = 0.0, unit, None
+    while wall < budget_s:
+        t1 = time.perf_counter()
+        model.learn(chunk, callback=run.callbacks, reset_num_timesteps=model.num_timesteps == 0)
+        spent = time.perf_counter() - t1
+        wall += spent
+        rate = chunk / spent
+        points.append({"wall_s": wall, "agent_steps": int(model.num_timesteps), "return": score()})
+        if reached_s is None and points[-1]["return"] >= target:
+            reached_s = wall
+            break
+        chunk = max(unit, int(rate * eval_every_s) // unit * unit)  # about eval_every_s of training
+    print(f"{name}: {'reached at %.0f s' % reached_s if reached_s is not None else 'not reached'}, "
+          f"best {max(p['return'] for p in points):.2f} / target {target:.2f}", flush=True)
+    run.env.close()
+    return {"algo": algo, "env_id": env_id, "setup_s": setup_s, "target_return": target,
+            "reached": reached_s is not None, "minutes_to_target": None if reached_s is None else reached_s / 60.0,
+            "best_return": max(p["return"] for p in points), "train_wall_s": wall,
+            "agent_steps_per_s": model.num_timesteps / wall if wall else None, "points": points}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--budget", type=float, default=240.0, help="seconds of training per contestant")
+    parser.add_argument("--eval-every", type=float, default=15.0, help="seconds of training between evaluations")
+    parser.add_argument("--contestants", nargs="+", default=list(CONTESTANTS), choices=list(CONTESTANTS))
+    args = parser.parse_args()
+    torch.set_num_threads(os.cpu_count() or 1)
+    budget, every, episodes = (10.0, 5.0, 8) if args.quick else (args.budget, args.eval_every, EVAL_EPISODES)
+    t_start = time.perf_counter()
+    targets = {env_id: lawnmower_return(env_id, episodes) for env_id in {CONTESTANTS[c][1] for c in args.contestants}}
+    results = {c: race(c, *CONTESTANTS[c], targets[CONTESTANTS[c][1]], budget, every, episodes)
+               for c in args.contestants}
+    ppo = results.get("ppo")
+    for row in results.values():
+        if ppo is not None:
+            row["agent_steps_per_s_over_ppo"] = (row["agent_steps_per_s"] / ppo["agent_steps_per_s"]
+                                                 if row["agent_steps_per_s"] and ppo["agent_steps_per_s"] else None)
+            row["time_to_target_over_ppo"] = (row["minutes_to_target"] / ppo["minutes_to_target"]
+                                              if row["reached"] and ppo["reached"] else None)
+    result = {
+        "command": "python benchmarks/time_to_target.py" + (" --quick" if args.quick else
+                                                             f" --budget {args.budget:g} --eval-every {args.eval_every:g}"),
+        "machine": {**machine_info(), "torch_threads": torch.get_num_threads()},
+        "preset": PRESET,
+        "target": "the lawnmower's return on the same evaluation episodes (continuous or discrete, as the contestant)",
+        "target_returns": targets,
+        "eval": {"episodes": episodes, "seed": EVAL_SEED},
+        "budget_s": budget,
+        "contestants": results,
+        "wall_seconds": time.perf_counter() - t_start,
+    }
+    print(write_json("time_to_target.json", result))
+    for name, row in results.items():
+        print(name, row["reached"], row["minutes_to_target"], round(row["best_return"], 2), np.round(
+            row["agent_steps_per_s"] or 0))
+
+
+if __name__ == "__main__":
+    main()
