@@ -74,16 +74,24 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
     episode_of = np.arange(eval_env.num_envs)  # the running episode id of each sub-env
     next_id = eval_env.num_envs
 
+    from maritime_env.core import WEATHER_KEYS
+    from maritime_env.vec_env import frames_source
+
+    source = frames_source(eval_env)
+
     def on_step(_venv: Any, obs: Any, _actions: Any, infos: Any) -> None:
         nonlocal next_id
-        if infos is None:  # the reset: the weather comes with the first step's infos
+        if infos is None:  # the reset: the weather comes with the first step's frames (or infos)
             return
         values = np.asarray(obs["ambiguity"])[:, 0]
+        frame_weather = None if source is None else source.step_frames.weather
         for i, info in enumerate(infos):
             ep = int(episode_of[i])
             if values[i] >= 0:
                 per_episode.setdefault(ep, []).append(float(values[i]))
-            if "weather" in info:
+            if frame_weather is not None:
+                weathers.setdefault(ep, dict(zip(WEATHER_KEYS, map(float, frame_weather[i]), strict=True)))
+            elif "weather" in info:
                 weathers.setdefault(ep, dict(info["weather"]))
             if info.get("episode") is not None or info.get("terminal_observation") is not None:
                 episode_of[i] = next_id
@@ -142,7 +150,7 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)
-    timesteps, survey_samples, episodes, seeds = (16_000, 2_000, 4, (0,)) if args.quick else (200_000, 20_000, 24, (0, 1))
+    timesteps, survey_samples, episodes, seeds = (60_000, 2_000, 4, (0,)) if args.quick else (200_000, 20_000, 24, (0, 1))
     t0 = time.perf_counter()
     survey_samples = args.survey_samples or survey_samples
     runs = [run(preset, seed, timesteps, survey_samples, episodes, overrides) for preset in ("easy", "storm")

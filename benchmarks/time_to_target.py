@@ -8,11 +8,11 @@ lawnmower's return, side by side in one session.
 The target is the best non-privileged reference that exists: the lawnmower (``sb3_erppo.search.policies``) until
 the references of the issue "search that learns" land, scored on the same evaluation episodes as the contestants
 (its continuous or discrete form, as the contestant's actions). Each contestant trains with its packaged YAML on
-the ``easy`` preset (where the learners learn), and every ``--eval-every`` seconds of training its greedy policy is
-scored on 32 evaluation episodes, the same initial states every time (an eval env seeded ``EVAL_SEED`` afresh).
-Training time excludes the evaluations and the setup (the DSA survey and fit are reported as ``setup_s``). A
-contestant that does not reach the target within ``--budget`` seconds is reported as not reaching it, with its best
-score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
+the ``easy`` preset with the information reward (where the learners learn; the learning benchmark's task), and
+every ``--eval-every`` seconds of training its greedy policy is scored on 32 evaluation episodes, the same initial
+states every time (an eval env seeded ``EVAL_SEED`` afresh). Training time excludes the evaluations and the setup
+(the DSA survey and fit are reported as ``setup_s``). A contestant that does not reach the target within
+``--budget`` seconds is reported as not reaching it, with its best score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
 this session. Writes ``benchmarks/results/time_to_target.json``.
 """
 
@@ -31,6 +31,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import machine_info, write_json
 
 PRESET = "easy"
+#: the learning benchmark's task: the information reward (the team's gain in best locational probability; the
+#: default detection-count reward pays a UAV for hovering over what it already found)
+ENV_KWARGS = {"preset": PRESET, "reward": "information"}
 EVAL_SEED = 7_000_000
 EVAL_EPISODES = 32
 #: contestant → (algo, env id)
@@ -49,7 +52,7 @@ def lawnmower_return(env_id: str, episodes: int) -> float:
     from sb3_erppo.search.policies import lawnmower_policy
     from sb3_erppo.zoo.run import RunSpec
 
-    spec = RunSpec.from_config("erppo", env_id, overrides={"dsa": None}, env_kwargs={"preset": PRESET})
+    spec = RunSpec.from_config("erppo", env_id, overrides={"dsa": None}, env_kwargs=ENV_KWARGS)
     venv = spec.make_vec_env(episodes, seed=EVAL_SEED, eval_env=True)
     score = summarize(evaluate(lawnmower_policy(venv), venv, episodes))["return"]
     venv.close()
@@ -62,7 +65,7 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
     from sb3_erppo.zoo.run import RunSpec, build_run
 
     t0 = time.perf_counter()
-    spec = RunSpec.from_config(algo, env_id, env_kwargs={"preset": PRESET}, seed=0)
+    spec = RunSpec.from_config(algo, env_id, env_kwargs=ENV_KWARGS, seed=0)
     run = build_run(spec, device="cpu")
     setup_s = time.perf_counter() - t0
     model = run.model
@@ -121,7 +124,7 @@ def main() -> None:
         "command": "python benchmarks/time_to_target.py" + (" --quick" if args.quick else
                                                              f" --budget {args.budget:g} --eval-every {args.eval_every:g}"),
         "machine": {**machine_info(), "torch_threads": torch.get_num_threads()},
-        "preset": PRESET,
+        "env_kwargs": ENV_KWARGS,
         "target": "the lawnmower's return on the same evaluation episodes (continuous or discrete, as the contestant)",
         "target_returns": targets,
         "eval": {"episodes": episodes, "seed": EVAL_SEED},

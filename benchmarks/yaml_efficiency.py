@@ -1,6 +1,7 @@
 """Does the fast YAML keep its sample efficiency? ERPPO with the packaged ``erppo.yml`` (256 oceans, n_steps 32,
-batch 4096, 2 epochs) against the settings it replaced (8 oceans, n_steps 200, batch 1000, 10 epochs), everything
-else the same (the DSA block, the policy, γ, λ, learning rate, clip), on the ``easy`` preset.
+batch 256, 1 epoch) against the settings it replaced (8 oceans, n_steps 200, batch 1000, 10 epochs), everything
+else the same (the DSA block, the policy, γ, λ, learning rate, clip), on the ``easy`` preset with the information
+reward (the learning benchmark's task).
 
     python benchmarks/yaml_efficiency.py            # 2 YAMLs x 3 seeds x 2M agent-steps, about 20 min on 2 cores
     python benchmarks/yaml_efficiency.py --quick    # smoke run
@@ -31,6 +32,9 @@ from benchmarks._machine import machine_info, write_json
 
 ENV_ID = "MaritimeSearch-v0"
 PRESET = "easy"
+#: the learning benchmark's task: the information reward (the team's gain in best locational probability; the
+#: default detection-count reward pays a UAV for hovering over what it already found)
+ENV_KWARGS = {"preset": PRESET, "reward": "information"}
 EVAL_SEED = 7_000_000  # far from every training stream (copy b of seed s trains on s + b)
 EVAL_EPISODES = 32
 #: the settings of erppo.yml before 0.3
@@ -53,7 +57,7 @@ def lawnmower_score(episodes: int) -> dict[str, float]:
     from sb3_erppo.search.policies import lawnmower_policy
     from sb3_erppo.zoo.run import RunSpec
 
-    spec = RunSpec.from_config("erppo", ENV_ID, overrides={"dsa": None}, env_kwargs={"preset": PRESET})
+    spec = RunSpec.from_config("erppo", ENV_ID, overrides={"dsa": None}, env_kwargs=ENV_KWARGS)
     venv = spec.make_vec_env(episodes, seed=EVAL_SEED, eval_env=True)
     summary = summarize(evaluate(lawnmower_policy(venv), venv, episodes))
     venv.close()
@@ -64,7 +68,7 @@ def train_one(name: str, overrides: dict[str, Any], seed: int, budget: int, eval
               episodes: int) -> dict[str, Any]:
     from sb3_erppo.zoo.run import RunSpec, build_run
 
-    spec = RunSpec.from_config("erppo", ENV_ID, overrides=overrides, env_kwargs={"preset": PRESET}, seed=seed,
+    spec = RunSpec.from_config("erppo", ENV_ID, overrides=overrides, env_kwargs=ENV_KWARGS, seed=seed,
                                n_timesteps=budget)
     run = build_run(spec, device="cpu")
     model = run.model
@@ -124,7 +128,7 @@ def main() -> None:
     result = {
         "command": "python benchmarks/yaml_efficiency.py" + (" --quick" if args.quick else ""),
         "machine": machine_info(),
-        "preset": PRESET,
+        "env_kwargs": ENV_KWARGS,
         "budget_agent_steps": budget,
         "eval": {"episodes": episodes, "seed": EVAL_SEED, "every_agent_steps": eval_every,
                  "note": "the same initial states at every evaluation and for both YAMLs"},

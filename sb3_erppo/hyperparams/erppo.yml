@@ -1,16 +1,17 @@
 # ERPPO on the maritime simulator (paper: gamma 0.99, GAE lambda 0.95, learning rate 5e-4, clip 0.2).
 # n_envs counts oceans: the VecEnv has n_envs x n_uavs sub-envs (256 x 5 = 1280 with the paper preset), so one
-# rollout of n_steps=32 is 40,960 agent-steps. Many oceans on the batched back-end, few epochs: an update pass costs
-# about 4 us per sample and epoch on 2 cores, so the epochs bound training (benchmarks/train_throughput.py). The
-# settings before 0.3 (8 oceans, n_steps 200, batch 1000, 10 epochs) are compared with these in
-# benchmarks/yaml_efficiency.py.
+# rollout of n_steps=32 is 40,960 agent-steps, cut into 160 minibatches of 256 for one epoch. An update pass costs
+# about 4 us per sample and epoch on 2 cores at large minibatches, so epochs bound the training rate, while the
+# number of gradient steps per sample sets how fast it learns: one epoch of small minibatches learns as fast per
+# agent-step as the settings before 0.3 (8 oceans, n_steps 200, batch 1000, 10 epochs) at about 7x their speed
+# (benchmarks/train_throughput.py, benchmarks/yaml_efficiency.py). Fused Adam: one kernel per step.
 MaritimeSearch-v0: &maritime
   n_envs: 256
   n_timesteps: !!float 2e6
   policy: CentralizedCriticPolicy
   n_steps: 32
-  batch_size: 4096
-  n_epochs: 2
+  batch_size: 256
+  n_epochs: 1
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4
@@ -28,7 +29,7 @@ MaritimeSearch-v0: &maritime
   ambiguity_threshold: 0.9
   er_gating: sample
   er_entropy: policy
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]))"
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), optimizer_kwargs=dict(fused=True))"
   # DSA learner: survey + fit before training, retrained from the UAVs' detections during training.
   dsa:
     survey_samples: 20000

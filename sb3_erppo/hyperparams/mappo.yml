@@ -2,15 +2,15 @@
 # (Yu et al. 2022, marlbenchmark/on-policy): centralized critic on the global state, value normalization,
 # Huber value loss (delta 10), LayerNorm MLPs, max_grad_norm 10.
 # Not used from the recipe: separate gradient clipping per network (one clip over all parameters here), and its one
-# minibatch x 15 epochs: the rollout, batch and epochs are ERPPO's (256 oceans, n_steps 32, batch 4096, 2 epochs), so
+# minibatch x 15 epochs: the rollout, batch and epochs are ERPPO's (256 oceans, n_steps 32, batch 256, 1 epoch), so
 # the two differ only where the algorithms do.
 MaritimeSearch-v0: &maritime
   n_envs: 256
   n_timesteps: !!float 2e6
   policy: CentralizedCriticPolicy
   n_steps: 32
-  batch_size: 4096
-  n_epochs: 2
+  batch_size: 256
+  n_epochs: 1
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4
@@ -21,7 +21,7 @@ MaritimeSearch-v0: &maritime
   er_coef: 0.0
   value_loss: huber
   huber_delta: 10.0
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), layer_norm=True, normalize_value=True)"
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), layer_norm=True, normalize_value=True, optimizer_kwargs=dict(fused=True))"
 
 MaritimeSearchDiscrete-v0:
   <<: *maritime

@@ -4,14 +4,14 @@ MaritimeSearch-v0: &maritime
   n_timesteps: !!float 2e6
   policy: sb3_erppo.erppo.CentralizedCriticPolicy
   n_steps: 32
-  batch_size: 4096
-  n_epochs: 2
+  batch_size: 256
+  n_epochs: 1
   gamma: 0.99
   gae_lambda: 0.95
   learning_rate: !!float 5e-4
   clip_range: 0.2
   ent_coef: 0.0
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), actor_keys=('obs',), critic_keys=('obs',))"
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), actor_keys=('obs',), critic_keys=('obs',), optimizer_kwargs=dict(fused=True))"
 
 MaritimeSearchDiscrete-v0:
   <<: *maritime
