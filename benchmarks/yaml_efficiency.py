@@ -1,5 +1,5 @@
 """Does the fast YAML keep its sample efficiency? ERPPO with the packaged ``erppo.yml`` (256 oceans, n_steps 32,
-batch 256, 1 epoch) against the settings it replaced (8 oceans, n_steps 200, batch 1000, 10 epochs), everything
+batch 512, 1 epoch) against the settings it replaced (8 oceans, n_steps 200, batch 1000, 10 epochs), everything
 else the same (the DSA block, the policy, γ, λ, learning rate, clip), on the ``easy`` preset with the information
 reward (the learning benchmark's task).
 

@@ -2,14 +2,14 @@
 # (Yu et al. 2022, marlbenchmark/on-policy): centralized critic on the global state, value normalization,
 # Huber value loss (delta 10), LayerNorm MLPs, max_grad_norm 10.
 # Not used from the recipe: separate gradient clipping per network (one clip over all parameters here), and its one
-# minibatch x 15 epochs: the rollout, batch and epochs are ERPPO's (256 oceans, n_steps 32, batch 256, 1 epoch), so
+# minibatch x 15 epochs: the rollout, batch and epochs are ERPPO's (256 oceans, n_steps 32, batch 512, 1 epoch), so
 # the two differ only where the algorithms do.
 MaritimeSearch-v0: &maritime
   n_envs: 256
   n_timesteps: !!float 2e6
   policy: CentralizedCriticPolicy
   n_steps: 32
-  batch_size: 256
+  batch_size: 512
   n_epochs: 1
   gamma: 0.99
   gae_lambda: 0.95

@@ -4,7 +4,7 @@ MaritimeSearch-v0: &maritime
   n_timesteps: !!float 2e6
   policy: sb3_erppo.erppo.CentralizedCriticPolicy
   n_steps: 32
-  batch_size: 256
+  batch_size: 512
   n_epochs: 1
   gamma: 0.99
   gae_lambda: 0.95
