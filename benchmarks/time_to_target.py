@@ -12,7 +12,8 @@ the ``easy`` preset with the information reward (where the learners learn; the l
 every ``--eval-every`` seconds of training its greedy policy is scored on 32 evaluation episodes, the same initial
 states every time (an eval env seeded ``EVAL_SEED`` afresh). Training time excludes the evaluations and the setup
 (the DSA survey and fit are reported as ``setup_s``). A contestant that does not reach the target within
-``--budget`` seconds is reported as not reaching it, with its best score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
+``--budget`` seconds (or within its YAML's ``n_timesteps``, whichever comes first; one ``learn`` call, so the YAML's
+schedules hold) is reported as not reaching it, with its best score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
 this session. Writes ``benchmarks/results/time_to_target.json``.
 """
 
@@ -61,6 +62,11 @@ def lawnmower_return(env_id: str, episodes: int) -> float:
 
 def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval_every_s: float,
          episodes: int) -> dict[str, Any]:
+    """One ``learn`` of the YAML's budget (so its schedules, e.g. DQN's exploration, are the YAML's), stopped by a
+    callback when the target is reached or ``budget_s`` seconds of training have passed; the callback scores the
+    policy every ``eval_every_s`` seconds of training, and its clock stops while it scores."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
     from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
     from sb3_erppo.zoo.run import RunSpec, build_run
 
@@ -69,7 +75,6 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
     run = build_run(spec, device="cpu")
     setup_s = time.perf_counter() - t0
     model = run.model
-    unit = model.n_steps * run.env.num_envs if hasattr(model, "n_steps") else run.env.num_envs
 
     def score() -> float:
         eval_env = run.make_eval_env(n_envs=episodes, seed=EVAL_SEED)
@@ -78,24 +83,39 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
         finally:
             eval_env.close()
 
-    points = [{"wall_s": 0.0, "agent_steps": 0, "return": score()}]
-    wall, chunk, reached_s = 0.0, unit, None
-    while wall < budget_s:
-        t1 = time.perf_counter()
-        model.learn(chunk, callback=run.callbacks, reset_num_timesteps=model.num_timesteps == 0)
-        spent = time.perf_counter() - t1
-        wall += spent
-        rate = chunk / spent
-        points.append({"wall_s": wall, "agent_steps": int(model.num_timesteps), "return": score()})
-        if reached_s is None and points[-1]["return"] >= target:
-            reached_s = wall
-            break
-        chunk = max(unit, int(rate * eval_every_s) // unit * unit)  # about eval_every_s of training
+    class Race(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.train_s, self.next_eval, self.reached_s = 0.0, eval_every_s, None
+            self.points = [{"wall_s": 0.0, "agent_steps": 0, "return": score()}]
+            self._since = 0.0
+
+        def _on_training_start(self) -> None:
+            self._since = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            now = time.perf_counter()
+            self.train_s += now - self._since
+            self._since = now
+            if self.train_s < self.next_eval and self.train_s < budget_s:
+                return True
+            self.points.append({"wall_s": self.train_s, "agent_steps": int(self.num_timesteps), "return": score()})
+            self.next_eval += eval_every_s
+            self._since = time.perf_counter()  # the scoring is not training time
+            if self.points[-1]["return"] >= target:
+                self.reached_s = self.train_s
+                return False
+            return self.train_s < budget_s
+
+    race_callback = Race()
+    model.learn(spec.n_timesteps, callback=[*run.callbacks, race_callback])
+    points, reached_s, wall = race_callback.points, race_callback.reached_s, race_callback.train_s
     print(f"{name}: {'reached at %.0f s' % reached_s if reached_s is not None else 'not reached'}, "
           f"best {max(p['return'] for p in points):.2f} / target {target:.2f}", flush=True)
     run.env.close()
     return {"algo": algo, "env_id": env_id, "setup_s": setup_s, "target_return": target,
-            "reached": reached_s is not None, "minutes_to_target": None if reached_s is None else reached_s / 60.0,
+            "yaml_budget_agent_steps": spec.n_timesteps, "reached": reached_s is not None,
+            "minutes_to_target": None if reached_s is None else reached_s / 60.0,
             "best_return": max(p["return"] for p in points), "train_wall_s": wall,
             "agent_steps_per_s": model.num_timesteps / wall if wall else None, "points": points}
 
