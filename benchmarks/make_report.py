@@ -428,7 +428,9 @@ def replace_block(path: Path, block: str) -> bool:
 
 def _throughput_lines() -> list[str]:
     lines = []
-    for path in sorted((ROOT / "benchmarks" / "results").glob("*throughput*.json")):
+    results = ROOT / "benchmarks" / "results"
+    speed = ("*throughput*.json", "er_overhead*.json", "yaml_efficiency.json", "time_to_target.json")
+    for path in sorted({p for pattern in speed for p in results.glob(pattern)}):
         try:
             data = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError):

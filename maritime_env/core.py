@@ -692,7 +692,7 @@ class SimulationCore:
         n_fp = self.n_false_positives[idx].reshape(-1).tolist()
         sun = np.repeat(np.rad2deg(self.sun_elevation[idx]), n_u).tolist()  # degrees: what a UAV knows of the sun
         # the search datum (the ship's initial position, the reference of obs[4:6]): what a UAV is told at launch
-        datum = list(np.repeat(self.ship_initial_position[idx], n_u, axis=0))
+        datum = list(_read_only(np.repeat(self.ship_initial_position[idx], n_u, axis=0)))
         gc_was_enabled = gc.isenabled()
         gc.disable()  # thousands of short-lived dicts: a collection here would scan the whole heap for nothing
         try:

@@ -29,13 +29,15 @@ the same seed and actions (tested).
 
 ``infos="full" | "minimal"``
     ``"full"`` (default): every sub-env's info carries the simulator's keys (``detections``, ``pose``, ``weather``,
-    ``step``, ``locational_probabilities``, ``n_false_positives``) plus SB3's. ``"minimal"``: only what SB3 reads,
+    ``step``, ``locational_probabilities``, ``n_false_positives``, ``sun_elevation``, ``datum``) plus SB3's.
+    ``"minimal"``: only what SB3 reads,
     ``TimeLimit.truncated`` (and ``terminal_observation`` when the episode ended); ``reset_infos`` are empty dicts.
     In the batched backend, building one dict of seven entries per sub-env and step costs about as much as the
     physics at n_envs = 1024, and plain PPO/MAPPO training needs none of them (the SuperSuit backend builds the full
     infos anyway and only filters them). What reads the simulator's keys
     (:class:`~sb3_erppo.dsa.AmbiguityObservation`, :class:`~sb3_erppo.dsa.DSACallback`,
-    :func:`~sb3_erppo.search.evaluation.evaluate`) refuses a ``"minimal"`` VecEnv by its ``infos_mode`` attribute.
+    :func:`~sb3_erppo.search.evaluation.evaluate`) reads the batched backend's frame arrays (below) in either mode,
+    and refuses a ``"minimal"`` VecEnv without them (SuperSuit's) by its ``infos_mode`` attribute.
 
 Frame arrays (batched backend)
     ``venv.step_frames`` and ``venv.current_frames`` are :class:`~maritime_env.core.FrameArrays`: the simulator's

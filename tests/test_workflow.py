@@ -220,12 +220,12 @@ def test_optimize_samplers_are_registered() -> None:
     assert (params["er_coef"], params["ambiguity_threshold"], params["er_gating"]) == (0.5, 0.4, "sample")
     assert (params["n_steps"], params["batch_size"], params["n_epochs"]) == (32, 4096, 2)
     validate_hyperparameters(ERPPO, params, "sampled")
-    # the search space is the fast YAMLs' knobs: short rollouts, large minibatches, few epochs (erppo and mappo)
+    # the search space is the fast YAMLs' knobs: short rollouts, few epochs (erppo and mappo)
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     for sampler in (hyperparams_opt.HYPERPARAMS_SAMPLER["erppo"], hyperparams_opt.HYPERPARAMS_SAMPLER["mappo"]):
         for _ in range(20):
             params = sampler(study.ask(), 3, 256, {})
-            assert 16 <= params["n_steps"] <= 128 and 1024 <= params["batch_size"] <= 16384
+            assert 16 <= params["n_steps"] <= 128 and 256 <= params["batch_size"] <= 8192
             assert 1 <= params["n_epochs"] <= 5
 
 

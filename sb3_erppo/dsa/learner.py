@@ -421,10 +421,13 @@ class DSALearner:
         each look's own (position, time, distance to the datum, sun). This is how a factor's direction is read off a
         map whose M̂ also depends on where and when a look is made.
 
-        :raises ValueError: on a column this learner does not read, or one that is derived
+        :raises ValueError: on a column this learner does not read, or one that is derived (and x, y for a learner
+            that reads the distance to the datum, which they would leave inconsistent)
         """
         names = self.feature_names
         derived = ("log_pixels_on_person", "optical_depth", "datum_distance")
+        if "datum_distance" in names:  # x, y and the distance to the datum move together: a set x, y would not
+            derived = (*derived, "x", "y")
         bad = [k for k in columns if k not in names or k in derived]
         if bad:
             raise ValueError(f"partial_dependence sets raw columns of this learner {[n for n in names if n not in derived]}, "
@@ -445,8 +448,15 @@ class DSALearner:
         return float(self.predict(rows).mean())
 
     def map_datum(self, datum: Sequence[float] | None = None) -> np.ndarray:
-        """The (x, y) datum a map is drawn for: ``datum``, checked, or the centre of the learner's area."""
+        """The (x, y) datum a map is drawn for: ``datum``, checked; else the datum of the learner's survey scene when
+        it surveyed one fixed scene (its first ship's initial position), else the centre of the learner's area."""
         if datum is None:
+            positions = self.metadata.get("object_positions")
+            classes = self.metadata.get("object_classes")
+            if self.metadata.get("scene") == "fixed" and positions is not None and classes is not None:
+                ships = [i for i, c in enumerate(classes) if int(c) == 1]
+                if ships:
+                    return np.asarray(positions[ships[0]], dtype=np.float64).reshape(2)
             area = float(self.metadata.get("area_size", 500.0))
             return np.array([area / 2.0, area / 2.0])
         xy = np.asarray(datum, dtype=np.float64).reshape(-1)

@@ -206,7 +206,7 @@ class AmbiguityObservation(VecEnvWrapper):
         obs = self.venv.reset()
         source = frames_source(self.venv)
         if source is not None:
-            self.reset_infos = list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
+            self.reset_infos = self._reset_infos()
             return self._with_ambiguity(obs, self.ambiguity_from_frames(source.current_frames))
         self.reset_infos = self._reset_infos()
         return self._augment(obs, self.reset_infos)
@@ -220,6 +220,8 @@ class AmbiguityObservation(VecEnvWrapper):
             done_idx = np.asarray([i for i in done_idx.tolist()
                                    if isinstance(infos[i].get("terminal_observation"), dict)], dtype=np.int64)
             terminal_values = self.ambiguity_from_frames(source.step_frames, done_idx) if done_idx.size else None
+            if done_idx.size:  # SB3's wrappers keep reset infos of their own: forward the simulator's
+                self.reset_infos = self._reset_infos()
         else:
             reset_infos = self._reset_infos()
             # the observation of a finished sub-env is already the next episode's first: its pose is in

@@ -7,7 +7,8 @@ Per episode of each copy, :class:`EpisodeTracker` reports:
 - ``return``: the team's return (the reward of UAV 0; with ``team_reward=True`` every UAV gets the same);
 - ``length``: steps until the episode ended;
 - ``confirmed``: objects confirmed, i.e. whose best locational probability over the team and the episode reached
-  the simulator's ``confirm_threshold`` (the simulator's own rule, rebuilt from ``infos["locational_probabilities"]``);
+  the simulator's ``confirm_threshold`` (the simulator's own rule, rebuilt from the step's locational probabilities:
+  the batched backend's ``step_frames``, else ``infos["locational_probabilities"]``);
 - ``confirmed_fraction``: ``confirmed / n_objects``;
 - ``time_to_confirm``: mean step at which the confirmed objects were confirmed (NaN when none was);
 - ``time_to_confirm_all``: step at which the last object was confirmed (NaN unless all were);

@@ -65,15 +65,17 @@ def register_envs() -> None:
 
 def sample_fast_onpolicy_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """rl_zoo3's PPO search space with the knobs of the fast YAMLs: many sub-envs (the YAML's ``n_envs`` oceans stay),
-    short rollouts, large minibatches and few epochs. An update pass costs about 4 µs per sample and epoch on 2 cores,
-    so ``n_epochs`` sets the training rate (``benchmarks/train_throughput.py``), and small minibatches waste the
-    GEMMs: ``n_steps`` 16-128, ``batch_size`` 1024-16384, ``n_epochs`` 1-5. The rest is rl_zoo3's (γ, λ, learning
-    rate, entropy and clip ranges, gradient norm, net size and activation)."""
+    short rollouts and few epochs. An update pass costs about 4 µs per sample and epoch on 2 cores plus about 2 ms per
+    minibatch, so ``n_epochs`` and the number of minibatches set the training rate, while the gradient steps per
+    sample set how fast it learns (``benchmarks/train_throughput.py``, ``benchmarks/yaml_efficiency.py``):
+    ``n_steps`` 16-128, ``batch_size`` 256-8192, ``n_epochs`` 1-5. The rest is rl_zoo3's (γ, λ, learning rate,
+    entropy and clip ranges, gradient norm, net size and activation). rl_zoo3 replaces the YAML's ``policy_kwargs``
+    with the sampled ones (net size, activation), so a trial runs without the YAML's other policy options."""
     from rl_zoo3.hyperparams_opt import convert_onpolicy_params
 
     sampled = {
         "n_steps_pow": trial.suggest_int("n_steps_pow", 4, 7),
-        "batch_size_pow": trial.suggest_int("batch_size_pow", 10, 14),
+        "batch_size_pow": trial.suggest_int("batch_size_pow", 8, 13),
         "n_epochs": trial.suggest_int("n_epochs", 1, 5),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 0.0001, 0.03, log=True),
         "one_minus_gae_lambda": trial.suggest_float("one_minus_gae_lambda", 0.0001, 0.1, log=True),

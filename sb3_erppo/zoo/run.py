@@ -614,7 +614,7 @@ class RunSpec:
         if learner is not None:
             if self.dsa is None:
                 raise ValueError("a DSA learner was given to a run without a 'dsa' block")
-            venv = self.dsa.wrap(venv, learner)  # on the simulator itself: it reads each new episode's reset_infos
+            venv = self.dsa.wrap(venv, learner)  # on the simulator itself: it reads its frame arrays (or reset infos)
         filename = None
         if monitor_dir is not None:
             os.makedirs(monitor_dir, exist_ok=True)
