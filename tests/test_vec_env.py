@@ -456,3 +456,22 @@ def test_ppo_smoke(backend, action_type):
 def test_package_exports():
     for name in ("parallel_env", "env", "MaritimeSearchConfig", "PRESETS", "make_vec_env", "BatchedMaritimeVecEnv"):
         assert hasattr(maritime_env, name)
+
+
+def test_the_wrapper_forwards_the_simulators_reset_infos_after_an_auto_reset():
+    """On the frames path the wrapper's ``reset_infos`` stay those of the simulator (SB3's wrappers keep their own)."""
+    from sb3_erppo.dsa import DSALearner, survey
+    from sb3_erppo.dsa.wrappers import AmbiguityObservation
+
+    learner = DSALearner(hidden_sizes=(4,), seed=0)
+    learner.fit(survey(500, preset="easy", seed=0), epochs=1)
+    base = make_vec_env(1, seed=2, backend="batched", preset="easy", max_steps=3)
+    wrapper = AmbiguityObservation(VecMonitor(base), learner)
+    wrapper.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        _, _, dones, _ = wrapper.step(_actions(wrapper, rng))
+    assert dones.all()
+    for mine, theirs in zip(wrapper.reset_infos, base.reset_infos, strict=True):
+        np.testing.assert_array_equal(mine["pose"], theirs["pose"])
+        assert mine["step"] == 0
