@@ -40,6 +40,15 @@ def test_ring_buffer_wraps_and_keeps_newest():
         RecordBuffer(0)
 
 
+def test_ring_buffer_keeps_its_ambiguous_fraction_as_records_come_and_go():
+    buf = RecordBuffer(7)
+    assert np.isnan(buf.ambiguous_fraction)
+    rng = np.random.default_rng(0)
+    for n in (3, 5, 2, 9, 4, 1, 6):
+        buf.add(np.zeros((n, 8), np.float32), np.zeros((n, 2), np.float32), rng.integers(0, 2, n).astype(np.int8))
+        assert buf.ambiguous_fraction == pytest.approx(buf.to_dataset().labels.mean())
+
+
 def test_callback_retrains_learner_during_learn(tmp_path):
     learner = fitted_learner(n=500)
     before = learner.parameters_vector().copy()

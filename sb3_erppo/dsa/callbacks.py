@@ -63,6 +63,7 @@ class RecordBuffer:
         self.pos = 0
         self.size = 0
         self.total_added = 0
+        self.positives = 0  # labels == 1 among the stored records (kept as records come and go)
 
     def __len__(self) -> int:
         return self.size
@@ -86,6 +87,7 @@ class RecordBuffer:
             self.total_added += n - self.capacity
             n = self.capacity
         idx = (self.pos + np.arange(n)) % self.capacity
+        self.positives += int(np.count_nonzero(labels)) - int(np.count_nonzero(self.labels[idx]))  # unused slots hold 0
         self.features[idx] = features
         self.confidences[idx] = 0.0
         self.confidences[idx, :k] = confidences
@@ -93,6 +95,11 @@ class RecordBuffer:
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
         self.total_added += n
+
+    @property
+    def ambiguous_fraction(self) -> float:
+        """Mean label of the stored records (NaN when empty)."""
+        return self.positives / self.size if self.size else float("nan")
 
     def chronological_index(self) -> np.ndarray:
         """Indices of the stored records, oldest first."""
@@ -297,7 +304,7 @@ class DSACallback(BaseCallback):
                 self.add_infos(list(infos))
         self.logger.record("dsa/records", len(self.buffer))
         if len(self.buffer):
-            self.logger.record("dsa/ambiguous_fraction", float(self.buffer.labels[: len(self.buffer)].mean()))
+            self.logger.record("dsa/ambiguous_fraction", self.buffer.ambiguous_fraction)
         retrained = False
         if self.num_timesteps - self.last_retrain_timestep >= self.retrain_freq and len(self.buffer) >= self.min_records:
             self.retrain()
