@@ -609,3 +609,23 @@ def test_erppo_centralized_critic_learns_on_the_simulator(action_type: str, back
         assert all(np.isfinite(record[k]) for k in ("train/loss", "train/er_loss", "train/value_loss"))
         assert 0.0 <= record["train/er_l1_fraction"] <= 1.0 and 0.0 <= record["train/ambiguity_mean"] <= 1.0
     venv.close()
+
+
+def test_er_coef_zero_is_bit_identical_to_ppo_at_the_packaged_yamls_kind_of_settings() -> None:
+    """One epoch of small minibatches with fused Adam on the batched simulator with minimal infos (erppo.yml's kind of
+    run, smaller): ERPPO at er_coef 0 is still SB3's PPO bit for bit."""
+    import maritime_env
+
+    from sb3_erppo import CentralizedCriticPolicy
+
+    kwargs = dict(n_steps=32, batch_size=64, n_epochs=1, seed=5, learning_rate=5e-4,
+                  policy_kwargs=dict(net_arch=dict(pi=[32, 32], vf=[32, 32]), optimizer_kwargs=dict(fused=True)))
+
+    def venv():
+        return maritime_env.make_vec_env(2, seed=5, backend="batched", infos="minimal", preset="easy")
+
+    ppo = PPO(CentralizedCriticPolicy, venv(), **kwargs).learn(32 * 6 * 3)
+    erppo = quiet(ERPPO, CentralizedCriticPolicy, venv(), er_coef=0.0, **kwargs).learn(32 * 6 * 3)
+    assert erppo._n_updates == ppo._n_updates == 3
+    assert ppo.policy.optimizer.defaults["fused"] and erppo.policy.optimizer.defaults["fused"]
+    assert_same_parameters(ppo, erppo)
