@@ -309,3 +309,11 @@ def test_the_survey_uses_the_dsa_blocks_detector() -> None:
     spec = RunSpec.from_config("erppo", "MaritimeSearch-v0", overrides={"dsa": {"detector": "onnx"}}, env_kwargs=onnx,
                                n_timesteps=10)
     assert spec.survey_config() == {"preset": "easy", "detector_weights": "model.onnx"}
+
+
+def test_the_dsa_learner_follows_the_runs_device() -> None:
+    """``--device auto`` (SB3's meaning) puts the DSA learner where the model goes: the CPU on a machine without CUDA."""
+    import torch
+
+    learner = DSASettings(survey_samples=300, fit_epochs=1).make_learner({"preset": "easy"}, device="auto")
+    assert learner.device.type == ("cuda" if torch.cuda.is_available() else "cpu")

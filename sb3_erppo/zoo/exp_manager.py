@@ -185,7 +185,8 @@ class MaritimeExperimentManager(ExperimentManager):
         self.specified_callbacks = hyperparams.get("callback")
         if spec.dsa is not None:
             progress = bool(self.show_progress or self.verbose > 0)
-            self.dsa_learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=self.verbose)
+            self.dsa_learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=self.verbose,
+                                                     device=self.device)
             os.makedirs(self.save_path, exist_ok=True)
             self.dsa_learner.save(os.path.join(self.save_path, "dsa_learner.pt"))
             # dsa_learner.pt and dsa_buffer.npz are then rewritten next to the model after each retraining

@@ -190,11 +190,14 @@ class DSASettings:
     def to_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "hidden_sizes": list(self.hidden_sizes)}
 
-    def make_learner(self, survey_config: Mapping[str, Any], progress: bool = False, verbose: int = 0) -> DSALearner:
+    def make_learner(self, survey_config: Mapping[str, Any], progress: bool = False, verbose: int = 0,
+                     device: str = "cpu") -> DSALearner:
         """Load :attr:`learner`, or survey the simulator with ``survey_config`` (a preset name under ``"preset"``
-        and config overrides) and fit a new learner."""
+        and config overrides) and fit a new learner, on ``device`` (the run's: ``"auto"`` is CUDA when there is one;
+        the survey stays on the CPU)."""
+        device = learner_device(device)
         if self.learner:
-            learner = DSALearner.load(self.learner)
+            learner = DSALearner.load(self.learner, device=device)
             if verbose:
                 print(f"DSA: loaded learner {self.learner}")
             return learner
@@ -204,7 +207,7 @@ class DSASettings:
             print(f"DSA: surveying {self.survey_samples} poses ({self.detector} detector)")
         dataset = survey(n_samples=self.survey_samples, preset=preset, detector=self.detector, seed=self.survey_seed,
                          progress=progress, **config)
-        learner = DSALearner(hidden_sizes=self.hidden_sizes)
+        learner = DSALearner(hidden_sizes=self.hidden_sizes, device=device)
         history = learner.fit(dataset, epochs=self.fit_epochs, batch_size=self.fit_batch_size,
                               weight_decay=self.weight_decay, progress=progress)
         if verbose:
@@ -236,6 +239,13 @@ class DSASettings:
 # ---------------------------------------------------------------------------------------------------------------
 # hyperparameters
 # ---------------------------------------------------------------------------------------------------------------
+def learner_device(device: Any) -> str:
+    """The DSA learner's torch device for a run on ``device`` (SB3's meaning: ``"auto"`` is CUDA when available)."""
+    from stable_baselines3.common.utils import get_device
+
+    return str(get_device(device))
+
+
 def default_config(algo: str, env_id: str) -> str | None:
     """The packaged YAML of ``algo`` if it has an entry for ``env_id``, else rl_zoo3's YAML of the algorithm ERPPO,
     MAPPO or DDQN extends (so ``--algo erppo --env CartPole-v1`` trains with the zoo's tuned PPO settings and the
@@ -696,7 +706,7 @@ def build_run(
         generators are reseeded with the spec's seed
     """
     if learner is None and spec.dsa is not None:
-        learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=verbose)
+        learner = spec.dsa.make_learner(spec.survey_config(), progress=progress, verbose=verbose, device=device)
     if learner is not None and save_path is not None:
         learner.save(os.path.join(save_path, "dsa_learner.pt"))
     env = spec.make_vec_env(learner=learner, monitor_dir=save_path if monitor else None)
