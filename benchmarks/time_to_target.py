@@ -12,8 +12,9 @@ the ``easy`` preset with the information reward (where the learners learn; the l
 every ``--eval-every`` seconds of training its greedy policy is scored on 32 evaluation episodes, the same initial
 states every time (an eval env seeded ``EVAL_SEED`` afresh). Training time excludes the evaluations and the setup
 (the DSA survey and fit are reported as ``setup_s``). A contestant that does not reach the target within
-``--budget`` seconds (or within its YAML's ``n_timesteps``, whichever comes first; one ``learn`` call, so the YAML's
-schedules hold) is reported as not reaching it, with its best score. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
+``--budget`` seconds is reported as not reaching it, with its best score. One ``learn`` call per contestant: the
+off-policy ones learn for their YAML's ``n_timesteps`` (their exploration is scheduled over it, so they may stop
+before the budget), the PPO family, whose schedules are constant, until the budget. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
 this session. Writes ``benchmarks/results/time_to_target.json``.
 """
 
@@ -37,6 +38,8 @@ PRESET = "easy"
 ENV_KWARGS = {"preset": PRESET, "reward": "information"}
 EVAL_SEED = 7_000_000
 EVAL_EPISODES = 32
+#: the on-policy contestants' learn budget: far beyond what the wall-clock budget allows
+ON_POLICY_STEPS = 10**10
 #: contestant → (algo, env id)
 CONTESTANTS: dict[str, tuple[str, str]] = {
     "ppo": ("ppo", "MaritimeSearch-v0"),
@@ -108,13 +111,16 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
             return self.train_s < budget_s
 
     race_callback = Race()
-    model.learn(spec.n_timesteps, callback=[*run.callbacks, race_callback])
+    # the off-policy YAMLs' exploration is scheduled over their n_timesteps; the PPO family's schedules are
+    # constant, so only the wall-clock budget (or the target) ends their race
+    total = spec.n_timesteps if hasattr(model, "replay_buffer") else ON_POLICY_STEPS
+    model.learn(total, callback=[*run.callbacks, race_callback])
     points, reached_s, wall = race_callback.points, race_callback.reached_s, race_callback.train_s
     print(f"{name}: {'reached at %.0f s' % reached_s if reached_s is not None else 'not reached'}, "
           f"best {max(p['return'] for p in points):.2f} / target {target:.2f}", flush=True)
     run.env.close()
     return {"algo": algo, "env_id": env_id, "setup_s": setup_s, "target_return": target,
-            "yaml_budget_agent_steps": spec.n_timesteps, "reached": reached_s is not None,
+            "learn_total_timesteps": total, "reached": reached_s is not None,
             "minutes_to_target": None if reached_s is None else reached_s / 60.0,
             "best_return": max(p["return"] for p in points), "train_wall_s": wall,
             "agent_steps_per_s": model.num_timesteps / wall if wall else None, "points": points}
