@@ -13,7 +13,7 @@ For each run it records
   the roughest third of the episodes, ranked by a severity index (fog, rain and wave amplitude, each scaled by the paper's
   range: fog / 0.3 + rain + wave_amplitude / 80).
 
-The claim it checks (issue "ambiguity that acts"): at one fixed σ the L1 fraction in ``storm`` is at least twice
+The claim it checks: at one fixed σ the L1 fraction in ``storm`` is at least twice
 that in ``easy``, and within a preset the gate opens more in rough episodes than in clear ones.
 Writes ``benchmarks/results/gate_weather.json``.
 """

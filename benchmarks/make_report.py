@@ -610,7 +610,7 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     if throughput or performance:
         lines += ["## Throughput benchmarks", ""]
     if performance:
-        lines += ["The headline throughput numbers against the issues' targets, all measured side by side in one session "
+        lines += ["The headline throughput numbers against their targets, all measured side by side in one session "
                   "by `python benchmarks/throughput_report.py` (about 10 minutes on 2 cores; `--table-only` rewrites "
                   "this table from the committed JSON):", "", performance, ""]
     if throughput:

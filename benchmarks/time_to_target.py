@@ -5,8 +5,9 @@ lawnmower's return, side by side in one session.
     python benchmarks/time_to_target.py --budget 120      # seconds of training per contestant
     python benchmarks/time_to_target.py --quick           # smoke run
 
-The target is the best non-privileged reference that exists: the lawnmower (``sb3_erppo.search.policies``) until
-the references of the issue "search that learns" land, scored on the same evaluation episodes as the contestants
+The target is the best reference that knows no more than the agents: today the lawnmower
+(``sb3_erppo.search.policies``; add better ones to ``lawnmower_return``'s place as they come), scored on the same
+evaluation episodes as the contestants
 (its continuous or discrete form, as the contestant's actions). Each contestant trains with its packaged YAML on
 the ``easy`` preset with the information reward (where the learners learn; the learning benchmark's task), and
 every ``--eval-every`` seconds of training its greedy policy is scored on 32 evaluation episodes, the same initial
