@@ -21,11 +21,10 @@ MaritimeSearch-v0: &maritime
   max_grad_norm: 0.5
   er_coef: 1.0
   # The gate: M̂ is the probability that a look from the pose fails to confirm an object in view (DSA label
-  # "unconfirmed"); it is 0.9 on average on this preset, so σ = 0.5 sits below nearly every sample. At σ = 0.9 with
-  # per-sample gating the L1 fraction is 0.45 in `storm` against 0.04 in `easy`, and higher in rough storm episodes
-  # than in clear ones (in `easy` it stays shut at evaluation); at σ = 0.5 with batch gating (the paper's form)
-  # every minibatch is on L1 in both presets
-  # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json).
+  # "unconfirmed"); it is high on this preset, so σ = 0.5 sits below nearly every sample. With the learner that reads
+  # the distance to the datum, σ = 0.9 per sample puts 0.95 of the samples on L1 in `storm` and 0.54 in `easy`
+  # (1.8x), σ = 0.95 0.93 and 0.39 (2.4x); within `storm` neither opens more in rough episodes than in clear ones
+  # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json; docs/erppo.md, "Choosing σ").
   ambiguity_threshold: 0.9
   er_gating: sample
   er_entropy: policy
