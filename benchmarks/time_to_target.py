@@ -6,7 +6,7 @@ lawnmower's return, side by side in one session.
     python benchmarks/time_to_target.py --quick           # smoke run
 
 The target is the best reference that knows no more than the agents: today the lawnmower
-(``sb3_erppo.search.policies``; add better ones to ``lawnmower_return``'s place as they come), scored on the same
+(``sb3_erppo.search.policies``; add better ones beside it as they come), scored on the same
 evaluation episodes as the contestants
 (its continuous or discrete form, as the contestant's actions). Each contestant trains with its packaged YAML on
 the ``easy`` preset with the information reward (where the learners learn; the learning benchmark's task), and
@@ -15,7 +15,8 @@ states every time (an eval env seeded ``EVAL_SEED`` afresh). Training time exclu
 (the DSA survey and fit are reported as ``setup_s``). A contestant that does not reach the target within
 ``--budget`` seconds is reported as not reaching it, with its best score. One ``learn`` call per contestant: the
 off-policy ones learn for their YAML's ``n_timesteps`` (their exploration is scheduled over it, so they may stop
-before the budget), the PPO family, whose schedules are constant, until the budget. Ratios to PPO (the IPPO of ``ppo.yml``) are of the times to target and of the training rates, measured in
+before the budget), the PPO family, whose schedules are constant, until the budget. Ratios to PPO (the IPPO of
+``ppo.yml``) are of the times to target and of the training rates, measured in
 this session. Writes ``benchmarks/results/time_to_target.json``.
 """
 
@@ -32,12 +33,8 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import machine_info, write_json
+from benchmarks.yaml_efficiency import ENV_KWARGS, EVAL_SEED, lawnmower_score  # the same task and episodes
 
-PRESET = "easy"
-#: the learning benchmark's task: the information reward (the team's gain in best locational probability; the
-#: default detection-count reward pays a UAV for hovering over what it already found)
-ENV_KWARGS = {"preset": PRESET, "reward": "information"}
-EVAL_SEED = 7_000_000
 EVAL_EPISODES = 32
 #: the on-policy contestants' learn budget: far beyond what the wall-clock budget allows
 ON_POLICY_STEPS = 10**10
@@ -50,18 +47,6 @@ CONTESTANTS: dict[str, tuple[str, str]] = {
     "erppo_discrete": ("erppo", "MaritimeSearchDiscrete-v0"),
     "ddqn": ("ddqn", "MaritimeSearchDiscrete-v0"),
 }
-
-
-def lawnmower_return(env_id: str, episodes: int) -> float:
-    from sb3_erppo.search.evaluation import evaluate, summarize
-    from sb3_erppo.search.policies import lawnmower_policy
-    from sb3_erppo.zoo.run import RunSpec
-
-    spec = RunSpec.from_config("erppo", env_id, overrides={"dsa": None}, env_kwargs=ENV_KWARGS)
-    venv = spec.make_vec_env(episodes, seed=EVAL_SEED, eval_env=True)
-    score = summarize(evaluate(lawnmower_policy(venv), venv, episodes))["return"]
-    venv.close()
-    return float(score)
 
 
 def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval_every_s: float,
@@ -117,7 +102,7 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
     total = spec.n_timesteps if hasattr(model, "replay_buffer") else ON_POLICY_STEPS
     model.learn(total, callback=[*run.callbacks, race_callback])
     points, reached_s, wall = race_callback.points, race_callback.reached_s, race_callback.train_s
-    print(f"{name}: {'reached at %.0f s' % reached_s if reached_s is not None else 'not reached'}, "
+    print(f"{name}: {f'reached at {reached_s:.0f} s' if reached_s is not None else 'not reached'}, "
           f"best {max(p['return'] for p in points):.2f} / target {target:.2f}", flush=True)
     run.env.close()
     return {"algo": algo, "env_id": env_id, "setup_s": setup_s, "target_return": target,
@@ -137,7 +122,8 @@ def main() -> None:
     torch.set_num_threads(os.cpu_count() or 1)
     budget, every, episodes = (10.0, 5.0, 8) if args.quick else (args.budget, args.eval_every, EVAL_EPISODES)
     t_start = time.perf_counter()
-    targets = {env_id: lawnmower_return(env_id, episodes) for env_id in {CONTESTANTS[c][1] for c in args.contestants}}
+    env_ids = {CONTESTANTS[c][1] for c in args.contestants}
+    targets = {env_id: lawnmower_score(episodes, env_id)["return"] for env_id in env_ids}
     results = {c: race(c, *CONTESTANTS[c], targets[CONTESTANTS[c][1]], budget, every, episodes)
                for c in args.contestants}
     ppo = results.get("ppo")

@@ -52,12 +52,13 @@ def evaluate_run(run: Any, episodes: int) -> dict[str, float]:
     return {"return": summary["return"], "confirmed": summary["confirmed"]}
 
 
-def lawnmower_score(episodes: int) -> dict[str, float]:
+def lawnmower_score(episodes: int, env_id: str = ENV_ID) -> dict[str, float]:
+    """The lawnmower's return and objects confirmed on the evaluation episodes (``env_id``: its action type)."""
     from sb3_erppo.search.evaluation import evaluate, summarize
     from sb3_erppo.search.policies import lawnmower_policy
     from sb3_erppo.zoo.run import RunSpec
 
-    spec = RunSpec.from_config("erppo", ENV_ID, overrides={"dsa": None}, env_kwargs=ENV_KWARGS)
+    spec = RunSpec.from_config("erppo", env_id, overrides={"dsa": None}, env_kwargs=ENV_KWARGS)
     venv = spec.make_vec_env(episodes, seed=EVAL_SEED, eval_env=True)
     summary = summarize(evaluate(lawnmower_policy(venv), venv, episodes))
     venv.close()

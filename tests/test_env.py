@@ -12,7 +12,8 @@ from pettingzoo.test import api_test, parallel_api_test
 import maritime_env
 from maritime_env import PRESETS, MaritimeSearchConfig
 
-INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives", "sun_elevation", "datum"}
+INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives", "sun_elevation",
+             "datum"}
 HAS_RENDERING = importlib.util.find_spec("cv2") is not None and importlib.util.find_spec("maritime_env.rendering")
 
 

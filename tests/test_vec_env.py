@@ -157,7 +157,7 @@ def test_minimal_infos_refused_where_nothing_else_gives_the_simulator_keys():
 def _frame_rows(frames, i):
     from maritime_env.core import WEATHER_KEYS
 
-    return {"pose": frames.pose[i], "step": frames.step[i], "weather": dict(zip(WEATHER_KEYS, frames.weather[i])),
+    return {"pose": frames.pose[i], "step": frames.step[i], "weather": dict(zip(WEATHER_KEYS, frames.weather[i], strict=True)),
             "sun_elevation": frames.sun_elevation[i], "datum": frames.datum[i], "detections": frames.detections[i],
             "locational_probabilities": frames.locational_probabilities[i],
             "n_false_positives": frames.n_false_positives[i]}

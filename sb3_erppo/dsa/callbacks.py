@@ -2,7 +2,8 @@
 "Estimate Spatiotemporal Ambiguity Map").
 
 Every env step the callback turns the step's frames (the batched VecEnv's ``step_frames`` arrays; on other VecEnvs
-the step infos, ``self.locals["infos"]``) into DSA records of what a UAV knows in flight: its pose, the step, the weather and sun, and its own detections, never the ground truth
+the step infos, ``self.locals["infos"]``) into DSA records of what a UAV knows in flight: its pose, the step, the
+weather and sun, and its own detections, never the ground truth
 (:func:`sb3_erppo.dsa.records_from_infos` with ``label="detections"``, see :meth:`DSACallback.add_infos`), and
 appends them to a
 bounded ring buffer (numpy, vectorized: one slice write per step). Every ``retrain_freq`` env steps (once

@@ -107,7 +107,8 @@ def records_from_infos(
 
     :param infos: one info dict per UAV frame, with ``"pose"`` (3,), ``"step"``, ``"weather"`` (dict),
         ``"detections"`` (k, 7) rows ``class_id, confidence, u, v, w, h, object_id``, ``"sun_elevation"`` (degrees,
-        when ``names`` holds it), ``"datum"`` (2,) metres (when ``names`` holds ``"datum_distance"``) and, for ``label="entropy"`` only, the ground truth ``"locational_probabilities"``.
+        when ``names`` holds it), ``"datum"`` (2,) metres (when ``names`` holds ``"datum_distance"``) and, for
+        ``label="entropy"`` only, the ground truth ``"locational_probabilities"``.
     :param sigma: ambiguity threshold σ for ``label="entropy"``
     :param entropy_kind: ``"binary"`` or ``"paper"`` (see :mod:`sb3_erppo.common.ambiguity`)
     :param skip_incomplete: drop infos that lack one of the keys instead of raising

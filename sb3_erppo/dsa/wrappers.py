@@ -6,7 +6,8 @@ offsets around it (by default ±``neighbourhood`` metres along x, y and z: 7 val
 direction ambiguity falls. Poses, step index and weather come from the batched simulator's frame arrays
 (``current_frames``, ``step_frames``: no per-sub-env dicts, so any ``infos`` mode works), else from the step infos (and
 ``venv.reset_infos`` after a reset: SB3's ``VecEnv.reset`` returns no infos); all sub-envs are predicted in one
-batched call in the main process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal step's own info).
+batched call in the main process, and ``infos[i]["terminal_observation"]`` gets the key too (from the terminal
+step's own info).
 
 It may sit anywhere in a stack of VecEnv wrappers: SB3's wrappers do not forward ``reset_infos``, so the first
 pose of an episode is read from the simulator underneath when the wrapped env's reset infos lack it. The run builder
