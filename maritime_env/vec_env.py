@@ -32,7 +32,7 @@ the same seed and actions (tested).
     ``step``, ``locational_probabilities``, ``n_false_positives``, ``sun_elevation``, ``datum``) plus SB3's.
     ``"minimal"``: only what SB3 reads,
     ``TimeLimit.truncated`` (and ``terminal_observation`` when the episode ended); ``reset_infos`` are empty dicts.
-    In the batched backend, building one dict of seven entries per sub-env and step costs about as much as the
+    In the batched backend, building one dict of nine entries per sub-env and step costs about as much as the
     physics at n_envs = 1024, and plain PPO/MAPPO training needs none of them (the SuperSuit backend builds the full
     infos anyway and only filters them). What reads the simulator's keys
     (:class:`~sb3_erppo.dsa.AmbiguityObservation`, :class:`~sb3_erppo.dsa.DSACallback`,

@@ -357,7 +357,7 @@ class DSACallback(BaseCallback):
         """
         folder = os.fspath(save_path)
         learner_file = os.path.join(folder, LEARNER_FILE if steps is None else f"dsa_learner_{int(steps)}_steps.pt")
-        loaded = DSALearner.load(learner_file)
+        loaded = DSALearner.load(learner_file, device=learner.device if isinstance(learner, DSALearner) else "cpu")
         if learner is not None:
             if not isinstance(learner, DSALearner):
                 raise ValueError(f"learner must be a DSALearner, got {type(learner).__name__}")

@@ -345,7 +345,7 @@ class DSALearner:
             descheduled made 2 threads 4× slower than 1 in ``benchmarks/dsa_throughput.py`` (20.6 s vs 4.9 s); on a
             quiet machine 2 threads were 2× faster (3.1 s vs 6.2 s)
         :param datum: (x, y) search datum [m] of the scene the map is drawn for, for a learner that reads
-            ``datum_distance``; None: the centre of the area
+            ``datum_distance``; None: :meth:`map_datum` (a fixed-scene survey's datum, else the area's centre)
         :raises ValueError: on a resolution that does not divide the area, missing/invalid weather or t
         """
         if self.net is None:

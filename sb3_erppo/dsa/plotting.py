@@ -35,7 +35,8 @@ def ambiguity_slices(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M̂ on horizontal slices: returns ``(values (n_alt, nx, ny), xs, ys)`` at the cell centres of
     :meth:`DSALearner.map_axes` (only the requested altitudes are evaluated, not the whole 3-D map). ``datum``: the
-    (x, y) search datum of the scene, for a learner that reads ``datum_distance`` (None: the area's centre)."""
+    (x, y) search datum of the scene, for a learner that reads ``datum_distance`` (None: ``learner.map_datum()``, a
+    fixed-scene survey's datum, else the area's centre)."""
     missing = [k for k in WEATHER_KEYS if k not in weather]
     if missing:
         raise ValueError(f"weather lacks the key(s) {missing}; expected {list(WEATHER_KEYS)}")
@@ -71,8 +72,8 @@ def plot_ambiguity_map(
     """Save a grid of M̂ heat maps (rows: weathers, columns: altitudes) as a PNG; returns the path.
 
     :param object_positions: optional (n, 2) positions to mark (e.g. the surveyed scene's objects)
-    :param datum: the (x, y) search datum of the scene drawn, for a learner that reads ``datum_distance`` (None: the
-        area's centre); it is marked with a cross
+    :param datum: the (x, y) search datum of the scene drawn, for a learner that reads ``datum_distance`` (None:
+        ``learner.map_datum()``, a fixed-scene survey's datum, else the area's centre); it is marked with a cross
     """
     import matplotlib
 

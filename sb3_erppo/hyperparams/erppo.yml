@@ -1,7 +1,7 @@
 # ERPPO on the maritime simulator (paper: gamma 0.99, GAE lambda 0.95, learning rate 5e-4, clip 0.2).
 # n_envs counts oceans: the VecEnv has n_envs x n_uavs sub-envs (256 x 5 = 1280 with the paper preset), so one
 # rollout of n_steps=32 is 40,960 agent-steps, cut into 80 minibatches of 512 for one epoch. An update pass costs
-# about 4 us per sample and epoch on 2 cores at large minibatches plus about 2 ms per minibatch, so the epochs and
+# about 4 us per sample and epoch on 2 cores at large minibatches plus a fixed cost per minibatch, so the epochs and
 # the minibatches bound the training rate, while the gradient steps per sample set how fast it learns
 # (benchmarks/train_throughput.py; the settings before 0.3, 8 oceans, n_steps 200, batch 1000, 10 epochs, are
 # compared with these in benchmarks/yaml_efficiency.py). Fused Adam: one kernel per optimizer step.

@@ -65,7 +65,7 @@ def register_envs() -> None:
 
 def sample_fast_onpolicy_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
     """rl_zoo3's PPO search space with the knobs of the fast YAMLs: many sub-envs (the YAML's ``n_envs`` oceans stay),
-    short rollouts and few epochs. An update pass costs about 4 µs per sample and epoch on 2 cores plus about 2 ms per
+    short rollouts and few epochs. An update pass costs about 4 µs per sample and epoch on 2 cores plus a fixed cost per
     minibatch, so ``n_epochs`` and the number of minibatches set the training rate, while the gradient steps per
     sample set how fast it learns (``benchmarks/train_throughput.py``, ``benchmarks/yaml_efficiency.py``):
     ``n_steps`` 16-128, ``batch_size`` 256-8192, ``n_epochs`` 1-5. The rest is rl_zoo3's (γ, λ, learning rate,
