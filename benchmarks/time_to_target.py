@@ -33,7 +33,7 @@ import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks._machine import machine_info, write_json
-from benchmarks.yaml_efficiency import ENV_KWARGS, EVAL_SEED, lawnmower_score  # the same task and episodes
+from benchmarks.yaml_efficiency import ENV_KWARGS, EVAL_SEED, evaluate_run, lawnmower_score  # the same task and episodes
 
 EVAL_EPISODES = 32
 #: the on-policy contestants' learn budget: far beyond what the wall-clock budget allows
@@ -56,7 +56,6 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
     policy every ``eval_every_s`` seconds of training, and its clock stops while it scores."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
     from sb3_erppo.zoo.run import RunSpec, build_run
 
     t0 = time.perf_counter()
@@ -66,11 +65,7 @@ def race(name: str, algo: str, env_id: str, target: float, budget_s: float, eval
     model = run.model
 
     def score() -> float:
-        eval_env = run.make_eval_env(n_envs=episodes, seed=EVAL_SEED)
-        try:
-            return float(summarize(evaluate(model_policy(model), eval_env, episodes))["return"])
-        finally:
-            eval_env.close()
+        return float(evaluate_run(run, episodes)["return"])
 
     class Race(BaseCallback):
         def __init__(self) -> None:
