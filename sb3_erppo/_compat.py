@@ -30,7 +30,6 @@ MOVED_MODULES: dict[str, str] = {
     "sb3_erppo.plotting": "sb3_erppo.dsa.plotting",
     "sb3_erppo.baselines": "sb3_erppo.ddqn.ddqn",
     "sb3_erppo.search_policies": "sb3_erppo.search.policies",
-    "sb3_erppo.evaluation": "sb3_erppo.search.evaluation",
     "sb3_erppo.resume": "sb3_erppo.zoo.resume",
     "sb3_erppo.fit_dsa": "sb3_erppo.zoo.fit_dsa",
     "sb3_erppo.cli": "sb3_erppo.zoo.cli",

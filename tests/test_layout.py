@@ -138,7 +138,6 @@ def test_survey_stays_the_function_after_every_command_is_imported() -> None:
     ("sb3_erppo.ambiguity", "sb3_erppo.common.ambiguity"),
     ("sb3_erppo.checkpoints", "sb3_erppo.common.checkpoints"),
     ("sb3_erppo.search_policies", "sb3_erppo.search.policies"),
-    ("sb3_erppo.evaluation", "sb3_erppo.search.evaluation"),
     ("sb3_erppo.baselines", "sb3_erppo.ddqn.ddqn"),
 ])
 def test_old_module_paths_are_the_new_modules(old: str, new: str) -> None:

@@ -1,4 +1,5 @@
-"""Non-learning search references for :func:`sb3_erppo.search.evaluation.evaluate`: a lawnmower search and an oracle.
+"""Non-learning search references for :func:`sb3_erppo.search.evaluation.evaluate`: a lawnmower search, a datum
+rule (:func:`datum_policy`: fly to the datum and hold) and an oracle.
 
 Both are callables ``obs -> actions`` for *every* sub-env of a maritime parameter-sharing VecEnv (sub-env ``i`` is
 UAV ``i % n_uavs`` of copy ``i // n_uavs``), for continuous and discrete actions. They read only the observation
@@ -48,6 +49,7 @@ from maritime_env.config import MaritimeSearchConfig
 from maritime_env.core import SimulationCore
 
 __all__ = [
+    "datum_policy",
     "detection_profile",
     "lawnmower_altitude",
     "lawnmower_policy",
@@ -307,6 +309,36 @@ def lawnmower_policy(venv: Any, altitude: float | None = None) -> Policy:
         return _steer(cfg, pose, targets)
 
     act.altitude = z_sweep  # type: ignore[attr-defined]
+    return act
+
+
+# ====================================================================== datum rule
+def datum_policy(venv: Any, altitude: float | None = None) -> Policy:
+    """Every UAV flies straight to the search datum and holds over it: the simplest plan a team told only the last
+    known position would fly. It reads only each UAV's own observation (its position ``obs[0:3]`` and the datum offset
+    ``obs[4:6]``), nothing of the episode's truth.
+
+    :param venv: the maritime VecEnv (its config sets the geometry)
+    :param altitude: holding altitude [m]; ``None``: the lowest altitude whose per-frame confirmation probability of a
+        person is within 5 % of the best (:func:`oracle_altitude`, measured on the simulator as the lawnmower's
+        altitude is: what the sensor can do, not where the objects are)
+    """
+    cfg = vec_env_config(venv)
+    if venv.num_envs % cfg.n_uavs:
+        raise ValueError(f"num_envs={venv.num_envs} is not a multiple of n_uavs={cfg.n_uavs}: not a maritime VecEnv")
+    z_hold = float((oracle_altitude(cfg, 0) if cfg.n_persons else oracle_altitude(cfg, 1)) if altitude is None
+                   else altitude)
+    if not cfg.min_altitude <= z_hold <= cfg.max_altitude:
+        raise ValueError(f"altitude={z_hold!r}: allowed [{cfg.min_altitude}, {cfg.max_altitude}] m")
+
+    def act(obs: Any) -> np.ndarray:
+        local, pose, _ = _decode(cfg, obs)
+        targets = np.empty_like(pose)
+        targets[:, :2] = pose[:, :2] + local[:, 4:6] * cfg.area_size
+        targets[:, 2] = z_hold
+        return _steer(cfg, pose, targets)
+
+    act.altitude = z_hold  # type: ignore[attr-defined]
     return act
 
 
