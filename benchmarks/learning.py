@@ -92,7 +92,6 @@ sys.path.insert(0, str(ROOT))
 
 RESULTS_ROOT = ROOT / "benchmarks" / "results" / "learning"
 HYPERPARAMS_DIR = ROOT / "sb3_erppo" / "hyperparams"
-from sb3_erppo.zoo.run import EVAL_SEED_OFFSET  # noqa: E402  (evaluation never replays training episodes)
 ENV_IDS = {"continuous": "MaritimeSearch-v0", "discrete": "MaritimeSearchDiscrete-v0"}
 
 CONTESTANTS: dict[str, dict[str, Any]] = {
@@ -100,6 +99,8 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo_detection": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_entropy": "detection"}},
     "erppo_sample": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_gating": "sample"}},
     "erppo_noamb": {"yaml": "erppo", "algo": "erppo", "dsa": False, "overrides": {}},
+    # the ER ablation on identical settings: erppo's YAML, DSA learner and policy, the term switched off
+    "erppo_off": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_coef": 0.0}},
     "erppo_sigma": {"yaml": "erppo", "algo": "erppo", "dsa": True,
                     "overrides": {"er_gating": "sample", "ambiguity_threshold": 0.1}},
     "mappo": {"yaml": "mappo", "algo": "mappo", "dsa": False, "overrides": {}},
@@ -109,8 +110,11 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "qmix": {"algo": "qmix", "action_types": ("discrete",)},
     "random": {"algo": "reference"},
     "lawnmower": {"algo": "reference"},
+    "datum": {"algo": "reference"},
     "oracle": {"algo": "reference"},
 }
+#: the references that know no more than the agents (the oracle reads the true positions)
+NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum")
 PPO_FAMILY = ("erppo", "ppo")
 OFF_POLICY = ("sac", "ddqn")
 
@@ -159,7 +163,7 @@ PROFILES: dict[str, Profile] = {
         ppo_timesteps=72_000, off_policy_timesteps=36_000, n_envs=4,
         off_policy_overrides={"learning_starts": 1_000, "buffer_size": 50_000, "gradient_steps": 1},
         dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 24_000, "min_records": 500},
-        eval_episodes=16, eval_envs=8, curve_points=8, curve_episodes=8,
+        eval_episodes=100, eval_envs=8, curve_points=8, curve_episodes=32,
         retrain={"pretrain_timesteps": 72_000, "retrain_timesteps": 72_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": ROUGH_OCEAN},
         notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence",
@@ -169,7 +173,7 @@ PROFILES: dict[str, Profile] = {
         name="full", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "information"},
         ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={},
-        eval_episodes=32, eval_envs=8, curve_points=20, curve_episodes=8,
+        eval_episodes=100, eval_envs=8, curve_points=20, curve_episodes=32,
         retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0),
                                                         "wave_amplitude_range": (40.0, 80.0)}},
@@ -431,17 +435,18 @@ ER_METRICS = ("train/er_l1_fraction", "train/ambiguity_threshold", "train/ambigu
 
 
 class CurveCallback:
-    """Evaluates the model every ``every`` timesteps on a fixed evaluation env; rows go to ``curve.csv``. Before each
+    """Evaluates the model every ``every`` timesteps on a fixed episode list (``episodes``, an
+    :class:`~sb3_erppo.evaluation.EpisodeList`: the same episodes at every point); rows go to ``curve.csv``. Before each
     evaluation the eval env's VecNormalize (if any) gets the training env's statistics (SB3's
     ``sync_envs_normalization``, as ``EvalCallback`` does)."""
 
     @staticmethod
-    def make(every: int, eval_env: Any, episodes: int, rows: list[dict[str, Any]], start: float,
+    def make(every: int, eval_env: Any, episodes: Any, rows: list[dict[str, Any]], start: float,
              progress: Progress | None = None, updates: list[dict[str, float]] | None = None) -> Any:
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.vec_env import sync_envs_normalization
 
-        from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
+        from sb3_erppo.evaluation import evaluate_episodes, model_policy, summarize
 
         class _Curve(BaseCallback):
             def __init__(self) -> None:
@@ -459,7 +464,7 @@ class CurveCallback:
                 if self.num_timesteps >= self.next_eval:
                     self.next_eval += every
                     sync_envs_normalization(self.training_env, eval_env)  # the statistics so far, as EvalCallback
-                    summary = summarize(evaluate(model_policy(self.model), eval_env, episodes))
+                    summary = summarize(evaluate_episodes(model_policy(self.model), eval_env, episodes))
                     rows.append({"timesteps": self.num_timesteps, "wall_s": time.perf_counter() - start, **summary})
                 if progress is not None:
                     progress.update(self.num_timesteps)
@@ -484,12 +489,6 @@ def build_learner_run(task: dict[str, Any], out: Path) -> Any:
         pretrained = Path(task["load_from"]).parent / "dsa_learner.pt" if task.get("load_from") else None
         learner = DSALearner.load(pretrained if pretrained is not None and pretrained.exists() else task["dsa_learner"])
     return build_run(spec, save_path=out, learner=learner, device="cpu", monitor=False, load_model=task.get("load_from"))
-
-
-def _evaluate_policy(policy: Any, venv: Any, episodes: int) -> list[dict[str, float]]:
-    from sb3_erppo.search.evaluation import evaluate
-
-    return evaluate(policy, venv, episodes)
 
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
@@ -542,8 +541,7 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
 
 
 def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
-    from sb3_erppo.search.evaluation import random_policy, summarize
-    from sb3_erppo.search.policies import lawnmower_policy, oracle_policy
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, reference_policy, stream_seed, summarize
 
     profile = PROFILES[task["profile"]]
     contestant, action_type, seed = task["contestant"], task["action_type"], int(task["seed"])
@@ -551,48 +549,55 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     config = env_config(profile, action_type, task.get("ocean"))
     if task.get("preset"):  # the references-only check on another preset
         config["preset"] = task["preset"]
+    episode_list = EpisodeList.for_seed(seed, profile.eval_episodes)
     base = {"profile": profile.name, "contestant": contestant, "action_type": action_type, "seed": seed,
             "scenario": task.get("scenario", "main"), "env_config": config,
-            "eval_seed": seed + EVAL_SEED_OFFSET, "eval_episodes": profile.eval_episodes}
+            "episode_list": episode_list.to_dict(), "curve_episode_list": episode_list.head(
+                min(profile.curve_episodes, profile.eval_episodes)).to_dict(),
+            "train_seed": stream_seed(seed, "train", 0), "eval_episodes": profile.eval_episodes}
     if spec["algo"] == "qmix":
         return {**base, **_run_qmix(task, profile, config, seed, start, out)}
     if spec["algo"] == "reference":
-        venv = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
-        policy = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
-                  "oracle": oracle_policy}[contestant](venv)
-        episodes = _evaluate_policy(policy, venv, profile.eval_episodes)
-        extra = {}
+        venv = make_env(config, profile.eval_envs, episode_list.base_seed)
+        policy = reference_policy(contestant, venv, seed=seed)
+        episodes = evaluate_episodes(policy, venv, episode_list)
+        extra: dict[str, Any] = {}
         if contestant == "lawnmower":
             from sb3_erppo.search.policies import lawnmower_altitude, vec_env_config
 
             extra["altitude_m"] = policy.altitude
             derivation = lawnmower_altitude(vec_env_config(venv))
             extra["altitude_derivation"] = {k: np.asarray(v).tolist() for k, v in derivation.items() if k != "altitude"}
+        if contestant == "datum":
+            extra["altitude_m"] = policy.altitude
         if contestant == "oracle":
             extra["altitudes_m"] = policy.altitudes
         if task.get("reward_check"):
             detection_config = {**config, "reward": "detections"}
-            venv2 = make_env(detection_config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
-            policy2 = {"random": lambda v: random_policy(v, seed=seed), "lawnmower": lawnmower_policy,
-                       "oracle": oracle_policy}[contestant](venv2)
-            extra["detection_reward"] = summarize(_evaluate_policy(policy2, venv2, profile.eval_episodes))
+            venv2 = make_env(detection_config, profile.eval_envs, episode_list.base_seed)
+            extra["detection_reward"] = summarize(evaluate_episodes(reference_policy(contestant, venv2, seed=seed),
+                                                                    venv2, episode_list))
         return {**base, "kind": "reference", "timesteps": 0, "episodes": episodes,
                 "summary": summarize(episodes), **extra}
 
     # --- a learner
     hp = effective_hyperparameters(contestant, action_type, profile, task.get("timesteps"))
     run = build_learner_run(task, out)
+    # training copies on the seed's own stream (disjoint from every other seed's and from the evaluation episodes);
+    # the model was seeded with ``seed`` (SB3 seeds the env too), this applies at learn()'s first reset
+    run.env.seed(stream_seed(seed, "train", 0))
     model, eval_env = run.model, run.make_eval_env(profile.eval_envs)
+    curve_list = EpisodeList.from_dict(base["curve_episode_list"])
     rows: list[dict[str, Any]] = []
-    if task.get("load_from"):  # zero-shot score of the pretrained policy in the new ocean: the curve's first point
-        from sb3_erppo.search.evaluation import evaluate, model_policy, summarize
+    from sb3_erppo.evaluation import model_policy
 
+    if task.get("load_from"):  # zero-shot score of the pretrained policy in the new ocean: the curve's first point
         rows.append({"timesteps": 0, "wall_s": time.perf_counter() - start,
-                     **summarize(evaluate(model_policy(model), eval_env, profile.curve_episodes))})
+                     **summarize(evaluate_episodes(model_policy(model), eval_env, curve_list))})
     every = max(int(hp["n_timesteps"]) // profile.curve_points, 1)
     progress = Progress(out, int(hp["n_timesteps"]))
     updates: list[dict[str, float]] = []
-    callbacks = [CurveCallback.make(every, eval_env, profile.curve_episodes, rows, start, progress, updates),
+    callbacks = [CurveCallback.make(every, eval_env, curve_list, rows, start, progress, updates),
                  *run.callbacks]
     from stable_baselines3.common.callbacks import CallbackList
 
@@ -600,8 +605,6 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     with progress:
         model.learn(total_timesteps=int(hp["n_timesteps"]), callback=CallbackList(callbacks), reset_num_timesteps=True)
     train_s = time.perf_counter() - train_start
-    from sb3_erppo.search.evaluation import model_policy
-
     ambiguity: list[np.ndarray] = []
 
     def record_ambiguity(_venv: Any, obs: Any, _actions: Any, _infos: Any) -> None:
@@ -610,10 +613,8 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
 
     from stable_baselines3.common.vec_env import sync_envs_normalization
 
-    from sb3_erppo.search.evaluation import evaluate
-
     sync_envs_normalization(model.get_env(), eval_env)  # the final training statistics (frozen in eval_env)
-    episodes = evaluate(model_policy(model), eval_env, profile.eval_episodes, on_step=record_ambiguity)
+    episodes = evaluate_episodes(model_policy(model), eval_env, episode_list, on_step=record_ambiguity)
     ambiguity_stats = None
     if ambiguity:  # how often the ER term's gate could open (M̂ >= σ) on the evaluation episodes
         values = np.concatenate(ambiguity)
@@ -670,8 +671,10 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     from torchrl.objectives import SoftUpdate, ValueEstimators
     from torchrl.objectives.multiagent.qmixer import QMixerLoss
 
-    from sb3_erppo.search.evaluation import evaluate, summarize
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, stream_seed, summarize
 
+    episode_list = EpisodeList.for_seed(seed, profile.eval_episodes)
+    curve_list = episode_list.head(min(profile.curve_episodes, profile.eval_episodes))
     hp = load_hyperparameters("ddqn", "discrete")
     hp.update(profile.off_policy_overrides)
     hp["n_timesteps"] = int(task.get("timesteps") or profile.off_policy_timesteps)
@@ -679,8 +682,8 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     n_envs = int(hp["n_envs"] if profile.n_envs is None else profile.n_envs)
-    venv = make_env(config, n_envs, seed)
-    eval_env = make_env(config, profile.eval_envs, seed + EVAL_SEED_OFFSET)
+    venv = make_env(config, n_envs, stream_seed(seed, "train", 0))
+    eval_env = make_env(config, profile.eval_envs, episode_list.base_seed)
     n_u = venv.get_attr("config", [0])[0].n_uavs
     obs_dim = venv.observation_space["obs"].shape[0]
     state_dim = venv.observation_space["state"].shape[0]
@@ -758,8 +761,8 @@ def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], se
             if timesteps >= next_eval:
                 next_eval += every
                 rows.append({"timesteps": timesteps, "wall_s": time.perf_counter() - start,
-                             **summarize(evaluate(greedy, eval_env, profile.curve_episodes))})
-    episodes = evaluate(greedy, eval_env, profile.eval_episodes)
+                             **summarize(evaluate_episodes(greedy, eval_env, curve_list))})
+    episodes = evaluate_episodes(greedy, eval_env, episode_list)
     with open(out / "curve.csv", "w", newline="") as handle:
         if rows:
             writer = csv.DictWriter(handle, fieldnames=list(rows[0]))

@@ -16,7 +16,7 @@ from benchmarks import aggregate as agg  # noqa: E402
 from benchmarks import learning, make_report  # noqa: E402
 
 CONTESTANT_NAMES = {"erppo", "erppo_detection", "erppo_sample", "erppo_noamb", "erppo_sigma", "mappo", "ippo", "sac",
-                    "ddqn", "qmix", "random", "lawnmower", "oracle"}
+                    "ddqn", "qmix", "random", "lawnmower", "datum", "oracle", "erppo_off"}
 
 
 def test_plan_covers_every_contestant_and_chains_the_retraining():
@@ -533,7 +533,7 @@ def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_p
     """The curve's evaluations and the final one see the training env's VecNormalize statistics of that moment."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from sb3_erppo.search import evaluation
+    from sb3_erppo import evaluation
 
     runs, checks = [], []
     spec_of, build = learning.contestant_spec, learning.build_learner_run
@@ -546,7 +546,7 @@ def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_p
         runs.append(build(task, out))
         return runs[-1]
 
-    real_evaluate = evaluation.evaluate
+    real_evaluate = evaluation.evaluate_episodes
 
     def checked_evaluate(policy, venv, episodes, **kwargs):
         train = runs[0].env
@@ -557,7 +557,7 @@ def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_p
 
     monkeypatch.setattr(learning, "contestant_spec", normalized_spec)
     monkeypatch.setattr(learning, "build_learner_run", recording_build)
-    monkeypatch.setattr(evaluation, "evaluate", checked_evaluate)
+    monkeypatch.setattr(evaluation, "evaluate_episodes", checked_evaluate)
     task = _task(tmp_path, "mappo", timesteps=256)
     outcome = learning.run_one(task)
     assert outcome["status"] == "ok", outcome
@@ -579,3 +579,26 @@ def test_an_erppo_run_records_what_explains_it(tmp_path):
     evaluation = result["ambiguity_on_evaluation"]
     assert evaluation["threshold"] == result["hyperparameters"]["ambiguity_threshold"]
     assert 0.0 <= evaluation["unknown_fraction"] <= 1.0 and set(evaluation["quantiles"]) == {"q0.1", "q0.5", "q0.9"}
+
+
+def test_contestants_and_references_are_scored_on_the_same_episodes(tmp_path, monkeypatch):
+    """A learner's final evaluation and every reference's see identical initial states, listed in the results; the
+    training copies use the seed's own stream, disjoint from the evaluation episodes."""
+    from sb3_erppo.evaluation import EpisodeList, stream_seed
+
+    profile = learning.PROFILES["smoke"]
+    monkeypatch.setattr(profile, "eval_episodes", 5)  # more episodes than the smoke profile's two eval copies
+    results = {}
+    for contestant in ("mappo", "datum", "lawnmower", "random"):
+        task = _task(tmp_path, contestant, timesteps=256) if contestant == "mappo" else _task(tmp_path, contestant)
+        assert learning.run_one(task)["status"] == "ok"
+        results[contestant] = json.loads((Path(task["dir"]) / "result.json").read_text())
+    states = {c: [e["initial_state"] for e in r["episodes"]] for c, r in results.items()}
+    assert len(states["mappo"]) == 5 and len(set(states["mappo"])) == 5
+    assert all(s == states["mappo"] for s in states.values()), states
+    expected = EpisodeList.for_seed(0, 5)
+    for r in results.values():
+        assert r["episode_list"] == expected.to_dict()
+        assert [e["episode_seed"] for e in r["episodes"]] == expected.seeds
+    assert results["mappo"]["train_seed"] == stream_seed(0, "train", 0)
+    assert not set(range(results["mappo"]["train_seed"], results["mappo"]["train_seed"] + 1024)) & set(expected.seeds)
