@@ -89,11 +89,33 @@ def _normalize(value: float, low: float, high: float) -> float:
     return (value - low) / (high - low)
 
 
+#: the references that know no more than the agents; the best of them (highest mean return over the seeds, per action
+#: type) is the 1 of ``normalized_return_reference``
+NON_PRIVILEGED = ("lawnmower", "datum")
+
+
+def best_reference(runs: list[dict[str, Any]]) -> dict[str, str]:
+    """Per action type, the non-privileged reference with the highest mean return over its seeds."""
+    means: dict[tuple[str, str], list[float]] = {}
+    for run in runs:
+        if run["status"] == "ok" and run["contestant"] in NON_PRIVILEGED:
+            means.setdefault((run["action_type"], run["contestant"]), []).append(run["result"]["summary"]["return"])
+    best: dict[str, str] = {}
+    for (action_type, name), values in sorted(means.items()):
+        if action_type not in best or np.mean(values) > np.mean(means[(action_type, best[action_type])]):
+            best[action_type] = name
+    return best
+
+
 def per_seed_table(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per run. ``normalized_return`` / ``normalized_confirmed``: 0 = random, 1 = the oracle (privileged: it
+    knows the true positions); ``normalized_return_reference``: 0 = random, 1 = the best non-privileged reference
+    (:func:`best_reference`, named in ``normalization_reference``), on the same seed's episodes."""
     refs: dict[tuple[str, str, int], dict[str, float]] = {}
     for run in runs:
-        if run["status"] == "ok" and run["contestant"] in ("random", "oracle"):
+        if run["status"] == "ok" and run["contestant"] in ("random", "oracle", *NON_PRIVILEGED):
             refs[(run["action_type"], run["contestant"], run["seed"])] = run["result"]["summary"]
+    best = best_reference(runs)
     rows = []
     for run in runs:
         row: dict[str, Any] = {k: run[k] for k in ("action_type", "contestant", "seed", "status", "dir")}
@@ -108,6 +130,11 @@ def per_seed_table(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         orc = refs.get((run["action_type"], "oracle", run["seed"]))
         for name, metric in (("normalized_return", "return"), ("normalized_confirmed", "confirmed")):
             row[name] = (_normalize(summary[metric], rnd[metric], orc[metric]) if rnd and orc else math.nan)
+        ref_name = best.get(run["action_type"])
+        ref = refs.get((run["action_type"], ref_name, run["seed"])) if ref_name else None
+        row["normalization_reference"] = ref_name or ""
+        row["normalized_return_reference"] = _normalize(summary["return"], rnd["return"], ref["return"]) \
+            if rnd and ref else math.nan
         row["timesteps"] = run["result"].get("timesteps", 0)
         row["wall_s"] = run["result"].get("wall_s", math.nan)
         row["git_commit"] = run["result"].get("git_commit", "")
@@ -202,7 +229,10 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
     contestants = [c for c in CONTESTANTS if any(r["contestant"] == c for r in ok)]
     out: dict[str, Any] = {"contestants": {}}
     score_sets = {}
-    for score in ("normalized_return", "normalized_confirmed", "confirmed"):
+    scores = ["normalized_return", "normalized_confirmed", "confirmed"]
+    if any(np.isfinite(r.get("normalized_return_reference", math.nan)) for r in ok):  # results with the datum rule
+        scores.append("normalized_return_reference")
+    for score in scores:
         score_sets[score] = {c: np.array([[r[score]] for r in ok if r["contestant"] == c], dtype=np.float64)
                              for c in contestants}
     iqm = {score: _iqm_with_ci(s) for score, s in score_sets.items()}
@@ -486,7 +516,7 @@ def aggregate(profile: str) -> dict[str, Any]:
     runs = _load_runs(profile_dir)
     rows = per_seed_table(runs)
     fields = ["action_type", "contestant", "seed", "status", *METRICS, "normalized_return", "normalized_confirmed",
-              "timesteps", "wall_s", "git_commit", "error", "dir"]
+              "normalized_return_reference", "normalization_reference", "timesteps", "wall_s", "git_commit", "error", "dir"]
     with open(out_dir / "per_seed.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")
         writer.writeheader()
@@ -494,7 +524,9 @@ def aggregate(profile: str) -> dict[str, Any]:
     result: dict[str, Any] = {"profile": profile, "settings": {
         "reference": REFERENCE, "bootstrap_reps": REPS, "random_state": RANDOM_STATE, "ci": 0.95,
         "bootstrap_implementation": None,
-        "normalization": "(R - R_random) / (R_oracle - R_random), references on the same seed's evaluation episodes"},
+        "normalization": "(R - R_random) / (R_oracle - R_random), references on the same seed's evaluation episodes",
+        "normalization_reference": "(R - R_random) / (R_best - R_random), R_best the best non-privileged reference "
+                                   f"({', '.join(NON_PRIVILEGED)}: highest mean return per action type)"},
         "profile_settings": {k: v for k, v in vars(PROFILES[profile]).items()} if profile in PROFILES else {},
         "per_seed": rows, "action_types": {}}
     for action_type in sorted({r["action_type"] for r in rows}):

@@ -892,6 +892,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="skip the references' second evaluation with the paper's detection reward")
     parser.add_argument("--list", action="store_true", help="print the runs and their state, run nothing")
     parser.add_argument("--retry-failed", action="store_true", help="redo runs that have an error.txt")
+    parser.add_argument("--allow-dirty", action="store_true",
+                        help="run from a tree with uncommitted changes outside benchmarks/results/ (recorded in "
+                             "runs.json and in every result's git_commit as -dirty)")
     args = parser.parse_args(argv)
 
     profile = PROFILES[args.profile]
@@ -928,6 +931,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from benchmarks._machine import machine_info, utc_now
 
+    from benchmarks._machine import git_commit
+
+    commit = git_commit()
+    if commit.endswith("-dirty") and not args.allow_dirty:
+        parser.error(f"the tree has uncommitted changes outside benchmarks/results/ ({commit}): commit them, so every "
+                     "result names the code that made it, or pass --allow-dirty (recorded)")
     profile_dir = RESULTS_ROOT / profile.name
     # the DSA learner, fitted once per profile and action-type-independent (the survey places cameras itself)
     dsa_path = profile_dir / "dsa_learner.pt"
@@ -975,7 +984,8 @@ def main(argv: list[str] | None = None) -> int:
     session = {"id": f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{socket.gethostname()}-{os.getpid()}-"
                      f"{uuid.uuid4().hex[:8]}", "state": "running",
                "machine": machine_at_start, "wall_s": 0.0, "max_concurrent": args.max_concurrent,
-               "ray_address": args.ray_address, "outcomes": outcomes, "finished_at": None}
+               "ray_address": args.ray_address, "outcomes": outcomes, "finished_at": None,
+               "git_commit": commit, "allow_dirty": bool(args.allow_dirty)}
     log = profile_dir / "runs.json"
 
     def save_session() -> None:

@@ -474,9 +474,17 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
              "", "Hyperparameters are the packaged YAMLs (`sb3_erppo/hyperparams/*.yml`); the profile overrides only the "
              "budget keys, recorded in every `result.json`. Profile settings:", "", "```json",
              json.dumps(settings, indent=1, default=str), "```", "",
-             "Every run is evaluated deterministically on the same evaluation episodes per seed (evaluation env seeded "
-             "seed + 10 000), so the references `random` and `oracle` of the same seed normalize it: normalized return = "
-             "(R − R_random)/(R_oracle − R_random). The oracle is a reference, not a bound: a learner can exceed 1.",
+             "Protocol (benchmark v2, `sb3_erppo.evaluation`): every contestant and every reference of seed s is "
+             "scored on the same named episode list, `EpisodeList.for_seed(s, eval_episodes)`: episode i is reset from "
+             "its own seed, so its initial state depends on nothing a policy did (each result lists the episode seeds "
+             "and a digest of each initial state). Curve points use the list's first `curve_episodes` episodes. "
+             "Training copies of seed s use the seed's own stream (`stream_seed(s, 'train', b)`), disjoint from every "
+             "other seed's and from every evaluation episode; what stays paired is the episodes across contestants of "
+             "one seed. Normalized return = (R − R_random)/(R_oracle − R_random); the oracle reads the true positions, "
+             "so `normalized_return_reference` in `per_seed.csv` gives (R − R_random)/(R_best − R_random) with R_best "
+             "the best of the references that know no more than the agents (lawnmower, datum rule). The oracle is a "
+             "reference, not a bound: a learner can exceed 1. Runs made before this protocol (their `result.json` has "
+             "no `episode_list`) were scored on per-run episode streams and count as not finished.",
              "The statistics are rliable's: IQM over runs with percentile stratified-bootstrap 95 % CIs "
              f"({agg['settings']['bootstrap_reps']} resamples, random_state {agg['settings']['random_state']}), and the "
              "probability of improvement P(erppo > X).", ""]

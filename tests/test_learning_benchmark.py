@@ -602,3 +602,32 @@ def test_contestants_and_references_are_scored_on_the_same_episodes(tmp_path, mo
         assert [e["episode_seed"] for e in r["episodes"]] == expected.seeds
     assert results["mappo"]["train_seed"] == stream_seed(0, "train", 0)
     assert not set(range(results["mappo"]["train_seed"], results["mappo"]["train_seed"] + 1024)) & set(expected.seeds)
+
+
+def test_normalization_by_the_best_non_privileged_reference():
+    """0 = random, 1 = the better of lawnmower and datum rule (by mean return over seeds) on the same seed."""
+    from benchmarks import aggregate
+
+    def run(contestant, seed, ret):
+        return {"action_type": "continuous", "contestant": contestant, "seed": seed, "status": "ok", "dir": "",
+                "result": {"summary": {m: 0.0 for m in aggregate.METRICS} | {"return": ret, "confirmed": 0.0}}}
+
+    runs = [run("random", 0, 1.0), run("random", 1, 2.0), run("oracle", 0, 11.0), run("oracle", 1, 12.0),
+            run("lawnmower", 0, 3.0), run("lawnmower", 1, 4.0), run("datum", 0, 5.0), run("datum", 1, 2.5),
+            run("mappo", 0, 3.0), run("mappo", 1, 4.0)]
+    rows = {(r["contestant"], r["seed"]): r for r in aggregate.per_seed_table(runs)}
+    assert aggregate.best_reference(runs) == {"continuous": "datum"}  # mean 3.75 against 3.5
+    assert rows[("mappo", 0)]["normalized_return_reference"] == pytest.approx((3 - 1) / (5 - 1))
+    assert rows[("mappo", 1)]["normalized_return_reference"] == pytest.approx((4 - 2) / (2.5 - 2))
+    assert rows[("mappo", 0)]["normalized_return"] == pytest.approx((3 - 1) / (11 - 1))  # the oracle's, next to it
+    assert rows[("mappo", 0)]["normalization_reference"] == "datum"
+
+
+def test_a_dirty_tree_is_refused_unless_allowed(monkeypatch, capsys):
+    from benchmarks import _machine
+
+    monkeypatch.setattr(_machine, "git_commit", lambda: "0123abc-dirty")
+    with pytest.raises(SystemExit):
+        learning.main(["--profile", "smoke", "--only", "random", "--no-retrain"])
+    err = capsys.readouterr().err
+    assert "0123abc-dirty" in err and "uncommitted changes" in err and "--allow-dirty" in err
