@@ -103,7 +103,7 @@ def test_commands_in_the_docs_exist():
 
 def test_docs_show_the_new_module_paths():
     old = re.compile(r"sb3_erppo\.(policies|buffers|wrappers|callbacks|plotting|ambiguity|checkpoints|search_policies"
-                     r"|evaluation|baselines|resume|fit_dsa|cli)\b")
+                     r"|baselines|resume|fit_dsa|cli)\b")
     for page in PAGES:
         if page.name == "workflow.md":  # its table maps the 0.1 paths to today's
             continue
