@@ -62,7 +62,8 @@ class MaritimeSearchConfig:
     max_steps: int = 200
     """Episode length before truncation. Paper: 200."""
     max_speed: float = 1.0
-    """Largest displacement per step along each axis [m/step]. Paper: 1 m/step."""
+    """Largest displacement per step along each horizontal axis [m/step] (and vertically, unless
+    ``max_climb_speed`` is set). Paper: 1 m/step."""
     fog_range: tuple[float, float] = (0.0, 0.3)
     """Fog slider drawn uniformly per episode. Paper: [0, 0.3] (above 0.3 the detector fails outright)."""
     rain_range: tuple[float, float] = (0.0, 1.0)
@@ -107,7 +108,15 @@ class MaritimeSearchConfig:
     camera_fov_deg: float = 80.0
     """Horizontal field of view of the nadir camera [deg] (a typical small-UAV wide camera)."""
     image_size: tuple[int, int] = (256, 144)
-    """Camera image (width, height) [px]; sets the ground sampling distance and the rendered frames' size."""
+    """Camera sensor (width, height) [px]; sets the ground sampling distance of the analytic detector and, unless
+    ``render_size`` is set, the rendered frames' size."""
+    render_size: tuple[int, int] | None = None
+    """Size (width, height) [px] of the rendered camera frames (videos, and the frames a frame-based detector reads);
+    None: ``image_size``. The footprint is the camera's, only the pixel grid differs, so its aspect ratio must be
+    ``image_size``'s (within 1 %). A real sensor's 12 MP frame is too large to render every step."""
+    max_climb_speed: float | None = None
+    """Largest vertical displacement per step [m/step]; None: ``max_speed`` (the paper's table gives one speed).
+    Multirotors climb and descend slower than they fly."""
     max_detections: int = 8
     """Detection slots k per UAV and step (top-k by confidence); unused slots have confidence 0, object_id -1."""
     step_duration_s: float = 1.0
@@ -242,8 +251,40 @@ class MaritimeSearchConfig:
         if (not isinstance(self.image_size, tuple) or len(self.image_size) != 2
                 or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 8 for s in self.image_size)):
             raise ValueError(f"image_size={self.image_size!r}: need (width, height), integers >= 8 pixels")
+        if self.render_size is not None:
+            size = self.render_size
+            if (not isinstance(size, tuple) or len(size) != 2
+                    or not all(isinstance(s, int) and not isinstance(s, bool) and 8 <= s <= 4096 for s in size)):
+                raise ValueError(f"render_size={size!r}: allowed None or (width, height), integers in [8, 4096] pixels")
+            aspect, sensor = size[0] / size[1], self.image_size[0] / self.image_size[1]
+            if abs(aspect / sensor - 1.0) > 0.01:
+                raise ValueError(f"render_size={size!r} has aspect ratio {aspect:.3f}, image_size={self.image_size!r} "
+                                 f"{sensor:.3f}: allowed the same aspect ratio (within 1 %)")
+        if self.max_climb_speed is not None:
+            _check_positive(self, "max_climb_speed")
 
     # ------------------------------------------------------------------ derived sizes
+    @property
+    def climb_speed(self) -> float:
+        """The vertical speed limit in force [m/step]: ``max_climb_speed``, else ``max_speed``."""
+        return float(self.max_speed if self.max_climb_speed is None else self.max_climb_speed)
+
+    @property
+    def speed_limits(self) -> tuple[float, float, float]:
+        """(x, y, z) displacement per step at full action [m/step]."""
+        return (self.max_speed, self.max_speed, self.climb_speed)
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """The rendered camera frames' (width, height): ``render_size``, else ``image_size``."""
+        return tuple(self.image_size if self.render_size is None else self.render_size)  # type: ignore[return-value]
+
+    @property
+    def detection_image_size(self) -> tuple[int, int]:
+        """The pixel grid of the detection rows (u, v, w, h): the sensor's for the analytic detector, the rendered
+        frames' for a frame-based detector."""
+        return tuple(self.image_size) if self.detector == "analytic" else self.frame_size  # type: ignore[return-value]
+
     @property
     def n_objects(self) -> int:
         """Persons first (rows 0 … n_persons-1, class 0), then ships (class 1)."""
@@ -336,6 +377,35 @@ PRESETS: dict[str, MaritimeSearchConfig] = {
         n_uavs=3, n_persons=1, n_ships=1, area_size=150.0, max_altitude=150.0, max_steps=100, max_speed=3.0,
         initial_altitude_range=(20.0, 60.0), person_spread=50.0, fog_range=(0.0, 0.1), rain_range=(0.0, 0.3),
         wave_amplitude_range=(4.0, 30.0),
+    ),
+    # "sar": a physically realistic maritime search and rescue sortie, the headline task of the docs and benchmarks.
+    # Each number and its source (the docs' env card has the table):
+    # - team and objects: 5 multirotors, as the coverage-factor sizing below assumes; a vessel in distress with two
+    #   persons overboard (the paper's scene);
+    # - speeds: 10 m/s search speed (20 m per 2 s step) and 5 m/s climb/descent (10 m per step); the DJI Matrice 30T
+    #   spec gives 23 m/s top speed, 6 m/s ascent and 5 m/s descent, and survey flights run at 5-15 m/s;
+    # - horizon: 300 steps of 2 s = 10 min on station, a quarter of the M30T's 41 min endurance (transit and reserve);
+    # - altitude: 10-120 m, the 120 m ceiling of the EU open category (Reg. 2019/947) and FAA Part 107 (400 ft);
+    #   launched at 30-60 m;
+    # - camera: the M30T / Zenmuse H20 wide camera, 12 MP 4000 x 3000 with an 84 deg diagonal field of view, i.e. a
+    #   71.5 deg horizontal one; frames are rendered at 512 x 384 for display;
+    # - objects: a person in the water shows head and shoulders in a lifejacket, about 0.5 x 0.4 m (IAMSAR Vol. II's
+    #   smallest search object, "person in water"); a 12 x 4 m fishing vessel;
+    # - datum and area (IAMSAR Vol. II, ch. 4): the datum is the vessel's last known position, the persons lie within
+    #   the probable error E = 500 m of it, and the search area is the 2E x 2E square around the datum. It is sized so
+    #   that the team reaches a coverage factor C = W L / A of about 1 within the horizon: with the sweep width W the
+    #   parallel sweep derives for this sensor (about 33 m at its 25 m altitude, averaged over the weather ranges) and
+    #   L = 5 x 10 m/s x 600 s = 30 km, C = 0.98 (``lawnmower_altitude``; ``benchmarks/sar_references.py`` records it);
+    # - drift: leeway and Stokes drift as in every preset (``maritime_env.ocean``), eddy diffusivity 0.05 m^2/s
+    #   (Okubo 1971 at a 100 m scale);
+    # - weather: the paper's ranges (fog 0-0.3, rain 0-1, wave amplitude 4-80 cm). With this sensor a person is
+    #   confirmable from 120 m in clear, calm air and only below about 20 m in fog, rain and a rough sea: the weather
+    #   decides from which altitudes persons can be confirmed; the vessel is confirmable from anywhere.
+    "sar": MaritimeSearchConfig(
+        n_uavs=5, n_persons=2, n_ships=1, area_size=2000.0, person_spread=500.0, max_altitude=120.0, min_altitude=10.0,
+        max_steps=300, max_speed=20.0, max_climb_speed=10.0, step_duration_s=2.0, camera_fov_deg=71.5,
+        image_size=(4000, 3000), render_size=(512, 384), initial_altitude_range=(30.0, 60.0), person_size=(0.5, 0.4),
+        ship_size=(12.0, 4.0), drift_diffusivity=0.05,
     ),
     # "storm": harder and non-stationary, to stress ambiguity handling: heavier seas (whitecaps, trough hiding,
     # false positives), denser fog allowed, and weather that changes within the episode so the ambiguity map

@@ -333,7 +333,9 @@ class SimulationCore:
             act = act.reshape(n_b, n_u, 3)
             if not np.all(np.isfinite(act)):
                 raise ValueError("actions contain NaN or inf: allowed finite values in [-1, 1] (larger are clipped)")
-            return np.clip(act, -1.0, 1.0) * cfg.max_speed
+            if cfg.max_climb_speed is None:
+                return np.clip(act, -1.0, 1.0) * cfg.max_speed
+            return np.clip(act, -1.0, 1.0) * np.asarray(cfg.speed_limits)
         act = np.asarray(actions)
         if act.size != n_b * n_u:
             raise ValueError(f"actions have shape {act.shape}: allowed {(n_b, n_u)} integers in [0, 6]")
@@ -348,7 +350,9 @@ class SimulationCore:
             act = as_float.astype(np.int64)
         if act.min() < 0 or act.max() > 6:
             raise ValueError(f"discrete actions {act.reshape(-1)!r} out of range: allowed integers in [0, 6]")
-        return DISCRETE_MOVES[act] * cfg.max_speed
+        if cfg.max_climb_speed is None:
+            return DISCRETE_MOVES[act] * cfg.max_speed
+        return DISCRETE_MOVES[act] * np.asarray(cfg.speed_limits)
 
     def step(self, actions: np.ndarray) -> None:
         """Advance every env by one step (moves, drift, weather, sensing, reward, termination)."""
@@ -633,15 +637,16 @@ class SimulationCore:
         if busy.size:
             d = det[busy]
             filled = d[..., 1] > 0
+            width, height = cfg.detection_image_size
             gsd = camera.ground_sampling_distance(pos[..., 2].reshape(-1)[busy], cfg.camera_fov_deg,
-                                                  cfg.image_size[0], tangent="numpy")[:, None]
+                                                  width, tangent="numpy")[:, None]
             s = np.empty((busy.size, k, 5), dtype=np.float32)
             s[..., 0] = filled & (d[..., 0] == 0)
             s[..., 1] = filled & (d[..., 0] == 1)
             s[..., 2] = d[..., 1]
             a = cfg.area_size
-            s[..., 3] = np.where(filled, np.clip((d[..., 2] - cfg.image_size[0] / 2.0) * gsd / a, -1, 1), 0.0)
-            s[..., 4] = np.where(filled, np.clip((d[..., 3] - cfg.image_size[1] / 2.0) * gsd / a, -1, 1), 0.0)
+            s[..., 3] = np.where(filled, np.clip((d[..., 2] - width / 2.0) * gsd / a, -1, 1), 0.0)
+            s[..., 4] = np.where(filled, np.clip((d[..., 3] - height / 2.0) * gsd / a, -1, 1), 0.0)
             slots[busy] = s
 
     # ================================================================== infos
@@ -725,7 +730,7 @@ class SimulationCore:
         return CameraScene(
             uav_position=self.uav_positions[b, uav_index].copy(),
             fov_deg=float(cfg.camera_fov_deg),
-            image_size=tuple(cfg.image_size),
+            image_size=tuple(cfg.frame_size),
             object_positions=self.object_positions[b].copy(),
             object_classes=self.object_classes.copy(),
             object_sizes=self.object_sizes.copy(),

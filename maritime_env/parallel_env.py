@@ -269,14 +269,19 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
     if frames is None or len(frames) != core.n_uavs:
         frames = [rendering.render_camera_frame(core.camera_scene(b, u), core.display_rng(b, u))
                   for u in range(core.n_uavs)]
-    annotated = [rendering.annotate_frame(f.copy(), core.detections[b, u], cfg.confirm_threshold)
+    detections = [np.array(core.detections[b, u]) for u in range(core.n_uavs)]
+    scale = cfg.frame_size[0] / cfg.detection_image_size[0]  # the detections' pixels onto the rendered frame's
+    if scale != 1.0:
+        for rows in detections:
+            rows[:, 2:6] *= scale
+    annotated = [rendering.annotate_frame(f.copy(), detections[u], cfg.confirm_threshold)
                  for u, f in enumerate(frames)]
-    height = cfg.image_size[1]
+    height = cfg.frame_size[1]
     footprints = camera.footprint_size(core.uav_positions[b, :, 2], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
     mission = rendering.render_mission_map(
         cfg.area_size, core.uav_positions[b], footprints, core.object_positions[b], core.object_classes,
-        core.confirmed[b], [core.detections[b, u] for u in range(core.n_uavs)], 2 * height * 2,
-        fov_deg=cfg.camera_fov_deg, image_size=cfg.image_size, threshold=cfg.confirm_threshold,
+        core.confirmed[b], detections, 2 * height * 2,
+        fov_deg=cfg.camera_fov_deg, image_size=cfg.frame_size, threshold=cfg.confirm_threshold,
     )
     return rendering.compose_render(mission, annotated)
 

@@ -37,7 +37,7 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     except ImportError as exc:  # pragma: no cover - maritime_env ships with this package
         raise RuntimeError(f"survey needs the maritime_env simulator: {exc}") from exc
     overrides = dict(config)
-    for key in ("action_type", "max_speed"):
+    for key in ("action_type", "max_speed", "max_climb_speed"):
         if key in overrides:
             raise ValueError(f"survey sets {key!r} itself (it teleports the camera with continuous actions); remove it")
     # one camera per simulated env unless asked otherwise: UAVs do not interact in the physics, and each episode
@@ -45,7 +45,8 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     overrides.setdefault("n_uavs", 1)
     base = maritime_env.make_config(preset, detector=detector, **overrides)
     reach = float(max(base.area_size, base.max_altitude))
-    return base.replace(action_type="continuous", max_speed=reach, confirm_threshold=1.0), base.confirm_threshold
+    return (base.replace(action_type="continuous", max_speed=reach, max_climb_speed=None, confirm_threshold=1.0),
+            base.confirm_threshold)
 
 
 def _grid_poses(cfg: Any, resolution: float) -> np.ndarray:

@@ -176,9 +176,9 @@ def lawnmower_altitude(config: MaritimeSearchConfig, n_samples: int = 256, seed:
     box_area = np.prod(high - low, axis=-1)[:, 0]  # (N,)
     vertical = np.abs(z[:, None, None] - z0[None])  # (Z, N, U)
     if cfg.action_type == "continuous":
-        transit = np.maximum(gap.max(axis=-1)[None], vertical) / cfg.max_speed
+        transit = np.maximum(gap.max(axis=-1)[None] / cfg.max_speed, vertical / cfg.climb_speed)
     else:
-        transit = (gap.sum(axis=-1)[None] + vertical) / cfg.max_speed
+        transit = gap.sum(axis=-1)[None] / cfg.max_speed + vertical / cfg.climb_speed
     track = cfg.max_speed * np.maximum(cfg.max_steps - transit, 0.0).sum(axis=-1)  # (Z, N) metres of lanes
     coverage = np.minimum(1.0, track * spacing[:, None] / box_area[None]).mean(axis=1)
     objective = coverage * pod
@@ -226,10 +226,14 @@ def _steer(cfg: MaritimeSearchConfig, pose: np.ndarray, target: np.ndarray) -> n
     """Actions that move each pose (N, 3) toward its target (N, 3) as fast as the action type allows."""
     error = target - pose
     if cfg.action_type == "continuous":
-        return np.clip(error / cfg.max_speed, -1.0, 1.0).astype(np.float32)
-    # discrete: one axis per step, the one with the largest error; hover when within half a move everywhere
-    axis = np.argmax(np.abs(error), axis=1)
-    largest = np.abs(error[np.arange(len(error)), axis])
+        if cfg.max_climb_speed is None:
+            return np.clip(error / cfg.max_speed, -1.0, 1.0).astype(np.float32)
+        return np.clip(error / np.asarray(cfg.speed_limits), -1.0, 1.0).astype(np.float32)
+    # discrete: one axis per step, the one with the most steps left (the largest error in moves); hover when within
+    # half a move everywhere
+    moves = np.abs(error) if cfg.max_climb_speed is None else np.abs(error) / np.asarray(cfg.speed_limits) * cfg.max_speed
+    axis = np.argmax(moves, axis=1)
+    largest = moves[np.arange(len(error)), axis]
     direction = (error[np.arange(len(error)), axis] < 0).astype(np.int64)
     actions = _DISCRETE_AXIS_ACTIONS[axis, direction]
     return np.where(largest < 0.5 * cfg.max_speed, 0, actions).astype(np.int64)

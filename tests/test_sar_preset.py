@@ -1,0 +1,97 @@
+"""The realistic search-and-rescue preset: its sensor, its speeds, its rendering and its search geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import maritime_env
+from maritime_env import PRESETS, make_config
+from maritime_env.core import SimulationCore
+from sb3_erppo.search.policies import detection_profile, lawnmower_altitude
+
+SAR = PRESETS["sar"]
+
+
+def _weather(fog: float, rain: float, amplitude: float) -> dict:
+    return {"fog_range": (fog, fog), "rain_range": (rain, rain), "wave_amplitude_range": (amplitude, amplitude)}
+
+
+def test_the_weather_decides_from_which_altitudes_a_person_is_confirmable():
+    altitudes = np.array([15.0, 40.0, 80.0, 120.0])
+    clear = detection_profile(SAR.replace(**_weather(0.0, 0.0, 5.0)), altitudes, 0, n_weather=16)["p_confirm"]
+    rough = detection_profile(SAR.replace(**_weather(0.25, 0.9, 75.0)), altitudes, 0, n_weather=16)["p_confirm"]
+    assert clear[-1] > 0.8  # clear and calm: confirmable from the 120 m ceiling
+    assert rough[1] < 0.2 and rough[0] > rough[-1]  # fog, rain and a rough sea: only low down
+    assert np.all(clear >= rough - 0.05)
+    ship = detection_profile(SAR.replace(**_weather(0.25, 0.9, 75.0)), altitudes, 1, n_weather=16)["p_confirm"]
+    assert ship.min() > 0.9  # the vessel from anywhere
+
+
+def test_the_team_reaches_a_coverage_factor_of_about_one():
+    derivation = lawnmower_altitude(SAR)
+    best = int(np.argmax(derivation["objective"]))
+    track = SAR.n_uavs * SAR.max_speed * SAR.max_steps
+    coverage_factor = track * derivation["sweep_width"][best] / (2 * SAR.person_spread) ** 2
+    assert 0.8 < coverage_factor < 1.25, coverage_factor
+
+
+@pytest.mark.parametrize("action_type, action, expected", [
+    ("continuous", [[[1.0, 0.0, 1.0]]], (20.0, 0.0, 10.0)),
+    ("continuous", [[[0.0, -1.0, -0.5]]], (0.0, -20.0, -5.0)),
+    ("discrete", [[5]], None),  # +z: the climb speed
+    ("discrete", [[1]], None),  # +x: the horizontal speed
+])
+def test_climb_speed_limits_the_vertical_move(action_type, action, expected):
+    cfg = SAR.replace(n_uavs=1, action_type=action_type, drift_diffusivity=0.0)
+    core = SimulationCore(cfg, 1)
+    core.reset(None, [0], [{"uav_positions": np.array([[1000.0, 1000.0, 60.0]])}])
+    before = core.uav_positions.copy()
+    core.step(np.array(action))
+    moved = core.uav_positions[0, 0] - before[0, 0]
+    if expected is None:
+        expected = tuple(maritime_env.core.DISCRETE_MOVES[action[0][0]] * np.array(cfg.speed_limits))
+    assert np.allclose(moved, expected), (moved, expected)
+
+
+def test_frames_render_at_the_display_size_and_detections_follow():
+    env = maritime_env.parallel_env("sar", render_mode="rgb_array", n_uavs=2)
+    env.reset(seed=1)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.shape[0] < 2000  # not a 12 MP camera frame per UAV
+    scene = env.camera_scene("uav_0")
+    assert scene.image_size == SAR.render_size
+    assert SAR.detection_image_size == SAR.image_size  # the analytic detector's rows are in sensor pixels
+    assert SAR.replace(detector="image").detection_image_size == SAR.render_size
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"render_size": (512, 512)}, "aspect ratio"),
+    ({"render_size": (8000, 6000)}, "render_size=(8000, 6000)"),
+    ({"max_climb_speed": 0.0}, "max_climb_speed=0.0"),
+    ({"max_climb_speed": float("nan")}, "max_climb_speed=nan"),
+])
+def test_bad_sensor_and_speed_settings_are_named(overrides, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        make_config("sar", **overrides)
+
+
+def test_the_default_presets_keep_one_speed_and_their_camera():
+    for name in ("paper", "easy", "storm"):
+        cfg = PRESETS[name]
+        assert cfg.max_climb_speed is None and cfg.climb_speed == cfg.max_speed and cfg.frame_size == cfg.image_size
+
+
+@pytest.mark.parametrize("action_type", ["continuous", "discrete"])
+def test_both_backends_fly_the_same_sar_trajectories(action_type):
+    venvs = [maritime_env.make_vec_env(2, seed=3, backend=b, preset="sar", action_type=action_type)
+             for b in ("batched", "supersuit")]
+    obs = [v.reset() for v in venvs]
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        actions = (rng.uniform(-1, 1, (venvs[0].num_envs, 3)).astype(np.float32) if action_type == "continuous"
+                   else rng.integers(0, 7, venvs[0].num_envs))
+        obs = [v.step(actions)[0] for v in venvs]
+        assert np.array_equal(obs[0]["obs"], obs[1]["obs"])
+    for v in venvs:
+        v.close()
