@@ -237,8 +237,8 @@ def test_the_commands_dsa_defaults_are_the_dsa_settings() -> None:
 
 def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_path: Path,
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The demo passes its DSA flags to the training (no fit_epochs of its own) and evaluates on seed +
-    EVAL_SEED_OFFSET, like every other command."""
+    """The demo passes its DSA flags to the training (no fit_epochs of its own), trains on sar by default, and
+    evaluates on the seed's named evaluation episodes (disjoint from the training copies)."""
     import sb3_erppo.zoo.enjoy as enjoy
     import sb3_erppo.zoo.train as train
     from sb3_erppo.zoo import demo
@@ -250,6 +250,7 @@ def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_pat
 
     def fake_train(argv: list[str]) -> None:
         seen["dsa"] = next(a for a in argv if a.startswith("dsa:"))
+        seen["argv"] = argv
         (tmp_path / "logs" / "erppo" / "MaritimeSearch-v0_1").mkdir(parents=True)
 
     def fake_build_env(*args: Any, seed: int, **kwargs: Any) -> Any:
@@ -268,7 +269,10 @@ def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_pat
     settings = DSASettings()
     assert seen["dsa"] == (f"dsa:dict(survey_samples={settings.survey_samples},fit_epochs={settings.fit_epochs},"
                            "retrain_freq=1000)")
-    assert seen["eval_seed"] == 7 + EVAL_SEED_OFFSET
+    from sb3_erppo.evaluation import stream_seed
+
+    assert seen["eval_seed"] == stream_seed(7, "eval", 0)
+    assert "preset:'sar'" in seen["argv"] and "reward:'information'" in seen["argv"]
 
 
 def test_the_eval_env_starts_from_the_training_statistics(shared_learner: Path) -> None:

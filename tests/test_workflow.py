@@ -147,14 +147,15 @@ def test_enjoy_takes_rl_zoo3_flags(tmp_path: Path) -> None:
 
 
 def test_demo_shows_progress(tmp_path: Path) -> None:
-    demo = run_cli("-m", "sb3_erppo.demo", "-o", str(tmp_path / "demo"), "--timesteps", "1000", "--survey-samples", "400",
+    demo = run_cli("-m", "sb3_erppo.demo", "-o", str(tmp_path / "demo"), "--timesteps", "1600", "--survey-samples", "400",
                    "--n-envs", "1", "--eval-episodes", "1")
     assert demo.returncode == 0, demo.stderr[-3000:]
     output = demo.stdout + demo.stderr
-    # the training's progress bar: 7 rollouts of 5 sub-envs x 32 steps, one episode (200 steps) finished
-    assert "100%" in output and "1,120/1,000" in output
+    # the training's progress bar (sar): 10 rollouts of 5 sub-envs x 32 steps, one episode (300 steps) finished
+    assert "100%" in output and "1,600/1,600" in output
     assert "DSA fit" in output and "DSA survey" in output  # the survey's and the fit's
-    assert (tmp_path / "demo" / "objects_found.md").is_file()
+    table = (tmp_path / "demo" / "objects_found.md").read_text()
+    assert "`sar` preset" in table and all(name in table for name in ("parallel sweep", "datum rule", "oracle"))
 
 
 def test_console_script_dispatches() -> None:

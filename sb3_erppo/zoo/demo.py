@@ -1,4 +1,4 @@
-"""``python -m sb3_erppo.demo``: the main job — a short ERPPO + DSA training on the paper preset, and its results.
+"""``python -m sb3_erppo.demo``: the main job — a short ERPPO + DSA training on the ``sar`` preset, and its results.
 
 It runs the same commands a user would (``sb3_erppo.train`` on rl_zoo3 with the packaged ``erppo.yml``), then writes
 into the output folder:
@@ -8,11 +8,13 @@ into the output folder:
 - ``camera_frame.png``: a camera frame of the trained team, annotated with boxes and ``p(o)`` labels;
 - ``episode.gif`` (or ``.mp4`` with ``--video-format mp4``): an evaluation episode, mission map beside the cameras;
 - ``objects_found.md`` / ``objects_found.json``: objects confirmed per episode, time to confirm and false
-  confirmations of the trained ERPPO team against a random policy and a lawnmower (parallel-sweep) search, on the
-  same evaluation seeds;
+  confirmations of the trained ERPPO team against every reference (random, the parallel sweep, the datum rule and the
+  privileged oracle), all on the same named evaluation episodes (:mod:`sb3_erppo.evaluation`);
 - ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
 
-The default budget (``--timesteps 1500000``) is sized to finish within 10 minutes on a 2-core machine.
+It trains on ``--preset sar`` (the realistic search and rescue sortie) with the information reward by default;
+``--preset paper`` reproduces the paper's table. The default budget (``--timesteps 3000000`` at the YAML's 256
+oceans) is sized to finish within 10 minutes on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -47,18 +49,21 @@ def _annotated_best_frame(venv: Any, policy: Any, steps: int) -> np.ndarray | No
             import cv2
 
             frame = rendering.render_camera_frame(core.camera_scene(0, uav), core.display_rng(0, uav))
-            # 3x larger, so that the labels are readable; the boxes are scaled with it
-            frame = cv2.resize(frame, (frame.shape[1] * 3, frame.shape[0] * 3), interpolation=cv2.INTER_CUBIC)
+            # enlarged to at least 768 px wide, so that the labels are readable; the boxes (in the detector's pixels)
+            # are scaled onto it
+            zoom = max(1, int(np.ceil(768 / frame.shape[1])))
+            frame = cv2.resize(frame, (frame.shape[1] * zoom, frame.shape[0] * zoom), interpolation=cv2.INTER_CUBIC)
             detections = core.detections[0, uav].copy()
-            detections[:, 2:6] *= 3
+            detections[:, 2:6] *= frame.shape[1] / core.config.detection_image_size[0]
             best_frame = rendering.annotate_frame(frame, detections, core.config.confirm_threshold)
             best_score = score
     return best_frame
 
 
-def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int) -> str:
+def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int, preset: str = "sar") -> str:
     lines = [
-        f"Objects found on the paper preset ({n_episodes} evaluation episodes, same seeds for every policy)",
+        f"Objects found on the `{preset}` preset ({n_episodes} evaluation episodes, the same named episodes for every "
+        "policy; the oracle reads the true positions)",
         "",
         "| policy | objects confirmed / episode | fraction | time to confirm [steps] | false confirmations | return |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -77,9 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", default="results/demo")
-    parser.add_argument("--timesteps", type=int, default=1_500_000)
+    parser.add_argument("--preset", default="sar", help="maritime_env preset to train and evaluate on (default sar)")
+    parser.add_argument("--reward", default="information", help="the env's reward (default information)")
+    parser.add_argument("--timesteps", type=int, default=3_000_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-envs", type=int, default=8, help="oceans trained in parallel (x 5 UAVs)")
+    parser.add_argument("--n-envs", type=int, default=None,
+                        help="oceans trained in parallel, x n_uavs sub-envs (default: the YAML's)")
     parser.add_argument("--survey-samples", type=int, default=DSASettings.survey_samples,
                         help="records of the DSA learner's initial survey (default %(default)s)")
     parser.add_argument("--fit-epochs", type=int, default=DSASettings.fit_epochs,
@@ -104,9 +112,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     dsa = (f"dsa:dict(survey_samples={args.survey_samples},fit_epochs={args.fit_epochs},"
            f"retrain_freq={max(args.timesteps // 3, 1000)})")
+    params = ([f"n_envs:{args.n_envs}"] if args.n_envs is not None else []) + [dsa]
     train(["--algo", "erppo", "--env", ENV_ID, "-n", str(args.timesteps), "--seed", str(args.seed), "-f", str(logs),
-           "--num-threads", "1", "--progress",
-           "--eval-freq", "-1", "--verbose", "0", "-params", f"n_envs:{args.n_envs}", dsa])
+           "--num-threads", "1", "--progress", "--env-kwargs", f"preset:'{args.preset}'", f"reward:'{args.reward}'",
+           "--eval-freq", "-1", "--verbose", "0", "-params", *params])
     run_dir = sorted((logs / "erppo").glob(f"{ENV_ID}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))[-1]
     print(f"[{time.time() - start:6.0f} s] trained: {run_dir}")
 
@@ -114,46 +123,41 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     from sb3_erppo.zoo.plot import plot
 
     plot([str(logs / "erppo")], str(out / "learning_curve.png"), labels=["ERPPO + DSA"],
-         title=f"ERPPO on {ENV_ID} (paper preset, seed {args.seed})")
+         title=f"ERPPO on {ENV_ID} ({args.preset} preset, seed {args.seed})")
     from sb3_erppo.dsa import DSALearner
     from sb3_erppo.dsa.plotting import plot_ambiguity_map
 
     plot_ambiguity_map(DSALearner.load(run_dir / "dsa_learner.pt"), out / "ambiguity_map.png",
                        title="DSA learner: M̂ by altitude (columns) and weather (rows)")
 
-    # 3. Evaluate the trained team against a random policy and a lawnmower sweep on the same seeds.
+    # 3. Evaluate the trained team and every reference on the same named episodes.
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, model_policy, reference_policy, summarize
     from sb3_erppo.zoo.enjoy import build_env, load_model, load_run_config, write_video
-    from sb3_erppo.search.evaluation import evaluate, model_policy, random_policy, summarize
-    from sb3_erppo.zoo.run import EVAL_SEED_OFFSET
 
     config, run_args = load_run_config(run_dir, ENV_ID)
-    eval_seed = args.seed + EVAL_SEED_OFFSET  # the evaluation seeds of every run: never the training episodes
+    episodes_list = EpisodeList.for_seed(args.seed, args.eval_episodes)  # never the training copies' seeds
 
     def fresh_env() -> Any:
-        return build_env(ENV_ID, run_dir, config, run_args, seed=eval_seed)
+        return build_env(ENV_ID, run_dir, config, run_args, seed=episodes_list.base_seed)
 
     venv = fresh_env()
     model = load_model("erppo", run_dir / f"{ENV_ID}.zip", venv)
     frames: list[np.ndarray] = []
+    config_max_steps = int(venv.unwrapped.config.max_steps)
 
     def record(env: Any, *_: Any) -> None:
         if len(frames) <= config_max_steps:
             frames.append(env.get_images()[0])
 
-    config_max_steps = int(venv.unwrapped.config.max_steps)
     rows: dict[str, dict[str, float]] = {}
-    episodes = evaluate(model_policy(model), venv, args.eval_episodes, on_step=record)
+    episodes = evaluate_episodes(model_policy(model), venv, episodes_list, on_step=record)
     rows["ERPPO + DSA"] = summarize(episodes)
     write_video(frames[: int(episodes[0]["length"]) + 1], str(out / f"episode.{args.video_format}"))
-    random_env = fresh_env()
-    rows["random"] = summarize(evaluate(random_policy(random_env, seed=args.seed), random_env, args.eval_episodes))
-    try:
-        from sb3_erppo.search.policies import lawnmower_policy
-
-        sweep_env = fresh_env()
-        rows["lawnmower"] = summarize(evaluate(lawnmower_policy(sweep_env), sweep_env, args.eval_episodes))
-    except ImportError as error:
-        print(f"lawnmower baseline unavailable: {error}")
+    labels = {"random": "random", "lawnmower": "parallel sweep", "datum": "datum rule", "oracle": "oracle (privileged)"}
+    for name, label in labels.items():
+        reference_env = fresh_env()
+        rows[label] = summarize(evaluate_episodes(reference_policy(name, reference_env, seed=args.seed), reference_env,
+                                                  episodes_list))
 
     frame = _annotated_best_frame(fresh_env(), model_policy(model), config_max_steps)
     if frame is not None:
@@ -161,9 +165,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
         cv2.imwrite(str(out / "camera_frame.png"), cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
 
-    table = _markdown_table(rows, args.eval_episodes)
+    table = _markdown_table(rows, args.eval_episodes, args.preset)
     (out / "objects_found.md").write_text(table)
-    summary = {"timesteps": args.timesteps, "seed": args.seed, "run_dir": str(run_dir), "policies": rows,
+    summary = {"timesteps": args.timesteps, "seed": args.seed, "preset": args.preset, "reward": args.reward,
+               "episode_list": episodes_list.to_dict(), "run_dir": str(run_dir), "policies": rows,
                "wall_clock_s": time.time() - start}
     (out / "objects_found.json").write_text(json.dumps(summary, indent=2, default=float))
     print(table)
