@@ -246,6 +246,8 @@ def main() -> None:
     parser.add_argument("--gating", default=None, help="er_gating instead of the YAML's ('batch' or 'sample')")
     parser.add_argument("--survey-samples", type=int, default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default 0 1 2)")
+    parser.add_argument("--presets", nargs="+", default=["easy", "storm"],
+                        help="presets to train on (default easy storm; the storm/easy claim needs both)")
     args = parser.parse_args()
     overrides: dict[str, Any] = {}
     if args.sigma is not None:
@@ -260,9 +262,10 @@ def main() -> None:
         seeds = tuple(args.seeds)
     t0 = time.perf_counter()
     survey_samples = args.survey_samples or survey_samples
-    runs = [run(preset, seed, timesteps, survey_samples, episodes, overrides) for preset in ("easy", "storm")
+    presets = tuple(args.presets)
+    runs = [run(preset, seed, timesteps, survey_samples, episodes, overrides) for preset in presets
             for seed in seeds]
-    by_preset = {p: [r for r in runs if r["preset"] == p] for p in ("easy", "storm")}
+    by_preset = {p: [r for r in runs if r["preset"] == p] for p in presets}
     summary = {p: {"er_l1_fraction": float(np.mean([r["er_l1_fraction_mean"] for r in rs])),
                    "gate_open_clearest_third": float(np.nanmean([r["gate_open_share"]["clearest_third"] for r in rs])),
                    "gate_open_roughest_third": float(np.nanmean([r["gate_open_share"]["roughest_third"] for r in rs])),
@@ -277,15 +280,17 @@ def main() -> None:
                    "rough_over_clear_by_seed": [r["training_gate"]["open_altitude_matched"]["rough"]
                                                 > r["training_gate"]["open_altitude_matched"]["clear"] for r in rs]}
                for p, rs in by_preset.items()}
-    easy, storm = summary["easy"]["er_l1_fraction"], summary["storm"]["er_l1_fraction"]
+    pair = "easy" in summary and "storm" in summary
+    easy = summary["easy"]["er_l1_fraction"] if pair else float("nan")
+    storm = summary["storm"]["er_l1_fraction"] if pair else float("nan")
     result = {
         "command": " ".join(["python benchmarks/gate_weather.py", *sys.argv[1:]]),
         "overrides": overrides,
         "machine": machine_info(), "commit": git_commit(), "wall_s": time.perf_counter() - t0,
         "summary": summary,
-        "survey_truth": {p: survey_truth(p) for p in ("easy", "storm", "paper")} if not args.quick else {},
-        "storm_over_easy_l1_fraction": storm / easy if easy > 0 else float("inf"),
-        "claims": {"storm_l1_at_least_twice_easy": bool(storm >= 2 * easy),
+        "survey_truth": {p: survey_truth(p) for p in sorted({*presets, "paper"})} if not args.quick else {},
+        "storm_over_easy_l1_fraction": (storm / easy if easy > 0 else float("inf")) if pair else None,
+        "claims": {"storm_l1_at_least_twice_easy": bool(storm >= 2 * easy) if pair else None,
                    "rough_episodes_open_more": {p: bool(s["gate_open_roughest_third"] > s["gate_open_clearest_third"])
                                                 for p, s in summary.items()},
                    "rough_training_samples_open_more_at_matched_altitude": {
@@ -294,6 +299,8 @@ def main() -> None:
     }
     os.makedirs(RESULTS, exist_ok=True)
     suffix = "".join(f"_{k}_{v}" for k, v in sorted(overrides.items()))
+    if presets != ("easy", "storm"):
+        suffix += "_" + "_".join(presets)
     name = f"gate_weather{'_quick' if args.quick else ''}{suffix}.json"
     atomic_write_json(os.path.join(RESULTS, name), result)  # never half a result file
     print(json.dumps({"summary": summary, "claims": result["claims"]}, indent=1))

@@ -3,6 +3,32 @@
 Every field has a docstring that says what it means physically and why its default is what it is.
 ``MaritimeSearchConfig.validate()`` (called by ``__post_init__``) raises ``ValueError`` naming the key, the value
 and what is allowed, so a typo in an experiment file fails loudly instead of silently training on nonsense.
+
+Presets (:data:`PRESETS`): ``"paper"`` is the paper's table, reproduced; ``"easy"`` and ``"storm"`` vary it (a
+tutorial-size task, and harsher, changing weather); ``"sar"`` is a physically realistic search and rescue sortie,
+the headline task. The source of every ``"sar"`` number:
+
+- team and objects: 5 multirotors (the coverage-factor sizing below assumes them); a vessel in distress with two
+  persons overboard (the paper's scene);
+- speeds: 10 m/s search speed (20 m per 2 s step), 5 m/s climb and descent (10 m per step). The DJI Matrice 30T
+  specification gives 23 m/s top speed, 6 m/s ascent, 5 m/s descent; survey flights run at 5-15 m/s;
+- horizon: 300 steps of 2 s, 10 min on station, a quarter of the M30T's 41 min endurance (transit and reserve);
+- altitude: 10-120 m, the 120 m ceiling of the EU open category (Regulation (EU) 2019/947) and of FAA Part 107
+  (400 ft); launched at 30-60 m;
+- camera: the M30T / Zenmuse H20 wide camera, 12 MP, 4000 × 3000 px, 84° diagonal field of view, i.e. 71.5°
+  horizontal. The analytic detector's pixels on target use it; frames are rendered at 512 × 384 for display;
+- objects: a person in the water shows head and shoulders in a lifejacket, about 0.5 × 0.4 m (the "person in
+  water" search object of the IAMSAR Manual, Vol. II); a 12 × 4 m fishing vessel;
+- datum and area (IAMSAR Manual, Vol. II, ch. 4): the datum is the vessel's last known position; the persons lie
+  within the probable error E = 500 m of it; the search area is the 2E × 2E square around the datum, sized so that
+  the team reaches a coverage factor C = W·L/A of about 1 within the horizon. The parallel sweep's sweep width for
+  this sensor is W ≈ 33 m at its 25 m altitude (averaged over the weather ranges) and L = 5 × 10 m/s × 600 s =
+  30 km, so C = 0.98 (``lawnmower_altitude``; ``benchmarks/sar_references.py`` records it);
+- drift: leeway and Stokes drift as in every preset (:mod:`maritime_env.ocean`), eddy diffusivity 0.05 m²/s
+  (Okubo 1971, at a 100 m scale);
+- weather: the paper's ranges (fog 0-0.3, rain 0-1, wave amplitude 4-80 cm). With this sensor a person is
+  confirmable from 120 m in clear, calm air and only below about 20 m in fog, rain and a rough sea: the weather
+  decides from which altitudes a person can be confirmed; the vessel is confirmable from anywhere.
 """
 
 from __future__ import annotations
@@ -378,29 +404,8 @@ PRESETS: dict[str, MaritimeSearchConfig] = {
         initial_altitude_range=(20.0, 60.0), person_spread=50.0, fog_range=(0.0, 0.1), rain_range=(0.0, 0.3),
         wave_amplitude_range=(4.0, 30.0),
     ),
-    # "sar": a physically realistic maritime search and rescue sortie, the headline task of the docs and benchmarks.
-    # Each number and its source (the docs' env card has the table):
-    # - team and objects: 5 multirotors, as the coverage-factor sizing below assumes; a vessel in distress with two
-    #   persons overboard (the paper's scene);
-    # - speeds: 10 m/s search speed (20 m per 2 s step) and 5 m/s climb/descent (10 m per step); the DJI Matrice 30T
-    #   spec gives 23 m/s top speed, 6 m/s ascent and 5 m/s descent, and survey flights run at 5-15 m/s;
-    # - horizon: 300 steps of 2 s = 10 min on station, a quarter of the M30T's 41 min endurance (transit and reserve);
-    # - altitude: 10-120 m, the 120 m ceiling of the EU open category (Reg. 2019/947) and FAA Part 107 (400 ft);
-    #   launched at 30-60 m;
-    # - camera: the M30T / Zenmuse H20 wide camera, 12 MP 4000 x 3000 with an 84 deg diagonal field of view, i.e. a
-    #   71.5 deg horizontal one; frames are rendered at 512 x 384 for display;
-    # - objects: a person in the water shows head and shoulders in a lifejacket, about 0.5 x 0.4 m (IAMSAR Vol. II's
-    #   smallest search object, "person in water"); a 12 x 4 m fishing vessel;
-    # - datum and area (IAMSAR Vol. II, ch. 4): the datum is the vessel's last known position, the persons lie within
-    #   the probable error E = 500 m of it, and the search area is the 2E x 2E square around the datum. It is sized so
-    #   that the team reaches a coverage factor C = W L / A of about 1 within the horizon: with the sweep width W the
-    #   parallel sweep derives for this sensor (about 33 m at its 25 m altitude, averaged over the weather ranges) and
-    #   L = 5 x 10 m/s x 600 s = 30 km, C = 0.98 (``lawnmower_altitude``; ``benchmarks/sar_references.py`` records it);
-    # - drift: leeway and Stokes drift as in every preset (``maritime_env.ocean``), eddy diffusivity 0.05 m^2/s
-    #   (Okubo 1971 at a 100 m scale);
-    # - weather: the paper's ranges (fog 0-0.3, rain 0-1, wave amplitude 4-80 cm). With this sensor a person is
-    #   confirmable from 120 m in clear, calm air and only below about 20 m in fog, rain and a rough sea: the weather
-    #   decides from which altitudes persons can be confirmed; the vessel is confirmable from anywhere.
+    # "sar": a physically realistic maritime search and rescue sortie, the headline task of the docs and benchmarks;
+    # the module docstring gives the source of every number.
     "sar": MaritimeSearchConfig(
         n_uavs=5, n_persons=2, n_ships=1, area_size=2000.0, person_spread=500.0, max_altitude=120.0, min_altitude=10.0,
         max_steps=300, max_speed=20.0, max_climb_speed=10.0, step_duration_s=2.0, camera_fov_deg=71.5,

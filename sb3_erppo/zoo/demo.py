@@ -13,8 +13,8 @@ into the output folder:
 - ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
 
 It trains on ``--preset sar`` (the realistic search and rescue sortie) with the information reward by default;
-``--preset paper`` reproduces the paper's table. The default budget (``--timesteps 3000000`` at the YAML's 256
-oceans) is sized to finish within 10 minutes on a 2-core machine.
+``--preset paper`` reproduces the paper's table. The default budget (``--timesteps 10000000`` at the YAML's 256
+oceans) is sized to finish within 10 minutes on a 2-core machine (4 min here: 56k agent-steps/s).
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-o", "--output", default="results/demo")
     parser.add_argument("--preset", default="sar", help="maritime_env preset to train and evaluate on (default sar)")
     parser.add_argument("--reward", default="information", help="the env's reward (default information)")
-    parser.add_argument("--timesteps", type=int, default=3_000_000)
+    parser.add_argument("--timesteps", type=int, default=10_000_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=None,
                         help="oceans trained in parallel, x n_uavs sub-envs (default: the YAML's)")
