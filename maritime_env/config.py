@@ -4,9 +4,9 @@ Every field has a docstring that says what it means physically and why its defau
 ``MaritimeSearchConfig.validate()`` (called by ``__post_init__``) raises ``ValueError`` naming the key, the value
 and what is allowed, so a typo in an experiment file fails loudly instead of silently training on nonsense.
 
-Presets (:data:`PRESETS`): ``"paper"`` is the paper's table, reproduced; ``"easy"`` and ``"storm"`` vary it (a
-tutorial-size task, and harsher, changing weather); ``"sar"`` is a physically realistic search and rescue sortie,
-the headline task. The source of every ``"sar"`` number:
+Presets (:data:`PRESETS`): ``"paper"`` is the paper's table, reproduced; ``"sar"`` is a physically realistic search
+and rescue sortie, the headline task; ``"easy"`` (a tutorial-size task in mild weather) and ``"storm"`` (``"sar"`` in
+harsh, changing weather) share its platform, sensor and objects. The source of every ``"sar"`` number:
 
 - team and objects: 5 multirotors (the coverage-factor sizing below assumes them); a vessel in distress with two
   persons overboard (the paper's scene);
@@ -392,33 +392,36 @@ def _check_pair(cfg: MaritimeSearchConfig, name: str) -> tuple[float, float]:
     return float(low), float(high)
 
 
+#: What ``"sar"``, ``"easy"`` and ``"storm"`` share: a real multirotor and its camera, a person in the water and a
+#: fishing vessel, a realistic eddy diffusivity (the module docstring gives the sources).
+_REALISTIC_PLATFORM: dict[str, Any] = {
+    "max_altitude": 120.0, "min_altitude": 10.0, "max_speed": 20.0, "max_climb_speed": 10.0, "step_duration_s": 2.0,
+    "camera_fov_deg": 71.5, "image_size": (4000, 3000), "render_size": (512, 384), "initial_altitude_range": (30.0, 60.0),
+    "person_size": (0.5, 0.4), "ship_size": (12.0, 4.0), "drift_diffusivity": 0.05,
+}
+_SAR = MaritimeSearchConfig(n_uavs=5, n_persons=2, n_ships=1, area_size=2000.0, person_spread=500.0, max_steps=300,
+                            **_REALISTIC_PLATFORM)
+
 #: Named configurations. ``"paper"`` is the paper's table; the others say in their docstring why they exist.
 PRESETS: dict[str, MaritimeSearchConfig] = {
     # The paper's configuration table, verbatim.
     "paper": MaritimeSearchConfig(),
-    # "easy": a task that learns in minutes on a laptop, for smoke tests, tutorials and hyperparameter sweeps:
-    # a 150 m area, 3 UAVs starting low enough to resolve persons, 100 steps, 3 m/step, mild weather.
-    # The physics is the same; only the geometry and the weather ranges are kinder.
-    "easy": MaritimeSearchConfig(
-        n_uavs=3, n_persons=1, n_ships=1, area_size=150.0, max_altitude=150.0, max_steps=100, max_speed=3.0,
-        initial_altitude_range=(20.0, 60.0), person_spread=50.0, fog_range=(0.0, 0.1), rain_range=(0.0, 0.3),
-        wave_amplitude_range=(4.0, 30.0),
-    ),
     # "sar": a physically realistic maritime search and rescue sortie, the headline task of the docs and benchmarks;
     # the module docstring gives the source of every number.
-    "sar": MaritimeSearchConfig(
-        n_uavs=5, n_persons=2, n_ships=1, area_size=2000.0, person_spread=500.0, max_altitude=120.0, min_altitude=10.0,
-        max_steps=300, max_speed=20.0, max_climb_speed=10.0, step_duration_s=2.0, camera_fov_deg=71.5,
-        image_size=(4000, 3000), render_size=(512, 384), initial_altitude_range=(30.0, 60.0), person_size=(0.5, 0.4),
-        ship_size=(12.0, 4.0), drift_diffusivity=0.05,
+    "sar": _SAR,
+    # "easy": a task that learns in minutes on a laptop, for smoke tests, tutorials and hyperparameter sweeps: the
+    # sar platform and sensor, 3 UAVs, one person and the vessel, 100 steps (3 min 20 s), mild weather, and a search
+    # area sized by the sar rule (the persons within 200 m of the datum, an 800 m area: the 3-UAV team's coverage
+    # factor is about 1.2 at the parallel sweep's altitude).
+    "easy": MaritimeSearchConfig(
+        n_uavs=3, n_persons=1, n_ships=1, area_size=800.0, person_spread=200.0, max_steps=100,
+        fog_range=(0.0, 0.1), rain_range=(0.0, 0.3), wave_amplitude_range=(4.0, 30.0), **_REALISTIC_PLATFORM,
     ),
-    # "storm": harder and non-stationary, to stress ambiguity handling: heavier seas (whitecaps, trough hiding,
-    # false positives), denser fog allowed, and weather that changes within the episode so the ambiguity map
-    # has a real time dimension.
-    "storm": MaritimeSearchConfig(
-        fog_range=(0.1, 0.4), rain_range=(0.3, 1.0), wave_amplitude_range=(40.0, 150.0),
-        weather_change_std=0.01,
-    ),
+    # "storm": sar in harder, non-stationary weather, to stress ambiguity handling: heavier seas (whitecaps, trough
+    # hiding, false positives), denser fog allowed, and weather that changes within the episode so the ambiguity
+    # map has a real time dimension.
+    "storm": _SAR.replace(fog_range=(0.1, 0.4), rain_range=(0.3, 1.0), wave_amplitude_range=(40.0, 150.0),
+                          weather_change_std=0.01),
 }
 
 

@@ -130,11 +130,13 @@ def test_callback_bad_arguments():
 def test_callback_on_the_simulator():
     maritime_env = pytest.importorskip("maritime_env")
     learner = DSALearner(hidden_sizes=(16,))
-    venv = AmbiguityObservation(maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy"), learner)
+    # a small area, so that the random UAVs see the objects within the few steps
+    venv = AmbiguityObservation(maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy", area_size=150.0,
+                                                          person_spread=50.0), learner)
     model = PPO("MultiInputPolicy", venv, n_steps=8, batch_size=48, n_epochs=1, seed=0, device="cpu",
                 policy_kwargs={"net_arch": [16]})
     callback = DSACallback(learner, retrain_freq=48, min_records=5, epochs=1,
-                           metadata={"area_size": 150.0, "max_altitude": 150.0})
+                           metadata={"area_size": 150.0, "max_altitude": 120.0})
     model.learn(96, callback=callback)
     assert learner.is_fitted and callback.n_retrains >= 1 and 0 < len(callback.buffer) <= 96
     assert callback.buffer.confidences.shape[1] == 8  # the detection slots alone: no true object's probability

@@ -536,8 +536,8 @@ def test_the_datum_distance_column_and_the_map_of_a_learner_that_reads_it():
     learner.fit(data, epochs=1)
     weather = {**WEATHER, "sun_elevation": 40.0}
     datum = (120.0, 310.0)
-    m = learner.predict_map(50.0, t=5, weather=weather, datum=datum)
-    xs, ys, zs = learner.map_axes(50.0)
+    m = learner.predict_map(40.0, t=5, weather=weather, datum=datum)
+    xs, ys, zs = learner.map_axes(40.0)
     grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
     feats = compute_features(grid, np.full(len(grid), 5.0), np.tile([weather[k] for k in ("rain", "fog", "wave_length",
                              "wave_amplitude")], (len(grid), 1)), learner.metadata["feature_context"],
@@ -545,7 +545,7 @@ def test_the_datum_distance_column_and_the_map_of_a_learner_that_reads_it():
     np.testing.assert_allclose(feats[:, -1], np.hypot(grid[:, 0] - 120.0, grid[:, 1] - 310.0), rtol=1e-6)
     np.testing.assert_allclose(learner.predict(feats).reshape(m.shape), m, atol=2e-6)
     with pytest.raises(ValueError, match="datum must be a finite"):
-        learner.predict_map(50.0, t=5, weather=weather, datum=(1.0, float("nan")))
+        learner.predict_map(40.0, t=5, weather=weather, datum=(1.0, float("nan")))
     with pytest.raises(ValueError, match="needs the search datum"):
         compute_features(grid[:2], np.zeros(2), np.zeros((2, 4)), learner.metadata["feature_context"], np.zeros(2),
                          learner.feature_names)

@@ -240,8 +240,11 @@ def test_render_rgb_array():
 
 @pytest.mark.skipif(not HAS_RENDERING, reason="maritime_env.rendering / opencv not available")
 def test_image_detector_runs_and_is_deterministic():
+    # the OpenCV image detector is validated on the paper's 256 x 144 camera and objects (docs/maritime_env.md)
+    old_camera = {"image_size": (256, 144), "render_size": None, "person_size": (1.7, 0.6), "ship_size": (40.0, 10.0)}
+
     def run():
-        env = maritime_env.parallel_env("easy", detector="image", action_type="discrete")
+        env = maritime_env.parallel_env("easy", detector="image", action_type="discrete", **old_camera)
         _calm_scene(env, altitude=15.0)
         out = [env.step({a: 0 for a in env.agents}) for _ in range(2)]
         return out

@@ -27,7 +27,10 @@ onnx = pytest.importorskip("onnx", reason="the ONNX detector tests build their m
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 INPUT = 320  # the model's square input
-FRAME = maritime_env.make_config("easy").image_size  # (256, 144): letterbox gain 1.25, 70 px padding top and bottom
+#: the geometry these tests are written for: easy with a 256 x 144 camera, rendered at that size (letterbox gain 1.25,
+#: 70 px padding top and bottom)
+SMALL = {"image_size": (256, 144), "render_size": None}
+FRAME = maritime_env.make_config("easy", **SMALL).frame_size
 GAIN = min(INPUT / FRAME[0], INPUT / FRAME[1])
 TOP = round((INPUT - FRAME[1] * GAIN) / 2.0 - 0.1)
 NAMES = ["a person in water", "ship", "buoy"]
@@ -152,16 +155,16 @@ def test_onnx_detector_errors(tmp_path, model_path):
 
 def test_config_validation_and_registry(model_path):
     with pytest.raises(ValueError, match="detector_weights"):
-        maritime_env.make_config("easy", detector="onnx")
+        maritime_env.make_config("easy", **SMALL, detector="onnx")
     with pytest.raises(ValueError, match="detector_weights"):
-        maritime_env.make_config("easy", detector="analytic", detector_weights=model_path)
+        maritime_env.make_config("easy", **SMALL, detector="analytic", detector_weights=model_path)
     with pytest.raises(ValueError, match="detector_classes"):
-        maritime_env.make_config("easy", detector="onnx", detector_weights=model_path, detector_classes={"ship": 3})
+        maritime_env.make_config("easy", **SMALL, detector="onnx", detector_weights=model_path, detector_classes={"ship": 3})
     with pytest.raises(ValueError, match=r"'yolo' is not registered: registered 'analytic', 'image', 'onnx'"):
-        maritime_env.make_config("easy", detector="yolo")
+        maritime_env.make_config("easy", **SMALL, detector="yolo")
     with pytest.raises(FileNotFoundError, match=r"missing\.onnx"):
-        maritime_env.parallel_env("easy", detector="onnx", detector_weights="/nowhere/missing.onnx")
-    cfg = maritime_env.make_config("easy", detector="onnx", detector_weights=model_path, detector_classes=CLASSES)
+        maritime_env.parallel_env("easy", **SMALL, detector="onnx", detector_weights="/nowhere/missing.onnx")
+    cfg = maritime_env.make_config("easy", **SMALL, detector="onnx", detector_weights=model_path, detector_classes=CLASSES)
     assert cfg.detector_classes == tuple(CLASSES.items()) and hash(cfg)
     assert maritime_env.MaritimeSearchConfig(**cfg.to_dict()) == cfg  # serializable round trip
     assert isinstance(make_detector(cfg.replace(detector="image", detector_weights=None, detector_classes=None)),
@@ -175,7 +178,7 @@ def test_config_validation_and_registry(model_path):
 
     register_detector("test-centre", lambda c: Centre(), replace=True)
     assert "test-centre" in registered_detectors()
-    env = maritime_env.parallel_env("easy", detector="test-centre")
+    env = maritime_env.parallel_env("easy", **SMALL, detector="test-centre")
     _, infos = env.reset(seed=0)
     for info in infos.values():
         row = info["detections"][0]
@@ -193,7 +196,7 @@ def _placed_options(cfg) -> tuple[dict, np.ndarray]:
 
 
 def test_env_episode_with_the_onnx_detector(model_path):
-    env = maritime_env.parallel_env("easy", detector="onnx", detector_weights=model_path, detector_classes=CLASSES)
+    env = maritime_env.parallel_env("easy", **SMALL, detector="onnx", detector_weights=model_path, detector_classes=CLASSES)
     cfg = env.core.config
     options, _ = _placed_options(cfg)
     _, infos = env.reset(seed=0, options=options)
@@ -217,7 +220,7 @@ def test_env_episode_with_the_onnx_detector(model_path):
 
 
 def test_batched_vec_env_with_the_onnx_detector(model_path):
-    venv = maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy", detector="onnx",
+    venv = maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy", **SMALL, detector="onnx",
                                      detector_weights=model_path, detector_classes=CLASSES)
     venv.reset()
     _, _, _, infos = venv.step(np.zeros((venv.num_envs, 3), dtype=np.float32))
@@ -230,9 +233,9 @@ def test_batched_vec_env_with_the_onnx_detector(model_path):
 def test_survey_with_the_onnx_detector(model_path):
     from sb3_erppo.dsa import survey
 
-    cfg = maritime_env.make_config("easy")
+    cfg = maritime_env.make_config("easy", **SMALL)
     options, uavs = _placed_options(cfg)
-    ds = survey(4, preset="easy", detector="onnx", detector_weights=model_path, detector_classes=CLASSES, seed=0,
+    ds = survey(4, preset="easy", **SMALL, detector="onnx", detector_weights=model_path, detector_classes=CLASSES, seed=0,
                 scene="fixed", object_positions=options["object_positions"], poses=np.repeat(uavs[:1], 4, axis=0),
                 n_envs=1)
     assert len(ds) == 4 and ds.metadata["detector"] == "onnx"

@@ -76,10 +76,16 @@ def test_bad_sensor_and_speed_settings_are_named(overrides, message):
         make_config("sar", **overrides)
 
 
-def test_the_default_presets_keep_one_speed_and_their_camera():
-    for name in ("paper", "easy", "storm"):
-        cfg = PRESETS[name]
-        assert cfg.max_climb_speed is None and cfg.climb_speed == cfg.max_speed and cfg.frame_size == cfg.image_size
+def test_the_paper_keeps_one_speed_and_its_camera_and_the_realistic_presets_share_the_platform():
+    cfg = PRESETS["paper"]
+    assert cfg.max_climb_speed is None and cfg.climb_speed == cfg.max_speed and cfg.frame_size == cfg.image_size
+    shared = ("max_altitude", "max_speed", "max_climb_speed", "step_duration_s", "camera_fov_deg", "image_size",
+              "render_size", "person_size", "ship_size", "drift_diffusivity")
+    for name in ("easy", "storm"):
+        assert all(getattr(PRESETS[name], f) == getattr(SAR, f) for f in shared), name
+    storm = PRESETS["storm"]
+    assert (storm.area_size, storm.n_uavs, storm.max_steps) == (SAR.area_size, SAR.n_uavs, SAR.max_steps)
+    assert storm.fog_range[1] > SAR.fog_range[1] and storm.wave_amplitude_range[1] > SAR.wave_amplitude_range[1]
 
 
 @pytest.mark.parametrize("action_type", ["continuous", "discrete"])
