@@ -8,7 +8,8 @@ For each run it records
 
 - ``train/er_l1_fraction`` and ``train/ambiguity_threshold`` of every update (the share of known samples on the L1
   branch, and σ in force), and ``train/ambiguity_unknown_fraction``;
-- after training, on evaluation episodes (seed + EVAL_SEED_OFFSET), M̂ at every UAV step and the episode's
+- after training, on the seed's named evaluation episodes (``EpisodeList.for_seed``; training copies on
+  ``stream_seed(seed, "train", b)``, so the seeds share no ocean), M̂ at every UAV step and the episode's
   weather: the share of steps with M̂ ≥ σ (where the gate opens for a sample) and the mean M̂ in the clearest and
   the roughest third of the episodes, ranked by a severity index (fog, rain and wave amplitude, each scaled by the paper's
   range: fog / 0.3 + rain + wave_amplitude / 80).
@@ -96,7 +97,7 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
         overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from sb3_erppo.search.evaluation import evaluate, model_policy
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, model_policy, stream_seed
     from sb3_erppo.zoo.run import RunSpec, build_run
 
     spec = RunSpec.from_config("erppo", "MaritimeSearch-v0", env_kwargs={"preset": preset, "reward": "information"},
@@ -135,6 +136,7 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
                 self.before = self.source.current_frames
             return True
 
+    built.env.seed(stream_seed(seed, "train", 0))  # the seed's own training stream, disjoint from the others'
     t0 = time.perf_counter()
     built.model.learn(spec.n_timesteps, callback=[*built.callbacks, Record()])
     train_s = time.perf_counter() - t0
@@ -142,34 +144,19 @@ def run(preset: str, seed: int, timesteps: int, survey_samples: int, episodes: i
     gate = training_gate({k: np.concatenate(v) for k, v in samples.items()}, sigma, survey_support(spec))
     eval_env = built.make_eval_env(4)
     per_episode: dict[int, list[float]] = {}
-    weathers: dict[int, dict[str, float]] = {}
-    episode_of = np.arange(eval_env.num_envs)  # the running episode id of each sub-env
-    next_id = eval_env.num_envs
-
-    from maritime_env.core import WEATHER_KEYS
-
+    weathers: dict[int, float] = {}
     source = frames_source(eval_env)
 
-    def on_step(_venv: Any, obs: Any, _actions: Any, infos: Any) -> None:
-        nonlocal next_id
-        if infos is None:  # the reset: the weather comes with the first step's frames (or infos)
-            return
+    def on_step(_venv: Any, obs: Any, _actions: Any, infos: Any, episode: np.ndarray) -> None:
         values = np.asarray(obs["ambiguity"])[:, 0]
-        frame_weather = None if source is None else source.step_frames.weather
-        for i, info in enumerate(infos):
-            ep = int(episode_of[i])
-            if values[i] >= 0:
-                per_episode.setdefault(ep, []).append(float(values[i]))
-            if frame_weather is not None:
-                weathers.setdefault(ep, dict(zip(WEATHER_KEYS, map(float, frame_weather[i]), strict=True)))
-            elif "weather" in info:
-                weathers.setdefault(ep, dict(info["weather"]))
-            if info.get("episode") is not None or info.get("terminal_observation") is not None:
-                episode_of[i] = next_id
-                next_id += 1
+        if infos is None:  # the batch's reset: each episode's weather at its start (the severity ranks episodes)
+            for i in np.flatnonzero(episode >= 0):
+                weathers.setdefault(int(episode[i]), float(severity_array(source.current_frames.weather[i:i + 1])[0]))
+        for i in np.flatnonzero((episode >= 0) & (values >= 0)):
+            per_episode.setdefault(int(episode[i]), []).append(float(values[i]))
 
-    evaluate(model_policy(built.model), eval_env, episodes, on_step=on_step)
-    ranked = sorted((ep for ep in per_episode if ep in weathers), key=lambda ep: severity(weathers[ep]))
+    evaluate_episodes(model_policy(built.model), eval_env, EpisodeList.for_seed(seed, episodes), on_step=on_step)
+    ranked = sorted((ep for ep in per_episode if ep in weathers), key=lambda ep: weathers[ep])
     third = max(1, len(ranked) // 3)
 
     def values_of(eps: list[int]) -> np.ndarray:

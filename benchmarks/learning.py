@@ -113,6 +113,9 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "datum": {"algo": "reference"},
     "oracle": {"algo": "reference"},
 }
+#: the evaluation protocol of the results (2: named episode lists, disjoint seed streams); part of every run's
+#: fingerprint, so results of another protocol, or of a preset that has changed since, are redone
+PROTOCOL = 2
 #: the references that know no more than the agents (the oracle reads the true positions)
 NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum")
 PPO_FAMILY = ("erppo", "ppo")
@@ -138,7 +141,7 @@ class Profile:
     curve_episodes: int
     retrain: dict[str, Any] | None = None
     action_types: tuple[str, ...] = ("continuous", "discrete")
-    #: presets on which only the references (random, lawnmower, oracle) are also evaluated
+    #: presets on which only the references (random, lawnmower, datum, oracle) are also evaluated
     reference_presets: tuple[str, ...] = ()
     notes: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -607,9 +610,9 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     train_s = time.perf_counter() - train_start
     ambiguity: list[np.ndarray] = []
 
-    def record_ambiguity(_venv: Any, obs: Any, _actions: Any, _infos: Any) -> None:
-        if isinstance(obs, dict) and "ambiguity" in obs:
-            ambiguity.append(np.asarray(obs["ambiguity"])[:, 0])
+    def record_ambiguity(_venv: Any, obs: Any, _actions: Any, _infos: Any, episode: np.ndarray) -> None:
+        if isinstance(obs, dict) and "ambiguity" in obs:  # the rows of the scored episodes only
+            ambiguity.append(np.asarray(obs["ambiguity"])[episode >= 0, 0])
 
     from stable_baselines3.common.vec_env import sync_envs_normalization
 
@@ -807,7 +810,7 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool
                               "dir": str(run_dir(profile.name, action_type, contestant, seed))})
     for preset in profile.reference_presets:
         for action_type in profile.action_types:
-            for contestant in ("random", "lawnmower", "oracle"):
+            for contestant in ("random", "lawnmower", "datum", "oracle"):
                 if only and contestant not in only:
                     continue
                 for seed in profile.seeds:
@@ -862,8 +865,17 @@ def fingerprint(task: dict[str, Any]) -> str:
     """What a run's result depends on: the task and its profile's settings (not where the files go)."""
     import hashlib
 
+    import maritime_env
+
     spec = {k: v for k, v in task.items() if k not in ("dir", "dsa_learner", "load_from")}
-    payload = json.dumps({"task": spec, "profile": vars(PROFILES[task["profile"]])}, sort_keys=True, default=_json_default)
+    profile = PROFILES[task["profile"]]
+    config = env_config(profile, task["action_type"], task.get("ocean"))
+    if task.get("preset"):
+        config["preset"] = task["preset"]
+    kwargs = {k: v for k, v in config.items() if k not in ("preset", "backend", "infos")}
+    simulator = maritime_env.make_config(config.get("preset", "paper"), **kwargs).to_dict()  # the preset as it is now
+    payload = json.dumps({"task": spec, "profile": vars(profile), "protocol": PROTOCOL, "simulator": simulator},
+                         sort_keys=True, default=_json_default)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
@@ -934,7 +946,7 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks._machine import git_commit
 
     commit = git_commit()
-    if commit.endswith("-dirty") and not args.allow_dirty:
+    if (commit.endswith("-dirty") or commit == "unknown") and not args.allow_dirty:
         parser.error(f"the tree has uncommitted changes outside benchmarks/results/ ({commit}): commit them, so every "
                      "result names the code that made it, or pass --allow-dirty (recorded)")
     profile_dir = RESULTS_ROOT / profile.name

@@ -101,7 +101,8 @@ class MaritimeSearchConfig:
 
     # --- interface choices ---
     action_type: str = "continuous"
-    """``"continuous"``: Box(-1, 1, (3,)) velocity × max_speed; ``"discrete"``: Discrete(7) hover/±x/±y/±z."""
+    """``"continuous"``: Box(-1, 1, (3,)) velocity × (max_speed, max_speed, climb_speed); ``"discrete"``: Discrete(7)
+    hover/±x/±y (max_speed)/±z (climb_speed)."""
     detector: str = "analytic"
     """``"analytic"``: the vectorized physics detector; ``"image"``: render each camera frame and run the OpenCV
     detector on it (slow, for validation and figures); ``"onnx"``: render and run a YOLOv8 / YOLO-World ONNX file
@@ -277,6 +278,9 @@ class MaritimeSearchConfig:
         if (not isinstance(self.image_size, tuple) or len(self.image_size) != 2
                 or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 8 for s in self.image_size)):
             raise ValueError(f"image_size={self.image_size!r}: need (width, height), integers >= 8 pixels")
+        if self.render_size is None and max(self.image_size) > 4096:
+            raise ValueError(f"image_size={self.image_size!r} is larger than the 4096 px a rendered frame may have: set "
+                             "render_size (the rendered frames' size, same aspect ratio)")
         if self.render_size is not None:
             size = self.render_size
             if (not isinstance(size, tuple) or len(size) != 2

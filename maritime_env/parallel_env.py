@@ -56,10 +56,11 @@ needs.
 
 Actions
 -------
-- ``action_type="continuous"``: ``Box(-1, 1, (3,))``, a velocity (vx, vy, vz) × ``max_speed`` m/step; finite values
-  outside [-1, 1] are clipped, NaN/inf raise ``ValueError``.
-- ``action_type="discrete"``: ``Discrete(7)``: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y, 5 climb, 6 descend (each
-  ``max_speed`` m); other values raise ``ValueError``.
+- ``action_type="continuous"``: ``Box(-1, 1, (3,))``, a velocity (vx, vy, vz) × (``max_speed``, ``max_speed``,
+  ``climb_speed``) m/step (``config.speed_limits``; ``climb_speed`` is ``max_climb_speed``, else ``max_speed``);
+  finite values outside [-1, 1] are clipped, NaN/inf raise ``ValueError``.
+- ``action_type="discrete"``: ``Discrete(7)``: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y (each ``max_speed`` m), 5 climb,
+  6 descend (each ``climb_speed`` m); other values raise ``ValueError``.
 Positions are clipped to the area and the altitude to ``[min_altitude, max_altitude]`` (walls are physics).
 
 Rewards
@@ -270,10 +271,12 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
         frames = [rendering.render_camera_frame(core.camera_scene(b, u), core.display_rng(b, u))
                   for u in range(core.n_uavs)]
     detections = [np.array(core.detections[b, u]) for u in range(core.n_uavs)]
-    scale = cfg.frame_size[0] / cfg.detection_image_size[0]  # the detections' pixels onto the rendered frame's
-    if scale != 1.0:
+    sx = cfg.frame_size[0] / cfg.detection_image_size[0]  # the detections' pixels onto the rendered frame's
+    sy = cfg.frame_size[1] / cfg.detection_image_size[1]
+    if (sx, sy) != (1.0, 1.0):
         for rows in detections:
-            rows[:, 2:6] *= scale
+            rows[:, [2, 4]] *= sx
+            rows[:, [3, 5]] *= sy
     annotated = [rendering.annotate_frame(f.copy(), detections[u], cfg.confirm_threshold)
                  for u, f in enumerate(frames)]
     height = cfg.frame_size[1]

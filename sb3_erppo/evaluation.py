@@ -36,7 +36,7 @@ The metrics of one episode are those of :class:`sb3_erppo.search.evaluation.Epis
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -125,8 +125,8 @@ class EpisodeList:
 
     def head(self, n: int) -> EpisodeList:
         """The first ``n`` episodes of this list."""
-        if not 1 <= int(n) <= self.n_episodes:
-            raise ValueError(f"n={n!r}: allowed 1..{self.n_episodes} (the list's length)")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= self.n_episodes:
+            raise ValueError(f"n={n!r}: allowed an integer in 1..{self.n_episodes} (the list's length)")
         return EpisodeList(self.base_seed, int(n))
 
     def to_dict(self) -> dict[str, int]:
@@ -140,31 +140,46 @@ class EpisodeList:
         return cls(data["base_seed"], data["n_episodes"])
 
 
+def _reset_infos_with_pose(venv: VecEnv) -> list[Mapping[str, Any]]:
+    """The latest reset infos of the first env down the wrapper stack whose reset infos carry the poses (SB3's
+    wrappers keep reset infos of their own that stay empty)."""
+    env: Any = venv
+    while env is not None:
+        infos = getattr(env, "reset_infos", None)
+        if infos and len(infos) == venv.num_envs and all("pose" in info for info in infos):
+            return list(infos)
+        env = getattr(env, "venv", None)
+    raise ValueError("evaluate_episodes: no env of the stack reports the reset poses (the batched VecEnv's frame "
+                     "arrays or the SuperSuit VecEnv's reset infos); is this a maritime VecEnv?")
+
+
 def _initial_states(venv: VecEnv, n_copies: int, n_uavs: int) -> list[str]:
-    """A digest of each copy's state right after a reset: the UAVs' poses, the weather, the sun and the datum (from
-    the batched VecEnv's frame arrays, else the reset infos), and the true objects' positions where the simulator
-    is reachable. Equal digests: equal initial states."""
-    base = getattr(venv, "unwrapped", venv)
-    core = getattr(base, "core", None)
+    """A digest of each copy's state right after a reset: the UAVs' poses, the weather, the sun and the datum, the
+    same fields in the same order on both backends (the batched VecEnv's frame arrays, or the reset infos). Equal
+    digests: equal initial states."""
+    from maritime_env.core import WEATHER_KEYS
+
     source = frames_source(venv)
+    if source is not None:
+        frames = source.current_frames
+        pose, weather = np.asarray(frames.pose), np.asarray(frames.weather)
+        sun, datum = np.asarray(frames.sun_elevation), np.asarray(frames.datum)
+    else:
+        infos = _reset_infos_with_pose(venv)
+        try:
+            pose = np.array([info["pose"] for info in infos], dtype=np.float64)
+            weather = np.array([[info["weather"][k] for k in WEATHER_KEYS] for info in infos], dtype=np.float64)
+            sun = np.array([info["sun_elevation"] for info in infos], dtype=np.float64)
+            datum = np.array([info["datum"] for info in infos], dtype=np.float64)
+        except KeyError as missing:
+            raise ValueError(f"evaluate_episodes: the reset infos lack {missing}, which the initial-state digest "
+                             "needs (pose, weather, sun_elevation, datum)") from None
     digests = []
     for copy in range(n_copies):
         rows = slice(copy * n_uavs, (copy + 1) * n_uavs)
         h = hashlib.sha256()
-        if source is not None:
-            frames = source.current_frames
-            for field in (frames.pose, frames.weather, frames.sun_elevation, frames.datum):
-                h.update(np.ascontiguousarray(np.asarray(field)[rows], dtype=np.float64).tobytes())
-        else:
-            infos = getattr(base, "reset_infos", None) or getattr(venv, "reset_infos", None) or []
-            for info in infos[rows]:
-                for key in ("pose", "weather", "sun_elevation", "datum"):
-                    value = info.get(key)
-                    if isinstance(value, Mapping):
-                        value = [value[k] for k in sorted(value)]
-                    h.update(np.ascontiguousarray(np.asarray(value, dtype=np.float64)).tobytes())
-        if core is not None and hasattr(core, "object_positions"):
-            h.update(np.ascontiguousarray(np.asarray(core.object_positions)[copy], dtype=np.float64).tobytes())
+        for field in (pose, weather, sun, datum):
+            h.update(np.ascontiguousarray(field[rows], dtype=np.float64).tobytes())
         digests.append(h.hexdigest()[:16])
     return digests
 
@@ -173,13 +188,15 @@ def evaluate_episodes(
     policy: Policy,
     venv: VecEnv,
     episodes: EpisodeList,
-    on_step: Callable[[VecEnv, Any, np.ndarray | None, Sequence[Mapping[str, Any]] | None], None] | None = None,
+    on_step: Callable[..., None] | None = None,
 ) -> list[dict[str, Any]]:
     """Play ``policy(observation) -> actions`` on exactly the episodes of ``episodes`` (module docstring), one per
     entry, in the list's order: each dict holds the episode's metrics, ``episode``, ``episode_seed`` and
     ``initial_state``. ``venv`` is a maritime VecEnv (batched or SuperSuit, under any SB3 wrappers); its ``seed`` is
-    called before every batch. ``on_step(venv, obs, actions, infos)`` is called after every reset (``actions`` and
-    ``infos`` None) and every step.
+    called before every batch. ``on_step(venv, obs, actions, infos, episode)`` is called after every reset
+    (``actions`` and ``infos`` None) and every step; ``episode`` (num_envs,) int64 gives, per sub-env, the list index
+    of the scored episode its ``obs`` row belongs to, and −1 for a row that is not scored (a copy idling after its
+    episode, or a spare copy of the last batch).
 
     A VecNormalize in the stack keeps its statistics frozen only if it is in evaluation mode
     (``training=False``), as SB3's ``evaluate_policy`` expects too.
@@ -196,8 +213,9 @@ def evaluate_episodes(
         venv.seed(episodes.base_seed + start)  # copy b: seed base + start + b (both backends' convention)
         obs = venv.reset()
         states = _initial_states(venv, n_copies, n_uavs)
+        playing = np.where(np.arange(n_copies) < scored, start + np.arange(n_copies), -1)  # per copy: its episode
         if on_step is not None:
-            on_step(venv, obs, None, None)
+            on_step(venv, obs, None, None, np.repeat(playing, n_uavs))
         tracker = EpisodeTracker(n_copies, n_uavs, n_objects, threshold)
         first: dict[int, dict[str, Any]] = {}
         while len(first) < scored:
@@ -208,8 +226,9 @@ def evaluate_episodes(
             for copy, metrics in zip(ended.tolist(), finished, strict=True):
                 if copy < scored and copy not in first:
                     first[copy] = metrics
+            playing[ended] = -1  # their obs rows now start an episode that is not scored
             if on_step is not None:
-                on_step(venv, obs, actions, infos)
+                on_step(venv, obs, actions, infos, np.repeat(playing, n_uavs))
         for copy in range(scored):
             index = start + copy
             results.append({**first[copy], "episode": index, "episode_seed": episodes.base_seed + index,
@@ -218,15 +237,16 @@ def evaluate_episodes(
 
 
 #: the non-learning references :func:`reference_policy` builds; ``oracle`` alone reads the true positions
-REFERENCES = ("random", "lawnmower", "datum", "oracle")
+REFERENCES = ("random", "lawnmower", "datum", "greedy", "oracle")
 
 
 def reference_policy(name: str, venv: VecEnv, seed: int = 0) -> Policy:
     """A reference policy for ``venv``: ``"random"`` (uniform actions, seeded by ``seed``), ``"lawnmower"`` (a
     parallel sweep of the datum's box), ``"datum"`` (every UAV flies to the datum and holds there at the altitude
-    where persons are confirmed best; it reads only its own observation) or ``"oracle"`` (privileged: it reads the
-    true object positions). :mod:`sb3_erppo.search.policies` documents them."""
-    from sb3_erppo.search.policies import datum_policy, lawnmower_policy, oracle_policy
+    where persons are confirmed best; it reads only its own observation), ``"greedy"`` (the greedy POS planner on
+    the team's belief map; it reads the observations and the weather part of the state) or ``"oracle"`` (privileged:
+    it reads the true object positions). :mod:`sb3_erppo.search.policies` documents them."""
+    from sb3_erppo.search.policies import datum_policy, greedy_pos_policy, lawnmower_policy, oracle_policy
 
     if name == "random":
         return random_policy(venv, seed=seed)
@@ -234,6 +254,8 @@ def reference_policy(name: str, venv: VecEnv, seed: int = 0) -> Policy:
         return lawnmower_policy(venv)
     if name == "datum":
         return datum_policy(venv)
+    if name == "greedy":
+        return greedy_pos_policy(venv)
     if name == "oracle":
         return oracle_policy(venv)
     raise ValueError(f"reference {name!r} is unknown: allowed {list(REFERENCES)}")

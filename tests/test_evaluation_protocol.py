@@ -78,7 +78,7 @@ def test_seed_streams_are_disjoint_across_seeds_roles_and_copies() -> None:
     (lambda: EpisodeList(-3, 2), "base_seed=-3"),
     (lambda: EpisodeList(0, 4).head(5), "n=5"),
     (lambda: EpisodeList.from_dict({"base_seed": 1}), "n_episodes"),
-    (lambda: reference_policy("greedy", _venv(1)), "'greedy' is unknown"),
+    (lambda: reference_policy("sweep", _venv(1)), "'sweep' is unknown"),
 ])
 def test_bad_input_is_named(call, message: str) -> None:
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace("[", r"\[")):
@@ -101,3 +101,38 @@ def test_the_datum_rule_reads_only_its_own_observation() -> None:
     for _ in range(5):
         obs, *_ = venv.step(policy(obs))
     assert np.abs(obs["obs"][:, 4:6]).sum() < start
+
+
+def test_the_digest_names_the_episode_on_both_backends_under_any_wrapper():
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    episodes = EpisodeList.for_seed(2, 4)
+    batched = VecMonitor(_venv(2, "batched"))
+    supersuit = VecMonitor(_venv(2, "supersuit"))
+    a = evaluate_episodes(reference_policy("datum", batched), batched, episodes)
+    b = evaluate_episodes(reference_policy("datum", supersuit), supersuit, episodes)
+    assert [e["initial_state"] for e in a] == [e["initial_state"] for e in b]
+    assert len({e["initial_state"] for e in b}) == 4
+    supersuit.close()
+
+
+def test_on_step_marks_the_rows_of_scored_episodes():
+    """Five episodes on three copies: the second batch scores two copies; idling copies are marked -1."""
+    episodes = EpisodeList.for_seed(0, 5)
+    venv = _venv(3)
+    seen: list[np.ndarray] = []
+    lengths = {}
+
+    def on_step(_venv, _obs, _actions, infos, episode):
+        seen.append(episode.copy())
+
+    played = evaluate_episodes(reference_policy("random", venv, seed=2), venv, episodes, on_step=on_step)
+    for e in played:
+        lengths[e["episode"]] = e["length"]
+    marked = np.stack(seen)  # (calls, num_envs)
+    n_uavs = venv.num_envs // 3
+    assert set(np.unique(marked)) == {-1, 0, 1, 2, 3, 4}
+    for index, length in lengths.items():
+        # the reset row plus one row per step before the episode's last: the episode's own observations
+        assert (marked == index).sum() == length * n_uavs
+    assert (marked[:, 2 * n_uavs:] != 5).all()  # no sixth episode

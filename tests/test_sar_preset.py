@@ -39,8 +39,8 @@ def test_the_team_reaches_a_coverage_factor_of_about_one():
 @pytest.mark.parametrize("action_type, action, expected", [
     ("continuous", [[[1.0, 0.0, 1.0]]], (20.0, 0.0, 10.0)),
     ("continuous", [[[0.0, -1.0, -0.5]]], (0.0, -20.0, -5.0)),
-    ("discrete", [[5]], None),  # +z: the climb speed
-    ("discrete", [[1]], None),  # +x: the horizontal speed
+    ("discrete", [[5]], (0.0, 0.0, 10.0)),  # climb: the climb speed
+    ("discrete", [[1]], (20.0, 0.0, 0.0)),  # +x: the horizontal speed
 ])
 def test_climb_speed_limits_the_vertical_move(action_type, action, expected):
     cfg = SAR.replace(n_uavs=1, action_type=action_type, drift_diffusivity=0.0)
@@ -49,8 +49,6 @@ def test_climb_speed_limits_the_vertical_move(action_type, action, expected):
     before = core.uav_positions.copy()
     core.step(np.array(action))
     moved = core.uav_positions[0, 0] - before[0, 0]
-    if expected is None:
-        expected = tuple(maritime_env.core.DISCRETE_MOVES[action[0][0]] * np.array(cfg.speed_limits))
     assert np.allclose(moved, expected), (moved, expected)
 
 
@@ -70,6 +68,7 @@ def test_frames_render_at_the_display_size_and_detections_follow():
     ({"render_size": (8000, 6000)}, "render_size=(8000, 6000)"),
     ({"max_climb_speed": 0.0}, "max_climb_speed=0.0"),
     ({"max_climb_speed": float("nan")}, "max_climb_speed=nan"),
+    ({"image_size": (5000, 2800), "render_size": None}, "set render_size"),
 ])
 def test_bad_sensor_and_speed_settings_are_named(overrides, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):

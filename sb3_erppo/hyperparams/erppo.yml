@@ -21,11 +21,9 @@ MaritimeSearch-v0: &maritime
   max_grad_norm: 0.5
   er_coef: 1.0
   # The gate: M̂ is the probability that a look from the pose fails to confirm an object in view (DSA label
-  # "unconfirmed"); it is high on this preset, so σ = 0.5 sits below nearly every sample. With the learner that reads
-  # the distance to the datum, σ = 0.9 per sample puts 0.95 of the samples on L1 in `storm` and 0.52 in `easy`
-  # (1.8x), σ = 0.95 0.93 and 0.39 (2.4x); at matched altitude rough-weather samples open it only 0.2-1.7 points more
-  # often than clear ones (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json;
-  # docs/erppo.md, "Choosing σ", says why).
+  # "unconfirmed"). With the realistic sensor of easy, sar and storm, σ = 0.9 per sample puts 0.015, 0.29 and 0.65 of
+  # the training samples on L1, and more in rough weather than in clear at matched altitude in every run
+  # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json; docs/erppo.md, "Choosing σ").
   ambiguity_threshold: 0.9
   er_gating: sample
   er_entropy: policy

@@ -1,4 +1,4 @@
-"""Non-learning search references for :func:`sb3_erppo.search.evaluation.evaluate`: a lawnmower search, a datum
+"""Non-learning search references for :func:`sb3_erppo.evaluation.evaluate_episodes`: a lawnmower search, a datum
 rule (:func:`datum_policy`: fly to the datum and hold) and an oracle.
 
 Both are callables ``obs -> actions`` for *every* sub-env of a maritime parameter-sharing VecEnv (sub-env ``i`` is
@@ -30,7 +30,8 @@ Oracle
 Knows every object's true position and whether it is confirmed (from the global state). Each step, UAVs are assigned
 to objects by minimum transit time: every object gets one UAV where there are enough (a UAV over a confirmed object
 keeps earning the detection reward), the remaining UAVs go to unconfirmed objects. Each UAV flies over its object at
-the lowest altitude whose confirmation probability per frame is within 5 % of the best for that class. It is the
+the altitude closest to the middle of the start band among those whose confirmation probability per frame is within
+5 % of the best for that class (:func:`oracle_altitude`). It is the
 reference for normalized returns, not a proven upper bound: the episode terminates once every object is confirmed,
 so a policy that delays the last confirmation can earn a larger (detection-count) return.
 """
@@ -51,10 +52,12 @@ from maritime_env.core import SimulationCore
 __all__ = [
     "datum_policy",
     "detection_profile",
+    "greedy_pos_policy",
     "lawnmower_altitude",
     "lawnmower_policy",
     "oracle_altitude",
     "oracle_policy",
+    "search_altitude",
     "vec_env_config",
 ]
 
@@ -197,11 +200,8 @@ def lawnmower_altitude(config: MaritimeSearchConfig, n_samples: int = 256, seed:
 
 
 def oracle_altitude(config: MaritimeSearchConfig, object_class: int, tolerance: float = 0.05) -> float:
-    """Lowest altitude whose per-frame confirmation probability is within ``tolerance`` of the class's best.
-
-    The lowest such altitude is still high enough to keep a drifting object inside the footprint; anything higher
-    only costs climbing time and pixels.
-    """
+    """Among the altitudes whose per-frame confirmation probability is within ``tolerance`` of the class's best, the
+    one closest to the middle of the start altitude band (the least climbing)."""
     profile = detection_profile(config, object_class=object_class)
     p = profile["p_confirm"]
     good = np.flatnonzero(p >= (1.0 - tolerance) * p.max())
@@ -323,9 +323,9 @@ def datum_policy(venv: Any, altitude: float | None = None) -> Policy:
     ``obs[4:6]``), nothing of the episode's truth.
 
     :param venv: the maritime VecEnv (its config sets the geometry)
-    :param altitude: holding altitude [m]; ``None``: the lowest altitude whose per-frame confirmation probability of a
-        person is within 5 % of the best (:func:`oracle_altitude`, measured on the simulator as the lawnmower's
-        altitude is: what the sensor can do, not where the objects are)
+    :param altitude: holding altitude [m]; ``None``: :func:`oracle_altitude` for a person, the altitude closest to the
+        middle of the start band among those whose per-frame confirmation probability is within 5 % of the best
+        (measured on the simulator as the lawnmower's altitude is: what the sensor can do, not where the objects are)
     """
     cfg = vec_env_config(venv)
     if venv.num_envs % cfg.n_uavs:
@@ -344,6 +344,132 @@ def datum_policy(venv: Any, altitude: float | None = None) -> Policy:
 
     act.altitude = z_hold  # type: ignore[attr-defined]
     return act
+
+
+# ====================================================================== greedy POS planner
+def search_altitude(config: MaritimeSearchConfig, weather: np.ndarray, pod: Any = None) -> np.ndarray:
+    """Per env (weather (B, 4), simulator order), the altitude of the altitude grid that maximizes the probability
+    swept per look, POD(z) · footprint area(z) (a wider footprint at a lower POD, or the reverse); ``pod`` a
+    :class:`maritime_env.belief.PODProvider` (default the sensor's)."""
+    from maritime_env.belief import SensorPOD
+
+    pod = SensorPOD(config) if pod is None else pod
+    w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+    grid = _altitude_grid(config)
+    z = np.repeat(grid[None], len(w), axis=0)  # (B, Z)
+    p = np.asarray(pod(z.reshape(-1), np.repeat(w, len(grid), axis=0), np.full(z.size, 45.0))).reshape(z.shape)
+    area = np.prod(camera.footprint_size(grid, config.camera_fov_deg, config.image_size, tangent="numpy"), axis=-1)
+    return grid[np.argmax(p * area[None], axis=1)]
+
+
+def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1) -> Policy:
+    """A greedy planner on the team's belief map: the search-theory reference (in the spirit of SAROPS), which knows
+    no more than the agents.
+
+    - **Belief**: one :class:`maritime_env.belief.BeliefMap` per env copy, reset from the datum in the observation
+      (``obs[4:6]``) when a copy starts an episode, updated every step with the team's looks (each UAV's position from
+      its own observation, the sensor's POD for the observed weather) and the person detections in the observations,
+      and drifted with the known drift of the observed weather and wind direction (the weather part of ``"state"``;
+      never the objects' part).
+    - **Altitude**: :func:`search_altitude` for the copy's weather, the altitude that sweeps the most probability per
+      look.
+    - **Score** of a target cell for a UAV: the probability a look centred there would remove, Σ POC · POD · overlap
+      over the footprint at the search altitude, per step of travel plus the look (Chebyshev distance for continuous
+      actions, which move every axis at once, Manhattan for discrete ones, at ``max_speed``).
+    - **Horizon**: one target per UAV, re-planned every ``replan_every`` steps (greedy, one look ahead).
+    - **Deconfliction**: UAVs choose in agent order; a chosen target's footprint is claimed (its value set to 0) for
+      the UAVs after it in the same copy.
+
+    :param venv: the maritime VecEnv; its observations must be the Dict (``"obs"``, and ``"state"`` for the weather)
+    :param cells: the map's cells per side (None: :func:`maritime_env.belief.default_cells`)
+    :param replan_every: steps between re-plans (≥ 1)
+    """
+    from maritime_env.belief import BeliefMap
+
+    cfg = vec_env_config(venv)
+    n_u, n_o = cfg.n_uavs, cfg.n_objects
+    if venv.num_envs % n_u:
+        raise ValueError(f"num_envs={venv.num_envs} is not a multiple of n_uavs={n_u}: not a maritime VecEnv")
+    if isinstance(replan_every, bool) or not isinstance(replan_every, int) or replan_every < 1:
+        raise ValueError(f"replan_every={replan_every!r}: allowed an integer >= 1")
+    n_copies = venv.num_envs // n_u
+    belief = BeliefMap(cfg, n_copies, cells=cells)
+    g, c, a = belief.cells, belief.cell_size, cfg.area_size
+    k = cfg.max_detections
+    scale = np.array([1.0, 1.0, 20000.0, 300.0])  # the state's weather columns / the weather
+    w0 = 3 * n_u + 6 * n_o  # where the weather starts in the state
+    targets = np.zeros((n_copies, n_u, 3))
+    since = np.full(n_copies, replan_every, dtype=np.int64)
+    started = np.zeros(n_copies, dtype=bool)
+    centres = (np.arange(g) + 0.5) * c
+
+    def act(obs: Any) -> np.ndarray:
+        local, pose, state = _decode(cfg, obs)
+        if state is None:
+            raise ValueError("greedy_pos_policy needs the Dict observation with 'state' (for the weather)")
+        pose_c = pose.reshape(n_copies, n_u, 3)
+        lead = local.reshape(n_copies, n_u, -1)[:, 0]
+        weather = state.reshape(n_copies, n_u, -1)[:, 0, w0:w0 + 4] * scale
+        wind = state.reshape(n_copies, n_u, -1)[:, 0, w0 + 4:w0 + 6]
+        new = ~started | (lead[:, 3] >= 1.0)
+        if new.any():
+            copies = np.flatnonzero(new)
+            belief.reset(copies, pose_c[copies, 0, :2] + lead[copies, 4:6] * a)
+            started[copies] = True
+            since[copies] = replan_every
+        belief.update(pose_c, weather, np.full(n_copies, 45.0))
+        slots = local.reshape(n_copies, n_u, -1)[..., 6 + 3 * (n_u - 1):6 + 3 * (n_u - 1) + 5 * k].reshape(
+            n_copies, n_u, k, 5)
+        person = (slots[..., 0] > 0.5) & (slots[..., 2] > 0)
+        if person.any():
+            b, u, s_ = np.nonzero(person)
+            ground = pose_c[b, u, :2] + slots[b, u, s_, 3:5] * a
+            belief.raise_at(b, ground, slots[b, u, s_, 2])
+        belief.advect(weather, wind)  # where the map will be when the actions land
+        plan = np.flatnonzero(since >= replan_every)
+        if plan.size:
+            z_star = search_altitude(cfg, weather[plan])
+            poc = belief.poc[plan]
+            pod = belief.pod(z_star, weather[plan], np.full(plan.size, 45.0))
+            for j, b in enumerate(plan.tolist()):
+                size = camera.footprint_size(z_star[j], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
+                kx, ky = _overlap_kernel(size[0], c), _overlap_kernel(size[1], c)
+                value = pod[j] * _separable_sum(poc[j], kx, ky)  # the POC a look centred on each cell removes
+                half = (len(kx) // 2, len(ky) // 2)
+                here = belief.to_map(pose_c[b, :, :2], b)  # (U, 2) in the map frame
+                for u in range(n_u):
+                    dx = np.abs(centres[:, None] - here[u, 0])
+                    dy = np.abs(centres[None, :] - here[u, 1])
+                    travel = (np.maximum(dx, dy) if cfg.action_type == "continuous" else dx + dy) / cfg.max_speed
+                    score = value / (travel + 1.0)
+                    i, jj = np.unravel_index(int(np.argmax(score)), score.shape)
+                    targets[b, u, :2] = (np.array([i, jj]) + 0.5) * c + belief.offset[b]
+                    targets[b, u, 2] = z_star[j]
+                    value[max(i - half[0], 0):i + half[0] + 1, max(jj - half[1], 0):jj + half[1] + 1] = 0.0
+            since[plan] = 0
+        since[:] += 1
+        return _steer(cfg, pose, targets.reshape(-1, 3))
+
+    act.belief = belief  # type: ignore[attr-defined]
+    return act
+
+
+def _overlap_kernel(width: float, cell: float) -> np.ndarray:
+    """The share of each cell (offsets −D … D from the centre cell) inside an interval of ``width`` centred on the
+    centre cell's centre."""
+    reach = int(np.ceil(width / (2.0 * cell) + 0.5))
+    d = np.arange(-reach, reach + 1) * cell
+    overlap = np.minimum(d + cell / 2.0, width / 2.0) - np.maximum(d - cell / 2.0, -width / 2.0)
+    return np.clip(overlap, 0.0, cell) / cell
+
+
+def _separable_sum(grid: np.ndarray, kx: np.ndarray, ky: np.ndarray) -> np.ndarray:
+    """Σ over offsets of grid[i + a, j + b] · kx[a] · ky[b] (zero outside the grid): what a footprint of the
+    kernels' shape centred on every cell covers."""
+    from scipy.ndimage import correlate1d
+
+    out = correlate1d(grid, kx, axis=0, mode="constant", cval=0.0)
+    return correlate1d(out, ky, axis=1, mode="constant", cval=0.0)
 
 
 # ====================================================================== oracle

@@ -1,0 +1,300 @@
+"""The team's belief map: where a person in the water may be (probability of containment, POC), for every env.
+
+A grid of ``cells × cells`` over the search area, one per env of a batch, vectorized over envs × UAVs.
+
+- **Prior** (at reset): the persons start uniformly within ``person_spread`` of the datum (IAMSAR's datum and
+  probable error; the simulator's own initial draw), so the prior is uniform over the cells whose centre lies within
+  that radius of the datum, and sums to 1.
+- **Drift** (every step): the map moves with the drift a planner could know: the mean leeway of a person for the wind
+  the sea state implies, plus the Stokes drift of the observed waves, both along the observed wind direction
+  (:func:`known_drift_velocity`). The episode's hidden draws (each person's leeway offsets and crosswind side, the
+  random walk) never enter: the map would leak the truth into every planner that reads it. The grid lives in the frame
+  that moves with that drift (``offset``, metres), so the drift is an exact shift, with no interpolation. What a
+  planner knows of the spread about that drift (the published leeway σ, the unknown crosswind side, the eddy
+  diffusivity) widens the map by a Gaussian blur (:meth:`BeliefMap.advect`).
+- **Search** (every step): Bayes' rule with each UAV's probability of detection (POD) over its camera footprint. A
+  cell looked at without a detection keeps the share ``1 − POD · overlap`` of its probability (``overlap`` the share
+  of the cell inside the footprint), so the map's unnormalized mass is the probability that the person has not been
+  found yet, and ``1 − mass`` the team's cumulative probability of success (POS). A person detection with confidence
+  c raises its cell by the likelihood ratio c / (1 − c) (capped), without counting as a success.
+- **POD** comes from a :class:`PODProvider`: by default :class:`SensorPOD`, the analytic detector's chance to *confirm*
+  a person in view at the UAV's altitude in the observed weather (pixels on target, contrast through fog and rain,
+  sea state; :mod:`maritime_env.detection`). Anything with the same call signature can replace it (a learned ambiguity
+  map's 1 − M̂, for instance), so that this package never imports a learner.
+
+The map is a planner's state, not the simulator's truth: the simulator never reads it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from maritime_env import camera, detection, ocean
+from maritime_env import weather as atmosphere
+from maritime_env.config import MaritimeSearchConfig
+
+__all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity"]
+
+_PHASES = (np.arange(16) + 0.5) * (2.0 * math.pi / 16)
+#: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
+MAX_LIKELIHOOD_RATIO = 99.0
+
+
+class PODProvider(Protocol):
+    """Per-frame probability (N,) in [0, 1] that a person inside a UAV's footprint is detected and confirmed, for N
+    looks: ``altitude`` (N,) metres, ``weather`` (N, 4) in the simulator's order (fog, rain, wave_length,
+    wave_amplitude), ``sun_elevation`` (N,) degrees."""
+
+    def __call__(self, altitude: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray) -> np.ndarray: ...
+
+
+class SensorPOD:
+    """The analytic detector's probability of confirming a person in the footprint, per frame, from what a UAV
+    knows: its altitude and the observed weather. Steps 2-7 of :mod:`maritime_env.detection`, averaged over what a
+    planner cannot know: the person's wave phase (16 phases; troughs hide it) and its place in the footprint (the
+    root-mean-square slant range). P = P_detect(N_eff) · (1 − P_confused) · P(confidence ≥ confirm_threshold), the
+    last a normal tail of the confidence's log-odds noise."""
+
+    def __init__(self, config: MaritimeSearchConfig) -> None:
+        self.config = config
+        self._footprint_per_metre = tuple(float(v) for v in camera.footprint_size(
+            1.0, config.camera_fov_deg, config.image_size, tangent="numpy"))
+
+    def __call__(self, altitude: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        z = np.maximum(np.asarray(altitude, dtype=np.float64), 1e-3)
+        w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+        fog, rain, wave_amplitude = w[:, 0], w[:, 1], w[:, 3]
+        gsd = camera.ground_sampling_distance(z, cfg.camera_fov_deg, cfg.image_size[0], tangent="numpy")[:, None]
+        height = ocean.wave_height_m(wave_amplitude)[:, None]
+        # the person's wave phase is unknown: average over it (uniform phases); the trough hides strength · max(0, −sin φ)
+        strength = np.clip(height - ocean.PERSON_HEAD_HEIGHT_M, 0.0, 0.9)
+        visible = 1.0 - strength * np.maximum(0.0, -np.sin(_PHASES))[None, :]
+        # the person anywhere in the footprint: the root-mean-square slant range, z √(1 + (W² + H²) / (12 z²))
+        w_per_z, h_per_z = self._footprint_per_metre
+        slant = z[:, None] * math.sqrt(1.0 + (w_per_z ** 2 + h_per_z ** 2) / 12.0)
+        critical = math.sqrt(cfg.person_size[0] * cfg.person_size[1])
+        n_eff = detection.effective_pixels(critical, visible, gsd, slant, atmosphere.total_extinction(fog, rain)[:, None],
+                                           detection.INHERENT_CONTRAST[0], ocean.person_sea_factor(height),
+                                           atmosphere.rain_image_factor(rain)[:, None], cfg.contrast_threshold)
+        p_detect = detection.ttp_probability(n_eff / cfg.detection_n50)
+        p_confused = cfg.confusion_scale * (1.0 - detection.ttp_probability(n_eff / cfg.recognition_n50))
+        p_detect = p_detect * (1.0 - p_confused)  # a confused detection reports the wrong class: not a confirmation
+        c_max = float(cfg.max_confidence[0])
+        if cfg.confirm_threshold >= c_max:
+            return np.zeros_like(z)
+        needed = math.log(cfg.confirm_threshold / (c_max - cfg.confirm_threshold))  # logit the confidence must reach
+        mean = cfg.confidence_slope * np.log(np.maximum(n_eff, 1e-9) / cfg.confidence_n50)
+        spread = max(cfg.confidence_noise, 1e-6)
+        p_confident = 0.5 * (1.0 + _erf((mean - needed) / (spread * math.sqrt(2.0))))
+        return np.clip((p_detect * p_confident).mean(axis=1), 0.0, 1.0)
+
+
+def _erf(x: np.ndarray) -> np.ndarray:
+    from scipy.special import erf
+
+    return erf(x)
+
+
+def known_drift_velocity(config: MaritimeSearchConfig, weather: np.ndarray, wind_direction: np.ndarray) -> np.ndarray:
+    """The drift (B, 2) [m/s] of a person that a planner can know from the observed weather: the mean downwind
+    leeway for the wind the sea state implies (no per-person offset, the crosswind side unknown: its mean is 0),
+    plus the surface Stokes drift of the dominant wave, along the wind direction (B, 2)."""
+    w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+    wind = ocean.wind_speed_from_waves(w[:, 3])
+    downwind = ocean.LEEWAY[0, 0] * wind + ocean.stokes_drift_speed(w[:, 2], w[:, 3])
+    return downwind[:, None] * np.asarray(wind_direction, dtype=np.float64).reshape(-1, 2)
+
+
+def drift_spread_rate(config: MaritimeSearchConfig, weather: np.ndarray) -> np.ndarray:
+    """The variance (B,) [m²/s²] per axis of a person's drift velocity about :func:`known_drift_velocity`, from the
+    published leeway spread (:data:`maritime_env.ocean.LEEWAY`): the downwind σ, and across the wind the crosswind
+    leeway of an unknown side plus its σ, averaged over the two axes (the map blurs isotropically)."""
+    w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+    wind = ocean.wind_speed_from_waves(w[:, 3])
+    _, down_sigma, cross, cross_sigma = ocean.LEEWAY[0]
+    return 0.5 * (down_sigma ** 2 + (cross * wind) ** 2 + cross_sigma ** 2)
+
+
+def default_cells(config: MaritimeSearchConfig) -> int:
+    """Cells per side: the area divided into squares no wider than the camera footprint at the middle of the start
+    altitude band (the altitudes a search flies at), so one look covers about one cell."""
+    z = float(np.mean(config.initial_altitude_range))
+    width = float(camera.footprint_size(z, config.camera_fov_deg, config.image_size, tangent="numpy")[0])
+    return max(1, math.ceil(config.area_size / width))
+
+
+class BeliefMap:
+    """POC grids of ``n_envs`` envs (module docstring).
+
+    :param config: the simulator config (area, camera, objects, drift)
+    :param n_envs: envs in the batch
+    :param cells: cells per side (the cell size is ``area_size / cells``); None: :func:`default_cells`
+    :param pod: the :class:`PODProvider`; None: :class:`SensorPOD` of ``config``
+    """
+
+    def __init__(self, config: MaritimeSearchConfig, n_envs: int, cells: int | None = None,
+                 pod: PODProvider | None = None) -> None:
+        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+            raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
+        cells = default_cells(config) if cells is None else cells
+        if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or not 1 <= cells <= 1024:
+            raise ValueError(f"cells={cells!r}: allowed an integer in [1, 1024] (cells per side of the map)")
+        self.config = config
+        self.n_envs, self.cells = int(n_envs), int(cells)
+        self.cell_size = config.area_size / self.cells
+        self.pod = SensorPOD(config) if pod is None else pod
+        g = self.cells
+        # one trash row and column (index g) take the updates of footprint cells outside the map
+        self._mass = np.zeros((self.n_envs, g + 1, g + 1), dtype=np.float64)
+        self.offset = np.zeros((self.n_envs, 2))
+        self.found = np.zeros(self.n_envs)  # probability of success so far (1 − mass), before detections
+        self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
+        self._pending = np.zeros(self.n_envs)  # variance [m²] of the spread not yet applied as a blur
+        width = camera.footprint_size(config.max_altitude, config.camera_fov_deg, config.image_size, tangent="numpy")
+        self._window = math.ceil(float(width.max()) / self.cell_size) + 1  # cells a footprint can touch per axis
+        self._steps = np.arange(self._window)
+        # the footprint's (half width, half height) per metre of altitude (camera.footprint_size / 2 / z)
+        self._half_per_metre = 0.5 * camera.footprint_size(1.0, config.camera_fov_deg, config.image_size,
+                                                           tangent="numpy")
+        centres = (np.arange(g) + 0.5) * self.cell_size
+        self._centres = centres
+
+    # ---------------------------------------------------------------- views
+    @property
+    def mass(self) -> np.ndarray:
+        """(B, cells, cells) probability that the person is in each cell and has not been found yet (x index first)."""
+        return self._mass[:, :-1, :-1]
+
+    @property
+    def poc(self) -> np.ndarray:
+        """(B, cells, cells) probability of containment given the search so far: ``mass`` normalized per env."""
+        mass = self.mass
+        total = mass.sum(axis=(1, 2), keepdims=True)
+        return np.divide(mass, total, out=np.zeros_like(mass), where=total > 0)
+
+    def to_map(self, ground_xy: np.ndarray, env_index: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Ground positions (..., 2) [m] in the map's frame (which moves with the known drift)."""
+        return np.asarray(ground_xy, dtype=np.float64) - self.offset[env_index]
+
+    # ---------------------------------------------------------------- dynamics
+    def reset(self, env_indices: np.ndarray | list[int], datum: np.ndarray) -> None:
+        """New episodes in ``env_indices``: the prior around ``datum`` (n, 2) [m], no drift yet, nothing found."""
+        idx = np.asarray(env_indices, dtype=np.int64).reshape(-1)
+        if datum is None:
+            raise ValueError("BeliefMap.reset needs the datum (n, 2) metres: the prior is built around it")
+        datum = np.asarray(datum, dtype=np.float64).reshape(-1, 2)
+        if len(datum) != len(idx) or not np.isfinite(datum).all():
+            raise ValueError(f"datum must be {len(idx)} finite (x, y) pairs of metres, got {datum.tolist()!r}")
+        c = self._centres
+        radius = max(self.config.person_spread, 0.5 * self.cell_size)  # at least the datum's own cell
+        d2 = (c[None, :, None] - datum[:, None, None, 0]) ** 2 + (c[None, None, :] - datum[:, None, None, 1]) ** 2
+        prior = (d2 <= radius * radius).astype(np.float64)
+        empty = prior.sum(axis=(1, 2)) == 0
+        if empty.any():  # the disc misses every centre: the datum's cell
+            cell = np.clip((datum[empty] // self.cell_size).astype(np.int64), 0, self.cells - 1)
+            prior[np.flatnonzero(empty), cell[:, 0], cell[:, 1]] = 1.0
+        self._mass[idx] = 0.0
+        self._mass[idx, :-1, :-1] = prior / prior.sum(axis=(1, 2), keepdims=True)
+        self.offset[idx] = 0.0
+        self.found[idx] = 0.0
+        self._age[idx] = 0.0
+        self._pending[idx] = 0.0
+
+    def advect(self, weather: np.ndarray, wind_direction: np.ndarray) -> None:
+        """One step of the known drift (:func:`known_drift_velocity`) for every env, and of the spread a planner
+        knows but cannot resolve (:func:`drift_spread_rate`): each person's own leeway deviates from the mean by a
+        constant velocity of the published spread, so the map's variance grows as σ_v² t², plus the eddy diffusion
+        2 K t. The spread is applied as a Gaussian blur (mass-conserving, reflecting at the area's edges) each time
+        an env's accumulated variance reaches a quarter cell squared."""
+        dt = self.config.step_duration_s
+        self.offset += known_drift_velocity(self.config, weather, wind_direction) * dt
+        sigma_v2 = drift_spread_rate(self.config, weather)
+        self._age += dt
+        self._pending += sigma_v2 * (self._age ** 2 - (self._age - dt) ** 2) + 2.0 * self.config.drift_diffusivity * dt
+        quantum = (0.5 * self.cell_size) ** 2
+        due = np.flatnonzero(self._pending >= quantum)
+        if due.size:
+            from scipy.ndimage import gaussian_filter
+
+            g = self.cells
+            steps = np.floor(self._pending[due] / quantum)
+            for n in np.unique(steps):  # the envs that owe the same blur, at once
+                rows = due[steps == n]
+                sigma = math.sqrt(n * quantum) / self.cell_size
+                self._mass[rows, :g, :g] = gaussian_filter(self._mass[rows, :g, :g], sigma=(0.0, sigma, sigma),
+                                                           mode="reflect", truncate=3.0)
+                self._pending[rows] -= n * quantum
+
+    def update(self, uav_positions: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray,
+               detections: np.ndarray | None = None) -> np.ndarray:
+        """Bayes' rule for one step of looks: ``uav_positions`` (B, U, 3), ``weather`` (B, 4) (simulator order),
+        ``sun_elevation`` (B,), ``detections`` (B, U, k, 7) rows ``class_id, confidence, u, v, w, h, object_id``
+        (the object id is never read) in the detector's pixels. Returns the probability of success gained (B,)."""
+        pos = np.asarray(uav_positions, dtype=np.float64)
+        n_b, n_u = pos.shape[:2]
+        if n_b != self.n_envs:
+            raise ValueError(f"uav_positions holds {n_b} envs, the map {self.n_envs}")
+        z = pos[..., 2]
+        pod = np.asarray(self.pod(z.reshape(-1), np.repeat(np.asarray(weather).reshape(-1, 4), n_u, axis=0),
+                                  np.repeat(np.asarray(sun_elevation).reshape(-1), n_u)), dtype=np.float64)
+        pod = np.clip(pod.reshape(n_b, n_u), 0.0, 1.0)
+        half = z[..., None] * self._half_per_metre  # (B, U, 2): the footprint's half width and half height
+        centre = pos[..., :2] - self.offset[:, None, :]
+        low, high = centre - half, centre + half  # (B, U, 2) footprint in the map frame
+        c, g = self.cell_size, self.cells
+        first = np.floor(low * (1.0 / c)).astype(np.int64)  # (B, U, 2)
+        index = first[..., None] + self._steps  # (B, U, 2, k)
+        edges = index * c
+        overlap = np.minimum(high[..., None], edges + c)
+        overlap -= np.maximum(low[..., None], edges)
+        np.clip(overlap, 0.0, c, out=overlap)
+        outside = (index < 0) | (index >= g)
+        overlap[outside] = 0.0
+        index[outside] = g  # the trash row / column
+        overlap *= 1.0 / c
+        side = g + 1
+        flat_x = (np.arange(n_b)[:, None, None] * side + index[:, :, 0]) * side  # (B, U, k)
+        flat = flat_x[..., :, None] + index[:, :, 1][..., None, :]  # (B, U, k, k) into the flattened mass
+        q = pod[..., None, None] * overlap[:, :, 0][..., :, None] * overlap[:, :, 1][..., None, :]  # (B, U, k, k)
+        mass = self._mass.reshape(-1)
+        gained = np.zeros(n_b)
+        for u in range(n_u):  # one UAV's window holds distinct cells (the trash cells have q = 0): safe fancy indexing
+            cells = flat[:, u].reshape(n_b, -1)
+            values = mass[cells]
+            removed = values * q[:, u].reshape(n_b, -1)
+            mass[cells] = values - removed
+            gained += removed.sum(axis=1)
+        self.found = np.clip(self.found + gained, 0.0, 1.0)
+        if detections is not None:  # evidence for a cell, after the search's accounting: a detection is no success
+            self._raise_detections(pos, np.asarray(detections))
+        return gained
+
+    def raise_at(self, env_index: np.ndarray, ground_xy: np.ndarray, confidence: np.ndarray) -> None:
+        """Person detections (n,) of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2) [m] in envs
+        ``env_index``: each raises its cell by the likelihood ratio c / (1 − c) (capped at
+        :data:`MAX_LIKELIHOOD_RATIO`); outside the map they are ignored."""
+        env_index = np.asarray(env_index, dtype=np.int64).reshape(-1)
+        if env_index.size == 0:
+            return
+        cell = np.floor(self.to_map(np.asarray(ground_xy, dtype=np.float64).reshape(-1, 2), env_index)
+                        / self.cell_size).astype(np.int64)
+        ok = ((cell >= 0) & (cell < self.cells)).all(axis=-1)
+        c = np.clip(np.asarray(confidence, dtype=np.float64).reshape(-1), 0.0, 1.0)
+        ratio = np.minimum(c / np.maximum(1.0 - c, 1e-9), MAX_LIKELIHOOD_RATIO)
+        np.multiply.at(self._mass, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
+
+    def _raise_detections(self, pos: np.ndarray, detections: np.ndarray) -> None:
+        cfg = self.config
+        width, height = cfg.detection_image_size
+        person = (detections[..., 0] == 0) & (detections[..., 1] > 0)  # (B, U, k)
+        if not person.any():
+            return
+        b, u, s = np.nonzero(person)
+        gsd = camera.ground_sampling_distance(pos[b, u, 2], cfg.camera_fov_deg, width, tangent="numpy")
+        ground = pos[b, u, :2] + np.stack([(detections[b, u, s, 2] - width / 2.0) * gsd,
+                                           (detections[b, u, s, 3] - height / 2.0) * gsd], axis=-1)
+        self.raise_at(b, ground, detections[b, u, s, 1])

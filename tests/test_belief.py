@@ -1,0 +1,167 @@
+"""The team's belief map (maritime_env.belief): prior, known drift, Bayes' rule with the sensor's POD."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from maritime_env import PRESETS
+from maritime_env.belief import BeliefMap, SensorPOD, default_cells, known_drift_velocity
+from maritime_env.core import SimulationCore
+
+SAR = PRESETS["sar"]
+CALM = np.array([0.0, 0.0, 3000.0, 5.0])
+
+
+def _map(n_envs=2, cells=40, pod=None):
+    m = BeliefMap(SAR, n_envs, cells=cells, pod=pod)
+    m.reset(np.arange(n_envs), np.tile([1000.0, 1000.0], (n_envs, 1)))
+    return m
+
+
+def test_the_prior_is_the_datum_disc_and_sums_to_one():
+    m = _map()
+    assert np.allclose(m.mass.sum(axis=(1, 2)), 1.0) and np.allclose(m.poc, m.mass)
+    c = (np.arange(40) + 0.5) * m.cell_size
+    far = np.hypot(*np.meshgrid(c - 1000.0, c - 1000.0, indexing="ij")) > SAR.person_spread
+    assert m.mass[0][far].sum() == 0 and (m.mass[0][~far] > 0).all()
+    with pytest.raises(ValueError, match="needs the datum"):
+        m.reset([0], None)
+    with pytest.raises(ValueError, match="finite"):
+        m.reset([0], [[1.0, float("nan")]])
+
+
+def test_a_look_without_detection_removes_pod_times_overlap_and_counts_as_success():
+    constant = lambda z, w, s: np.full(len(z), 0.5)  # noqa: E731
+    m = _map(pod=constant)
+    before = m.mass.copy()
+    # a UAV over the datum at the altitude whose footprint is exactly 2 cells wide, aligned with the grid
+    width = 2 * m.cell_size
+    z = width / (2 * np.tan(np.radians(SAR.camera_fov_deg / 2)))
+    pos = np.array([[[1000.0, 1000.0, z]], [[0.0 - 5000.0, 0.0, z]]])  # env 1 looks outside the map
+    gained = m.update(pos, np.tile(CALM, (2, 1)), np.full(2, 45.0))
+    looked = before[0] - m.mass[0]
+    touched = looked > 1e-12
+    # 2 cells across, and the footprint's 4:3 height (1.5 cells, centred on a cell edge) covers 3/4 of 2 rows:
+    # each of the 4 cells keeps 1 - POD x overlap = 1 - 0.5 x 0.75
+    assert touched.sum() == 4
+    np.testing.assert_allclose(m.mass[0][touched] / before[0][touched], 1.0 - 0.5 * 0.75)
+    assert gained[0] == pytest.approx(looked.sum()) and m.found[0] == pytest.approx(gained[0])
+    assert gained[1] == 0 and np.array_equal(m.mass[1], before[1])  # nothing of the map in view
+    assert np.allclose(m.poc[0].sum(), 1.0)
+
+
+def test_the_sensor_pod_follows_altitude_and_weather():
+    pod = SensorPOD(SAR)
+    z = np.array([15.0, 30.0, 60.0, 120.0])
+    calm = pod(z, np.tile(CALM, (4, 1)), np.full(4, 45.0))
+    rough = pod(z, np.tile([0.28, 0.9, 3000.0, 75.0], (4, 1)), np.full(4, 45.0))
+    assert np.all(np.diff(calm) <= 1e-9) and np.all(np.diff(rough) <= 1e-9)  # higher: never better
+    assert np.all(rough <= calm + 1e-9) and calm[-1] > 0.8 and rough[1] < 0.05
+    assert ((calm >= 0) & (calm <= 1)).all()
+
+
+def test_the_map_drifts_with_the_known_drift_and_never_with_the_hidden_draws():
+    """Two episodes that differ only in the persons' hidden leeway draws give the same map."""
+    cores = []
+    for offsets_seed in (0, 1):
+        core = SimulationCore(SAR.replace(n_uavs=1), 1)
+        core.reset(None, [7])
+        core.leeway_offsets = np.random.default_rng(offsets_seed).standard_normal(core.leeway_offsets.shape)
+        cores.append(core)
+    maps = [BeliefMap(SAR.replace(n_uavs=1), 1, cells=40) for _ in cores]
+    for core, m in zip(cores, maps, strict=True):
+        m.reset([0], core.ship_initial_position)
+        for _ in range(20):
+            m.advect(core.weather, core.wind_direction)
+            m.update(core.uav_positions, core.weather, core.sun_elevation)
+            core.step(np.zeros((1, 1, 3)))
+    assert np.array_equal(maps[0].mass, maps[1].mass) and np.array_equal(maps[0].offset, maps[1].offset)
+    v = known_drift_velocity(SAR, cores[0].weather, cores[0].wind_direction)
+    assert np.allclose(maps[0].offset, 20 * SAR.step_duration_s * v)
+    assert np.dot(v[0], cores[0].wind_direction[0]) > 0  # downwind
+
+
+def test_an_env_does_not_depend_on_the_batch():
+    rng = np.random.default_rng(0)
+    big, single = _map(3), _map(1)
+    weather = np.tile(CALM, (3, 1))
+    for _ in range(10):
+        pos = np.concatenate([rng.uniform(600, 1400, (3, 5, 2)), rng.uniform(20, 80, (3, 5, 1))], axis=-1)
+        big.update(pos, weather, np.full(3, 45.0))
+        single.update(pos[1:2], weather[1:2], np.full(1, 45.0))
+    np.testing.assert_array_equal(big.mass[1], single.mass[0])
+
+
+def test_a_person_detection_raises_its_cell():
+    m = _map(1)
+    z = 30.0
+    width, height = SAR.detection_image_size
+    det = np.zeros((1, 5, 1, 7))
+    det[0, 0, 0] = [0, 0.9, width / 2, height / 2, 10, 10, -1]  # a person at the nadir of UAV 0
+    pos = np.tile([1000.0, 1000.0, z], (1, 5, 1))
+    pos[0, 1:, :2] = 5000.0  # the others look outside the map
+    no_detection = _map(1)
+    no_detection.update(pos, CALM[None], np.full(1, 45.0))
+    m.update(pos, CALM[None], np.full(1, 45.0), det)
+    cell = (int(1000 // m.cell_size), int(1000 // m.cell_size))
+    assert m.mass[0][cell] == pytest.approx(9.0 * no_detection.mass[0][cell])
+    assert m.poc[0][cell] > no_detection.poc[0][cell]
+    assert m.found[0] == pytest.approx(no_detection.found[0])  # a detection is evidence, not a success
+
+
+def test_cells_default_to_the_footprint_and_bad_sizes_are_named():
+    assert SAR.area_size / default_cells(SAR) <= 2 * 45.0 * np.tan(np.radians(SAR.camera_fov_deg / 2)) + 1e-9
+    with pytest.raises(ValueError, match="cells=0"):
+        BeliefMap(SAR, 1, cells=0)
+    with pytest.raises(ValueError, match="n_envs=0"):
+        BeliefMap(SAR, 0)
+
+
+def test_the_known_spread_widens_the_map_and_keeps_its_mass():
+    m = _map(1, cells=80)
+    weather = np.array([[0.0, 0.0, 3000.0, 40.0]])
+    c = (np.arange(80) + 0.5) * m.cell_size
+
+    def spread():
+        poc = m.poc[0]
+        mean = (poc.sum(axis=1) * c).sum()
+        return np.sqrt((poc.sum(axis=1) * (c - mean) ** 2).sum())
+
+    from maritime_env.belief import drift_spread_rate
+
+    start = spread()
+    for _ in range(150):
+        m.advect(weather, np.array([[1.0, 0.0]]))
+    assert m.mass[0].sum() == pytest.approx(1.0)
+    t = 150 * SAR.step_duration_s
+    expected = drift_spread_rate(SAR, weather)[0] * t ** 2 + 2 * SAR.drift_diffusivity * t  # variance added per axis
+    added = spread() ** 2 - start ** 2
+    assert 0.6 * expected < added < 1.4 * expected, (added, expected)
+
+
+def test_the_greedy_planner_reads_no_truth_and_searches():
+    """Scrambling the objects' part of the state changes none of its actions; in a short episode its team searches
+    most of a small prior."""
+    from sb3_erppo.search.policies import greedy_pos_policy
+    from sb3_erppo.zoo.run import maritime_vec_env
+
+    kwargs = {"preset": "sar", "reward": "information", "max_steps": 60, "area_size": 800.0, "person_spread": 200.0}
+    venv = maritime_vec_env("MaritimeSearch-v0", 2, 0, kwargs)
+    cfg = venv.unwrapped.config
+    plain, scrambled = greedy_pos_policy(venv), greedy_pos_policy(venv)
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    objects = slice(3 * cfg.n_uavs, 3 * cfg.n_uavs + 6 * cfg.n_objects)
+    for _ in range(20):
+        fake = {k: v.copy() for k, v in obs.items()}
+        fake["state"][:, objects] = rng.uniform(-1, 1, fake["state"][:, objects].shape)
+        actions = plain(obs)
+        np.testing.assert_array_equal(actions, scrambled(fake))
+        obs, *_ = venv.step(actions)
+    policy = greedy_pos_policy(venv)
+    venv.seed(5)
+    obs = venv.reset()
+    for _ in range(cfg.max_steps - 1):  # within one episode
+        obs, *_ = venv.step(policy(obs))
+    assert policy.belief.found.min() > 0.3  # the probability of success its own map credits, 60 steps of 5 UAVs
