@@ -43,7 +43,8 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.learning import CONTESTANTS, PROFILES, RESULTS_ROOT, write_json_atomic  # noqa: E402
 
-METRICS = ("return", "confirmed", "confirmed_fraction", "time_to_confirm", "false_confirmations", "length")
+METRICS = ("return", "confirmed", "confirmed_fraction", "time_to_confirm", "time_to_first_confirm", "pos_at_horizon",
+           "false_confirmations", "length")
 REFERENCE = "erppo"
 RANDOM_STATE = 0
 #: which code drew the bootstrap resamples (recorded in aggregate.json)
@@ -91,7 +92,7 @@ def _normalize(value: float, low: float, high: float) -> float:
 
 #: the references that know no more than the agents; the best of them (highest mean return over the seeds, per action
 #: type) is the 1 of ``normalized_return_reference``
-NON_PRIVILEGED = ("lawnmower", "datum")
+NON_PRIVILEGED = ("lawnmower", "datum", "greedy")
 
 
 def best_reference(runs: list[dict[str, Any]]) -> dict[str, str]:

@@ -111,13 +111,14 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "random": {"algo": "reference"},
     "lawnmower": {"algo": "reference"},
     "datum": {"algo": "reference"},
+    "greedy": {"algo": "reference"},
     "oracle": {"algo": "reference"},
 }
 #: the evaluation protocol of the results (2: named episode lists, disjoint seed streams); part of every run's
 #: fingerprint, so results of another protocol, or of a preset that has changed since, are redone
 PROTOCOL = 2
 #: the references that know no more than the agents (the oracle reads the true positions)
-NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum")
+NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum", "greedy")
 PPO_FAMILY = ("erppo", "ppo")
 OFF_POLICY = ("sac", "ddqn")
 
@@ -141,7 +142,7 @@ class Profile:
     curve_episodes: int
     retrain: dict[str, Any] | None = None
     action_types: tuple[str, ...] = ("continuous", "discrete")
-    #: presets on which only the references (random, lawnmower, datum, oracle) are also evaluated
+    #: presets on which only the references (random, lawnmower, datum, greedy, oracle) are also evaluated
     reference_presets: tuple[str, ...] = ()
     notes: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -810,7 +811,7 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool
                               "dir": str(run_dir(profile.name, action_type, contestant, seed))})
     for preset in profile.reference_presets:
         for action_type in profile.action_types:
-            for contestant in ("random", "lawnmower", "datum", "oracle"):
+            for contestant in ("random", "lawnmower", "datum", "greedy", "oracle"):
                 if only and contestant not in only:
                     continue
                 for seed in profile.seeds:

@@ -3,9 +3,10 @@
     python benchmarks/sar_references.py            # 3 seeds x 100 episodes, both action types (a few minutes)
     python benchmarks/sar_references.py --quick    # 1 seed x 16 episodes
 
-Every reference (random, the parallel sweep, the datum rule, and the privileged oracle) is scored on the same
-episodes (``EpisodeList.for_seed(seed, episodes)``), with the information reward. Per reference it records the mean
-return, objects confirmed, the share of episodes that confirm nothing, the mean step of a confirmation, and the
+Every reference (random, the parallel sweep, the datum rule, the greedy POS planner, and the privileged oracle) is
+scored on the same episodes (``EpisodeList.for_seed(seed, episodes)``), with the information reward. Per reference it
+records the mean return, objects confirmed, the share of episodes that confirm nothing, the mean step of a
+confirmation, the probability of success at the horizon (the team's looks scored on a belief map), and the
 parallel sweep's derivation: its altitude, sweep width W, track spacing and the coverage factor C = W·L/A of the
 search area A = (2 · person_spread)² with L the team's track over the horizon. Writes
 ``benchmarks/results/sar_references.json``.
@@ -28,7 +29,7 @@ from sb3_erppo.common.files import atomic_write_json
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 ENV_IDS = {"continuous": "MaritimeSearch-v0", "discrete": "MaritimeSearchDiscrete-v0"}
-REFERENCES = ("random", "lawnmower", "datum", "oracle")
+REFERENCES = ("random", "lawnmower", "datum", "greedy", "oracle")
 
 
 def sweep_derivation(action_type: str) -> dict[str, float]:
@@ -63,6 +64,7 @@ def run(action_type: str, seed: int, episodes: int, n_envs: int) -> dict[str, An
         confirmed = np.array([e["confirmed"] for e in played], float)
         times = np.array([e["time_to_confirm"] for e in played], float)
         out[name] = {"return": float(np.mean([e["return"] for e in played])), "confirmed": float(confirmed.mean()),
+                     "pos_at_horizon": float(np.mean([e["pos_at_horizon"] for e in played])),
                      "confirmed_nothing": float(np.mean(confirmed == 0)),
                      "time_to_confirm": float(np.nanmean(times)) if np.isfinite(times).any() else float("nan"),
                      "wall_s": time.perf_counter() - t0}
@@ -78,7 +80,7 @@ def main() -> None:
     t0 = time.perf_counter()
     runs = [run(a, s, episodes, 8) for a in ENV_IDS for s in seeds]
     summary = {a: {name: {k: float(np.mean([r[name][k] for r in runs if r["action_type"] == a]))
-                          for k in ("return", "confirmed", "confirmed_nothing", "time_to_confirm")}
+                          for k in ("return", "confirmed", "confirmed_nothing", "time_to_confirm", "pos_at_horizon")}
                    for name in REFERENCES} for a in ENV_IDS}
     result = {"command": " ".join(["python benchmarks/sar_references.py", *sys.argv[1:]]), "machine": machine_info(),
               "commit": git_commit(), "wall_s": time.perf_counter() - t0, "reward": "information",

@@ -29,7 +29,8 @@ the seeds ``0, 1, …`` a plain ``seed=0`` run uses. What stays paired by design
 seed ``s`` is scored on the same evaluation episodes.
 
 The metrics of one episode are those of :class:`sb3_erppo.search.evaluation.EpisodeTracker` plus ``episode``
-(its index in the list), ``episode_seed`` and ``initial_state``. This module also offers the names of
+(its index in the list), ``episode_seed``, ``initial_state`` and ``pos_at_horizon`` (the search-theory probability
+of success of the team's looks, scored on a belief map of its own). This module also offers the names of
 :mod:`sb3_erppo.search.evaluation` (its 0.1 path), which keep working.
 """
 
@@ -140,6 +141,18 @@ class EpisodeList:
         return cls(data["base_seed"], data["n_episodes"])
 
 
+def _raw_state(venv: VecEnv, obs: Any) -> Any:
+    """The observation with its ``"state"`` as the simulator gave it (a VecNormalize in the stack normalizes it)."""
+    env: Any = venv
+    while env is not None:
+        if hasattr(env, "get_original_obs") and hasattr(env, "obs_rms"):
+            original = env.get_original_obs()
+            if isinstance(original, Mapping) and "state" in original:
+                return original
+        env = getattr(env, "venv", None)
+    return obs
+
+
 def _reset_infos_with_pose(venv: VecEnv) -> list[Mapping[str, Any]]:
     """The latest reset infos of the first env down the wrapper stack whose reset infos carry the poses (SB3's
     wrappers keep reset infos of their own that stay empty)."""
@@ -184,11 +197,53 @@ def _initial_states(venv: VecEnv, n_copies: int, n_uavs: int) -> list[str]:
     return digests
 
 
+class _POSScorer:
+    """The search-theory probability of success of the team's looks in each copy's episode: a
+    :class:`maritime_env.belief.BeliefMap` (the sensor's POD) fed with every UAV's pose at every step, reset from
+    the datum at the batch's reset. Policy-independent: it scores any policy's looks the same way. Needs the Dict
+    observation's ``"state"`` (for the observed wind direction)."""
+
+    def __init__(self, venv: VecEnv, n_copies: int, n_uavs: int) -> None:
+        from maritime_env.belief import BeliefMap
+        from sb3_erppo.search.policies import vec_env_config
+
+        self.config = vec_env_config(venv)
+        self.n_copies, self.n_uavs = n_copies, n_uavs
+        self.map = BeliefMap(self.config, n_copies)
+        self.source = frames_source(venv)
+        self.venv = venv
+        self.wind_at = 3 * n_uavs + 6 * self.config.n_objects + 4  # the wind direction's columns in "state"
+
+    def _looks(self, infos: Any, current: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        from maritime_env.core import WEATHER_KEYS
+
+        if self.source is not None:
+            frames = self.source.current_frames if current else self.source.step_frames
+            return (np.asarray(frames.pose), np.asarray(frames.weather), np.asarray(frames.sun_elevation),
+                    np.asarray(frames.datum))
+        rows = _reset_infos_with_pose(self.venv) if current else infos
+        return (np.array([r["pose"] for r in rows], dtype=np.float64),
+                np.array([[r["weather"][k] for k in WEATHER_KEYS] for r in rows], dtype=np.float64),
+                np.array([r["sun_elevation"] for r in rows], dtype=np.float64),
+                np.array([r["datum"] for r in rows], dtype=np.float64))
+
+    def observe(self, obs: Any, infos: Any) -> None:
+        """The reset (``infos`` None: the prior, then the first looks) or one step's looks, then a step of drift."""
+        u = self.n_uavs
+        pose, weather, sun, datum = self._looks(infos, current=infos is None)
+        if infos is None:
+            self.map.reset(np.arange(self.n_copies), datum[::u])
+        self.map.update(pose.reshape(self.n_copies, u, 3), weather[::u], sun[::u])
+        wind = np.asarray(obs["state"], dtype=np.float64)[::u, self.wind_at:self.wind_at + 2]
+        self.map.advect(weather[::u], wind)
+
+
 def evaluate_episodes(
     policy: Policy,
     venv: VecEnv,
     episodes: EpisodeList,
     on_step: Callable[..., None] | None = None,
+    pos: bool = True,
 ) -> list[dict[str, Any]]:
     """Play ``policy(observation) -> actions`` on exactly the episodes of ``episodes`` (module docstring), one per
     entry, in the list's order: each dict holds the episode's metrics, ``episode``, ``episode_seed`` and
@@ -198,21 +253,32 @@ def evaluate_episodes(
     of the scored episode its ``obs`` row belongs to, and −1 for a row that is not scored (a copy idling after its
     episode, or a spare copy of the last batch).
 
+    With ``pos`` (default), each episode also carries ``pos_at_horizon``: the search-theory probability of success
+    of the team's looks over the episode (:class:`maritime_env.belief.BeliefMap` with the sensor's POD, the same for
+    every policy). It needs the Dict observation's ``"state"`` (the observed wind); without one it is left out.
+
     A VecNormalize in the stack keeps its statistics frozen only if it is in evaluation mode
     (``training=False``), as SB3's ``evaluate_policy`` expects too.
     """
     if not isinstance(episodes, EpisodeList):
         raise ValueError(f"episodes must be an EpisodeList, got {type(episodes).__name__}")
+    if not isinstance(pos, bool):
+        raise ValueError(f"pos={pos!r}: allowed True or False")
     source = frames_source(venv)
     if source is None:
         require_full_infos(venv, "evaluate_episodes")
     n_copies, n_uavs, n_objects, threshold = maritime_dims(venv)
     results: list[dict[str, Any]] = []
+    scorer: _POSScorer | None = None
     for start in range(0, episodes.n_episodes, n_copies):
         scored = min(n_copies, episodes.n_episodes - start)
         venv.seed(episodes.base_seed + start)  # copy b: seed base + start + b (both backends' convention)
         obs = venv.reset()
         states = _initial_states(venv, n_copies, n_uavs)
+        if scorer is None and pos and isinstance(obs, Mapping) and "state" in obs:
+            scorer = _POSScorer(venv, n_copies, n_uavs)
+        if scorer is not None:
+            scorer.observe(_raw_state(venv, obs), None)
         playing = np.where(np.arange(n_copies) < scored, start + np.arange(n_copies), -1)  # per copy: its episode
         if on_step is not None:
             on_step(venv, obs, None, None, np.repeat(playing, n_uavs))
@@ -223,8 +289,12 @@ def evaluate_episodes(
             obs, rewards, dones, infos = venv.step(actions)
             ended = np.flatnonzero(np.asarray(dones).reshape(n_copies, n_uavs)[:, 0])
             finished = tracker.update(rewards, dones, infos, None if source is None else source.step_frames)
+            if scorer is not None:
+                scorer.observe(_raw_state(venv, obs), infos)
             for copy, metrics in zip(ended.tolist(), finished, strict=True):
                 if copy < scored and copy not in first:
+                    if scorer is not None:
+                        metrics = {**metrics, "pos_at_horizon": float(scorer.map.found[copy])}
                     first[copy] = metrics
             playing[ended] = -1  # their obs rows now start an episode that is not scored
             if on_step is not None:

@@ -136,3 +136,16 @@ def test_on_step_marks_the_rows_of_scored_episodes():
         # the reset row plus one row per step before the episode's last: the episode's own observations
         assert (marked == index).sum() == length * n_uavs
     assert (marked[:, 2 * n_uavs:] != 5).all()  # no sixth episode
+
+
+def test_pos_at_horizon_scores_the_looks_the_same_on_both_backends():
+    episodes = EpisodeList.for_seed(3, 2)
+    batched, supersuit = _venv(2, "batched"), _venv(2, "supersuit")
+    a = evaluate_episodes(reference_policy("lawnmower", batched), batched, episodes)
+    b = evaluate_episodes(reference_policy("lawnmower", supersuit), supersuit, episodes)
+    assert all(0.0 <= e["pos_at_horizon"] <= 1.0 for e in a)
+    np.testing.assert_allclose([e["pos_at_horizon"] for e in a], [e["pos_at_horizon"] for e in b], rtol=1e-9)
+    still = evaluate_episodes(lambda obs: np.zeros((batched.num_envs, 3), np.float32), batched, episodes)
+    assert all(e["pos_at_horizon"] < x["pos_at_horizon"] for e, x in zip(still, a, strict=True))  # hovering finds less
+    assert "pos_at_horizon" not in evaluate_episodes(reference_policy("datum", batched), batched, episodes, pos=False)[0]
+    supersuit.close()

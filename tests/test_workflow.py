@@ -155,7 +155,7 @@ def test_demo_shows_progress(tmp_path: Path) -> None:
     assert "100%" in output and "1,600/1,600" in output
     assert "DSA fit" in output and "DSA survey" in output  # the survey's and the fit's
     table = (tmp_path / "demo" / "objects_found.md").read_text()
-    assert "`sar` preset" in table and all(name in table for name in ("parallel sweep", "datum rule", "oracle"))
+    assert "`sar` preset" in table and all(name in table for name in ("parallel sweep", "datum rule", "greedy", "oracle"))
 
 
 def test_console_script_dispatches() -> None:

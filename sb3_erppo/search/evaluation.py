@@ -11,6 +11,7 @@ Per episode of each copy, :class:`EpisodeTracker` reports:
   the batched backend's ``step_frames``, else ``infos["locational_probabilities"]``);
 - ``confirmed_fraction``: ``confirmed / n_objects``;
 - ``time_to_confirm``: mean step at which the confirmed objects were confirmed (NaN when none was);
+- ``time_to_first_confirm``: step of the first confirmation (NaN when none was);
 - ``time_to_confirm_all``: step at which the last object was confirmed (NaN unless all were);
 - ``false_confirmations``: false-positive detections (``object_id == -1``) whose confidence reached
   ``confirm_threshold``: the times a UAV would have reported a find where there is nothing.
@@ -32,6 +33,7 @@ METRIC_NAMES = (
     "confirmed",
     "confirmed_fraction",
     "time_to_confirm",
+    "time_to_first_confirm",
     "time_to_confirm_all",
     "false_confirmations",
 )
@@ -101,6 +103,7 @@ class EpisodeTracker:
                     "confirmed": confirmed,
                     "confirmed_fraction": confirmed / max(self.n_objects, 1),
                     "time_to_confirm": float(np.nanmean(steps)) if confirmed else float("nan"),
+                    "time_to_first_confirm": float(np.nanmin(steps)) if confirmed else float("nan"),
                     "time_to_confirm_all": float(np.max(steps)) if confirmed == self.n_objects else float("nan"),
                     "false_confirmations": int(self._false[copy]),
                 }
@@ -112,9 +115,11 @@ class EpisodeTracker:
 
 
 def summarize(episodes: Sequence[Mapping[str, float]]) -> dict[str, float]:
-    """Mean of every metric over episodes (NaN-aware for the times), plus the episode count."""
+    """Mean of every metric over episodes (NaN-aware for the times), plus the episode count; ``pos_at_horizon`` too
+    when the episodes carry it (:func:`sb3_erppo.evaluation.evaluate_episodes`)."""
     summary: dict[str, float] = {"episodes": float(len(episodes))}
-    for name in METRIC_NAMES:
+    names = [*METRIC_NAMES, *(["pos_at_horizon"] if episodes and all("pos_at_horizon" in e for e in episodes) else [])]
+    for name in names:
         values = np.array([e[name] for e in episodes], dtype=np.float64)
         summary[name] = float(np.nanmean(values)) if values.size and not np.all(np.isnan(values)) else float("nan")
     return summary

@@ -8,8 +8,9 @@ into the output folder:
 - ``camera_frame.png``: a camera frame of the trained team, annotated with boxes and ``p(o)`` labels;
 - ``episode.gif`` (or ``.mp4`` with ``--video-format mp4``): an evaluation episode, mission map beside the cameras;
 - ``objects_found.md`` / ``objects_found.json``: objects confirmed per episode, time to confirm and false
-  confirmations of the trained ERPPO team against every reference (random, the parallel sweep, the datum rule and the
-  privileged oracle), all on the same named evaluation episodes (:mod:`sb3_erppo.evaluation`);
+  confirmations and the probability of success at the horizon of the trained ERPPO team against every reference
+  (random, the parallel sweep, the datum rule, the greedy POS planner and the privileged oracle), all on the same
+  named evaluation episodes (:mod:`sb3_erppo.evaluation`);
 - ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
 
 It trains on ``--preset sar`` (the realistic search and rescue sortie) with the information reward by default;
@@ -66,13 +67,14 @@ def _markdown_table(rows: dict[str, dict[str, float]], n_episodes: int, preset: 
         f"Objects found on the `{preset}` preset ({n_episodes} evaluation episodes, the same named episodes for every "
         "policy; the oracle reads the true positions)",
         "",
-        "| policy | objects confirmed / episode | fraction | time to confirm [steps] | false confirmations | return |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| policy | objects confirmed / episode | fraction | time to confirm [steps] | POS at the horizon "
+        "| false confirmations | return |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, row in rows.items():
         lines.append(
             f"| {name} | {row['confirmed']:.2f} | {row['confirmed_fraction']:.2f} | {row['time_to_confirm']:.1f} | "
-            f"{row['false_confirmations']:.2f} | {row['return']:.1f} |"
+            f"{row.get('pos_at_horizon', float('nan')):.2f} | {row['false_confirmations']:.2f} | {row['return']:.1f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -154,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     episodes = evaluate_episodes(model_policy(model), venv, episodes_list, on_step=record)
     rows["ERPPO + DSA"] = summarize(episodes)
     write_video(frames[: int(episodes[0]["length"]) + 1], str(out / f"episode.{args.video_format}"))
-    labels = {"random": "random", "lawnmower": "parallel sweep", "datum": "datum rule", "oracle": "oracle (privileged)"}
+    labels = {"random": "random", "lawnmower": "parallel sweep", "datum": "datum rule", "greedy": "greedy POS planner",
+              "oracle": "oracle (privileged)"}
     for name, label in labels.items():
         reference_env = fresh_env()
         rows[label] = summarize(evaluate_episodes(reference_policy(name, reference_env, seed=args.seed), reference_env,
