@@ -38,7 +38,7 @@ from maritime_env.config import MaritimeSearchConfig
 
 __all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity"]
 
-_PHASES = (np.arange(16) + 0.5) * (2.0 * math.pi / 16)
+_PHASES = (np.arange(8) + 0.5) * (2.0 * math.pi / 8)
 #: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
 MAX_LIKELIHOOD_RATIO = 99.0
 
@@ -54,7 +54,7 @@ class PODProvider(Protocol):
 class SensorPOD:
     """The analytic detector's probability of confirming a person in the footprint, per frame, from what a UAV
     knows: its altitude and the observed weather. Steps 2-7 of :mod:`maritime_env.detection`, averaged over what a
-    planner cannot know: the person's wave phase (16 phases; troughs hide it) and its place in the footprint (the
+    planner cannot know: the person's wave phase (8 phases; troughs hide it) and its place in the footprint (the
     root-mean-square slant range). P = P_detect(N_eff) · (1 − P_confused) · P(confidence ≥ confirm_threshold), the
     last a normal tail of the confidence's log-odds noise."""
 
@@ -157,6 +157,15 @@ class BeliefMap:
         width = camera.footprint_size(config.max_altitude, config.camera_fov_deg, config.image_size, tangent="numpy")
         self._window = math.ceil(float(width.max()) / self.cell_size) + 1  # cells a footprint can touch per axis
         self._steps = np.arange(self._window)
+        # the POD tables (see _pod): one row per env over a 1 m altitude grid, and the weather and sun they are for
+        n_grid = max(2, int(math.ceil(config.max_altitude - config.min_altitude)) + 1)
+        self._pod_grid = np.linspace(config.min_altitude, config.max_altitude, n_grid)
+        self._pod_step = float(self._pod_grid[1] - self._pod_grid[0])
+        self._table = np.zeros((self.n_envs, n_grid))
+        self._table_weather = np.full((self.n_envs, 4), np.nan)
+        self._table_sun = np.full(self.n_envs, np.nan)
+        self._last_weather = np.full((self.n_envs, 4), np.nan)
+        self._last_sun = np.full(self.n_envs, np.nan)
         # the footprint's (half width, half height) per metre of altitude (camera.footprint_size / 2 / z)
         self._half_per_metre = 0.5 * camera.footprint_size(1.0, config.camera_fov_deg, config.image_size,
                                                            tangent="numpy")
@@ -239,9 +248,8 @@ class BeliefMap:
         if n_b != self.n_envs:
             raise ValueError(f"uav_positions holds {n_b} envs, the map {self.n_envs}")
         z = pos[..., 2]
-        pod = np.asarray(self.pod(z.reshape(-1), np.repeat(np.asarray(weather).reshape(-1, 4), n_u, axis=0),
-                                  np.repeat(np.asarray(sun_elevation).reshape(-1), n_u)), dtype=np.float64)
-        pod = np.clip(pod.reshape(n_b, n_u), 0.0, 1.0)
+        pod = self._pod(z, np.asarray(weather, dtype=np.float64).reshape(-1, 4),
+                        np.asarray(sun_elevation, dtype=np.float64).reshape(-1))
         half = z[..., None] * self._half_per_metre  # (B, U, 2): the footprint's half width and half height
         centre = pos[..., :2] - self.offset[:, None, :]
         low, high = centre - half, centre + half  # (B, U, 2) footprint in the map frame
@@ -272,6 +280,37 @@ class BeliefMap:
         if detections is not None:  # evidence for a cell, after the search's accounting: a detection is no success
             self._raise_detections(pos, np.asarray(detections))
         return gained
+
+    def _pod(self, z: np.ndarray, weather: np.ndarray, sun: np.ndarray) -> np.ndarray:
+        """POD (B, U) of every look. The provider is a function of (altitude, weather, sun): an env whose weather and
+        sun did not change since the previous step reads its POD from a table over a 1 m altitude grid (linear
+        interpolation), built once per weather; an env whose weather changes every step (``weather_change_std``)
+        asks the provider for each look."""
+        n_b, n_u = z.shape
+        steady = np.all(weather == self._last_weather, axis=1) & (sun == self._last_sun)
+        self._last_weather[:] = weather
+        self._last_sun[:] = sun
+        valid = np.all(weather == self._table_weather, axis=1) & (sun == self._table_sun)
+        grid = self._pod_grid
+        build = np.flatnonzero(steady & ~valid)
+        if build.size:
+            table = self.pod(np.tile(grid, build.size), np.repeat(weather[build], grid.size, axis=0),
+                             np.repeat(sun[build], grid.size))
+            self._table[build] = np.clip(np.asarray(table, dtype=np.float64).reshape(build.size, grid.size), 0.0, 1.0)
+            self._table_weather[build] = weather[build]
+            self._table_sun[build] = sun[build]
+            valid[build] = True
+        position = np.clip((z - grid[0]) / self._pod_step, 0.0, grid.size - 1.0)
+        low = np.minimum(position.astype(np.int64), grid.size - 2)
+        frac = position - low
+        lower = np.take_along_axis(self._table, low, axis=1)
+        upper = np.take_along_axis(self._table, low + 1, axis=1)
+        pod = lower + frac * (upper - lower)
+        direct = np.flatnonzero(~valid)
+        if direct.size:
+            asked = self.pod(z[direct].reshape(-1), np.repeat(weather[direct], n_u, axis=0), np.repeat(sun[direct], n_u))
+            pod[direct] = np.clip(np.asarray(asked, dtype=np.float64).reshape(direct.size, n_u), 0.0, 1.0)
+        return pod
 
     def raise_at(self, env_index: np.ndarray, ground_xy: np.ndarray, confidence: np.ndarray) -> None:
         """Person detections (n,) of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2) [m] in envs

@@ -146,7 +146,8 @@ def test_the_greedy_planner_reads_no_truth_and_searches():
     from sb3_erppo.search.policies import greedy_pos_policy
     from sb3_erppo.zoo.run import maritime_vec_env
 
-    kwargs = {"preset": "sar", "reward": "information", "max_steps": 60, "area_size": 800.0, "person_spread": 200.0}
+    kwargs = {"preset": "sar", "reward": "information", "max_steps": 60, "area_size": 800.0, "person_spread": 200.0,
+              "fog_range": (0.0, 0.02), "rain_range": (0.0, 0.1), "wave_amplitude_range": (4.0, 10.0)}  # calm: POD high
     venv = maritime_vec_env("MaritimeSearch-v0", 2, 0, kwargs)
     cfg = venv.unwrapped.config
     plain, scrambled = greedy_pos_policy(venv), greedy_pos_policy(venv)
@@ -165,3 +166,17 @@ def test_the_greedy_planner_reads_no_truth_and_searches():
     for _ in range(cfg.max_steps - 1):  # within one episode
         obs, *_ = venv.step(policy(obs))
     assert policy.belief.found.min() > 0.3  # the probability of success its own map credits, 60 steps of 5 UAVs
+
+
+def test_the_pod_table_matches_the_provider():
+    """Steady weather reads a 1 m altitude table; changing weather asks the provider; both give the provider's POD."""
+    m = BeliefMap(SAR, 3, cells=10)
+    rng = np.random.default_rng(0)
+    weather = np.array([CALM, [0.15, 0.5, 3000.0, 40.0], [0.28, 0.9, 3000.0, 75.0]])
+    sun = np.full(3, 45.0)
+    for step in range(4):
+        if step == 3:
+            weather = weather + [0.01, 0.0, 0.0, 1.0]  # the weather moves: asked directly this step
+        z = rng.uniform(SAR.min_altitude, SAR.max_altitude, (3, 5))
+        expected = m.pod(z.reshape(-1), np.repeat(weather, 5, axis=0), np.repeat(sun, 5)).reshape(3, 5)
+        np.testing.assert_allclose(m._pod(z, weather, sun), expected, atol=0.02)
