@@ -158,7 +158,7 @@ class BeliefMap:
         self._window = math.ceil(float(width.max()) / self.cell_size) + 1  # cells a footprint can touch per axis
         self._steps = np.arange(self._window)
         # the POD tables (see _pod): one row per env over a 1 m altitude grid, and the weather and sun they are for
-        n_grid = max(2, int(math.ceil(config.max_altitude - config.min_altitude)) + 1)
+        n_grid = max(2, math.ceil(config.max_altitude - config.min_altitude) + 1)
         self._pod_grid = np.linspace(config.min_altitude, config.max_altitude, n_grid)
         self._pod_step = float(self._pod_grid[1] - self._pod_grid[0])
         self._table = np.zeros((self.n_envs, n_grid))
@@ -286,7 +286,7 @@ class BeliefMap:
         sun did not change since the previous step reads its POD from a table over a 1 m altitude grid (linear
         interpolation), built once per weather; an env whose weather changes every step (``weather_change_std``)
         asks the provider for each look."""
-        n_b, n_u = z.shape
+        n_u = z.shape[1]
         steady = np.all(weather == self._last_weather, axis=1) & (sun == self._last_sun)
         self._last_weather[:] = weather
         self._last_sun[:] = sun
