@@ -153,6 +153,10 @@ class BeliefMap:
         self.offset = np.zeros((self.n_envs, 2))
         self.found = np.zeros(self.n_envs)  # probability of success so far (1 − mass), before detections
         self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
+        self._velocity = np.zeros((self.n_envs, 2))  # the known drift and spread, cached per weather and wind
+        self._spread = np.zeros(self.n_envs)
+        self._drift_weather = np.full((self.n_envs, 4), np.nan)
+        self._drift_wind = np.full((self.n_envs, 2), np.nan)
         self._pending = np.zeros(self.n_envs)  # variance [m²] of the spread not yet applied as a blur
         width = camera.footprint_size(config.max_altitude, config.camera_fov_deg, config.image_size, tangent="numpy")
         self._window = math.ceil(float(width.max()) / self.cell_size) + 1  # cells a footprint can touch per axis
@@ -220,8 +224,17 @@ class BeliefMap:
         2 K t. The spread is applied as a Gaussian blur (mass-conserving, reflecting at the area's edges) each time
         an env's accumulated variance reaches a quarter cell squared."""
         dt = self.config.step_duration_s
-        self.offset += known_drift_velocity(self.config, weather, wind_direction) * dt
-        sigma_v2 = drift_spread_rate(self.config, weather)
+        weather = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+        wind_direction = np.asarray(wind_direction, dtype=np.float64).reshape(-1, 2)
+        stale = np.flatnonzero(~(np.all(weather == self._drift_weather, axis=1)
+                                 & np.all(wind_direction == self._drift_wind, axis=1)))
+        if stale.size:  # the drift changes only with the weather and the wind
+            self._velocity[stale] = known_drift_velocity(self.config, weather[stale], wind_direction[stale])
+            self._spread[stale] = drift_spread_rate(self.config, weather[stale])
+            self._drift_weather[stale] = weather[stale]
+            self._drift_wind[stale] = wind_direction[stale]
+        self.offset += self._velocity * dt
+        sigma_v2 = self._spread
         self._age += dt
         self._pending += sigma_v2 * (self._age ** 2 - (self._age - dt) ** 2) + 2.0 * self.config.drift_diffusivity * dt
         quantum = (0.5 * self.cell_size) ** 2
@@ -254,8 +267,10 @@ class BeliefMap:
         centre = pos[..., :2] - self.offset[:, None, :]
         low, high = centre - half, centre + half  # (B, U, 2) footprint in the map frame
         c, g = self.cell_size, self.cells
+        # cells a footprint of this step can touch per axis: from the highest UAV now (at most self._window)
+        k = min(self._window, math.ceil(2.0 * float(half.max()) / c) + 1)
         first = np.floor(low * (1.0 / c)).astype(np.int64)  # (B, U, 2)
-        index = first[..., None] + self._steps  # (B, U, 2, k)
+        index = first[..., None] + self._steps[:k]  # (B, U, 2, k)
         edges = index * c
         overlap = np.minimum(high[..., None], edges + c)
         overlap -= np.maximum(low[..., None], edges)
@@ -269,11 +284,13 @@ class BeliefMap:
         flat = flat_x[..., :, None] + index[:, :, 1][..., None, :]  # (B, U, k, k) into the flattened mass
         q = pod[..., None, None] * overlap[:, :, 0][..., :, None] * overlap[:, :, 1][..., None, :]  # (B, U, k, k)
         mass = self._mass.reshape(-1)
+        flat = np.ascontiguousarray(flat.transpose(1, 0, 2, 3).reshape(n_u, n_b, -1))  # (U, B, k²)
+        q = np.ascontiguousarray(q.transpose(1, 0, 2, 3).reshape(n_u, n_b, -1))
         gained = np.zeros(n_b)
         for u in range(n_u):  # one UAV's window holds distinct cells (the trash cells have q = 0): safe fancy indexing
-            cells = flat[:, u].reshape(n_b, -1)
+            cells = flat[u]
             values = mass[cells]
-            removed = values * q[:, u].reshape(n_b, -1)
+            removed = values * q[u]
             mass[cells] = values - removed
             gained += removed.sum(axis=1)
         self.found = np.clip(self.found + gained, 0.0, 1.0)
