@@ -21,7 +21,7 @@ MaritimeSearch-v0: &maritime
   max_grad_norm: 0.5
   er_coef: 1.0
   # The gate: M̂ is the probability that a look from the pose fails to confirm an object in view (DSA label
-  # "unconfirmed"). With the realistic sensor of easy, sar and storm, σ = 0.9 per sample puts 0.015, 0.29 and 0.65 of
+  # "unconfirmed"). With the realistic sensor of easy, sar and storm, σ = 0.9 per sample puts 0.016, 0.30 and 0.65 of
   # the training samples on L1, and more in rough weather than in clear at matched altitude in every run
   # (benchmarks/gate_weather.py, results in benchmarks/results/gate_weather*.json; docs/erppo.md, "Choosing σ").
   ambiguity_threshold: 0.9
