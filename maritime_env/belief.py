@@ -150,6 +150,8 @@ class BeliefMap:
         g = self.cells
         # one trash row and column (index g) take the updates of footprint cells outside the map
         self._mass = np.zeros((self.n_envs, g + 1, g + 1), dtype=np.float64)
+        # the detections' evidence per cell, apart from the mass: a detection never counts as probability found
+        self._evidence = np.ones((self.n_envs, g, g), dtype=np.float64)
         self.offset = np.zeros((self.n_envs, 2))
         self.found = np.zeros(self.n_envs)  # probability of success so far (1 − mass), before detections
         self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
@@ -184,8 +186,9 @@ class BeliefMap:
 
     @property
     def poc(self) -> np.ndarray:
-        """(B, cells, cells) probability of containment given the search so far: ``mass`` normalized per env."""
-        mass = self.mass
+        """(B, cells, cells) probability of containment given the search so far and the detections: ``mass`` times
+        the detections' evidence, normalized per env."""
+        mass = self.mass * self._evidence
         total = mass.sum(axis=(1, 2), keepdims=True)
         return np.divide(mass, total, out=np.zeros_like(mass), where=total > 0)
 
@@ -212,6 +215,7 @@ class BeliefMap:
             prior[np.flatnonzero(empty), cell[:, 0], cell[:, 1]] = 1.0
         self._mass[idx] = 0.0
         self._mass[idx, :-1, :-1] = prior / prior.sum(axis=(1, 2), keepdims=True)
+        self._evidence[idx] = 1.0
         self.offset[idx] = 0.0
         self.found[idx] = 0.0
         self._age[idx] = 0.0
@@ -249,6 +253,8 @@ class BeliefMap:
                 sigma = math.sqrt(n * quantum) / self.cell_size
                 self._mass[rows, :g, :g] = gaussian_filter(self._mass[rows, :g, :g], sigma=(0.0, sigma, sigma),
                                                            mode="reflect", truncate=3.0)
+                self._evidence[rows] = 1.0 + gaussian_filter(self._evidence[rows] - 1.0, sigma=(0.0, sigma, sigma),
+                                                             mode="reflect", truncate=3.0)
                 self._pending[rows] -= n * quantum
 
     def update(self, uav_positions: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray,
@@ -331,8 +337,9 @@ class BeliefMap:
 
     def raise_at(self, env_index: np.ndarray, ground_xy: np.ndarray, confidence: np.ndarray) -> None:
         """Person detections (n,) of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2) [m] in envs
-        ``env_index``: each raises its cell by the likelihood ratio c / (1 − c) (capped at
-        :data:`MAX_LIKELIHOOD_RATIO`); outside the map they are ignored."""
+        ``env_index``: each multiplies its cell's evidence by the likelihood ratio c / (1 − c) (capped at
+        :data:`MAX_LIKELIHOOD_RATIO`), and a confirmation (c ≥ ``confirm_threshold``) sets it to 0: that person is
+        found, and the map describes the ones not found yet. Outside the map they are ignored."""
         env_index = np.asarray(env_index, dtype=np.int64).reshape(-1)
         if env_index.size == 0:
             return
@@ -341,7 +348,9 @@ class BeliefMap:
         ok = ((cell >= 0) & (cell < self.cells)).all(axis=-1)
         c = np.clip(np.asarray(confidence, dtype=np.float64).reshape(-1), 0.0, 1.0)
         ratio = np.minimum(c / np.maximum(1.0 - c, 1e-9), MAX_LIKELIHOOD_RATIO)
-        np.multiply.at(self._mass, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
+        # a confirmation (c ≥ confirm_threshold) finds the person there: the map then describes the ones not found
+        ratio = np.where(c >= self.config.confirm_threshold, 0.0, ratio)
+        np.multiply.at(self._evidence, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
 
     def _raise_detections(self, pos: np.ndarray, detections: np.ndarray) -> None:
         cfg = self.config

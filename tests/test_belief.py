@@ -98,16 +98,24 @@ def test_a_person_detection_raises_its_cell():
     z = 30.0
     width, height = SAR.detection_image_size
     det = np.zeros((1, 5, 1, 7))
-    det[0, 0, 0] = [0, 0.9, width / 2, height / 2, 10, 10, -1]  # a person at the nadir of UAV 0
+    det[0, 0, 0] = [0, 0.6, width / 2, height / 2, 10, 10, -1]  # a person at the nadir of UAV 0, not confirmed
     pos = np.tile([1000.0, 1000.0, z], (1, 5, 1))
     pos[0, 1:, :2] = 5000.0  # the others look outside the map
     no_detection = _map(1)
     no_detection.update(pos, CALM[None], np.full(1, 45.0))
     m.update(pos, CALM[None], np.full(1, 45.0), det)
     cell = (int(1000 // m.cell_size), int(1000 // m.cell_size))
-    assert m.mass[0][cell] == pytest.approx(9.0 * no_detection.mass[0][cell])
-    assert m.poc[0][cell] > no_detection.poc[0][cell]
-    assert m.found[0] == pytest.approx(no_detection.found[0])  # a detection is evidence, not a success
+    other = (cell[0] + 6, cell[1])
+    ratio = (m.poc[0][cell] / m.poc[0][other]) / (no_detection.poc[0][cell] / no_detection.poc[0][other])
+    assert ratio == pytest.approx(1.5)  # the likelihood ratio 0.6 / 0.4
+    assert np.array_equal(m.mass, no_detection.mass) and m.found[0] == no_detection.found[0]  # evidence, not success
+    for _ in range(3):  # later looks at the raised cell count only what the search removed, never the evidence
+        m.update(pos, CALM[None], np.full(1, 45.0))
+        no_detection.update(pos, CALM[None], np.full(1, 45.0))
+    assert m.found[0] == pytest.approx(no_detection.found[0]) and m.found[0] <= 1.0 - m.mass[0].sum() + 1e-12
+    det[0, 0, 0, 1] = 0.8  # confirmed (confirm_threshold 0.7): the person there is found
+    m.update(pos, CALM[None], np.full(1, 45.0), det)
+    assert m.poc[0][cell] == 0.0 and m.poc[0].sum() == pytest.approx(1.0)
 
 
 def test_cells_default_to_the_footprint_and_bad_sizes_are_named():
@@ -141,8 +149,8 @@ def test_the_known_spread_widens_the_map_and_keeps_its_mass():
 
 
 def test_the_greedy_planner_reads_no_truth_and_searches():
-    """Scrambling the objects' part of the state changes none of its actions; in a short episode its team searches
-    most of a small prior."""
+    """Scrambling the objects' part of the state changes none of its actions; in calm weather its team confirms most
+    objects of a small prior within 60 steps, more than random flight on the same episodes."""
     from sb3_erppo.search.policies import greedy_pos_policy
     from sb3_erppo.zoo.run import maritime_vec_env
 
@@ -160,12 +168,13 @@ def test_the_greedy_planner_reads_no_truth_and_searches():
         actions = plain(obs)
         np.testing.assert_array_equal(actions, scrambled(fake))
         obs, *_ = venv.step(actions)
-    policy = greedy_pos_policy(venv)
-    venv.seed(5)
-    obs = venv.reset()
-    for _ in range(cfg.max_steps - 1):  # within one episode
-        obs, *_ = venv.step(policy(obs))
-    assert policy.belief.found.min() > 0.3  # the probability of success its own map credits, 60 steps of 5 UAVs
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, reference_policy
+
+    episodes = EpisodeList.for_seed(1, 4)
+    greedy = evaluate_episodes(greedy_pos_policy(venv), venv, episodes)
+    random = evaluate_episodes(reference_policy("random", venv, seed=0), venv, episodes)
+    assert np.mean([e["confirmed"] for e in greedy]) >= 1.5  # of the 2 objects, in calm weather
+    assert np.mean([e["confirmed"] for e in greedy]) > np.mean([e["confirmed"] for e in random])
 
 
 def test_the_pod_table_matches_the_provider():
@@ -180,3 +189,15 @@ def test_the_pod_table_matches_the_provider():
         z = rng.uniform(SAR.min_altitude, SAR.max_altitude, (3, 5))
         expected = m.pod(z.reshape(-1), np.repeat(weather, 5, axis=0), np.repeat(sun, 5)).reshape(3, 5)
         np.testing.assert_allclose(m._pod(z, weather, sun), expected, atol=0.02)
+
+
+@pytest.mark.parametrize("fog, rain, amplitude", [(0.0, 0.0, 5.0), (0.15, 0.5, 40.0), (0.28, 0.9, 75.0)])
+def test_the_sensor_pod_agrees_with_the_simulator(fog, rain, amplitude):
+    """SensorPOD against the simulator's own Monte Carlo of confirming a person in view (detection_profile)."""
+    from sb3_erppo.search.policies import detection_profile
+
+    cfg = SAR.replace(fog_range=(fog, fog), rain_range=(rain, rain), wave_amplitude_range=(amplitude, amplitude))
+    altitudes = np.array([15.0, 30.0, 60.0, 120.0])
+    simulated = detection_profile(cfg, altitudes, 0, n_weather=32)["p_confirm"]
+    pod = SensorPOD(cfg)(altitudes, np.tile([fog, rain, 3000.0, amplitude], (4, 1)), np.full(4, 45.0))
+    np.testing.assert_allclose(pod, simulated, atol=0.15)

@@ -363,8 +363,9 @@ def search_altitude(config: MaritimeSearchConfig, weather: np.ndarray, pod: Any 
 
 
 def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1) -> Policy:
-    """A greedy planner on the team's belief map: the search-theory reference (in the spirit of SAROPS), which knows
-    no more than the agents.
+    """A greedy planner on the team's belief map: the search-theory reference (in the spirit of SAROPS). It knows
+    what a team can know and nothing of the truth: the agents' observations, plus the observed weather and wind
+    direction (the weather columns of ``"state"``, which the agents' own observations summarize as a visibility).
 
     - **Belief**: one :class:`maritime_env.belief.BeliefMap` per env copy, reset from the datum in the observation
       (``obs[4:6]``) when a copy starts an episode, updated every step with the team's looks (each UAV's position from
@@ -377,8 +378,9 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
       over the footprint at the search altitude, per step of travel plus the look (Chebyshev distance for continuous
       actions, which move every axis at once, Manhattan for discrete ones, at ``max_speed``).
     - **Horizon**: one target per UAV, re-planned every ``replan_every`` steps (greedy, one look ahead).
-    - **Deconfliction**: UAVs choose in agent order; a chosen target's footprint is claimed (its value set to 0) for
-      the UAVs after it in the same copy.
+    - **Deconfliction**: UAVs choose in agent order; each chosen look is applied to a copy of the map (its footprint
+      keeps 1 − POD · overlap of its POC) before the next UAV of the copy chooses, so two UAVs never count the same
+      probability twice.
 
     :param venv: the maritime VecEnv; its observations must be the Dict (``"obs"``, and ``"state"`` for the weather)
     :param cells: the map's cells per side (None: :func:`maritime_env.belief.default_cells`)
@@ -396,7 +398,9 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
     belief = BeliefMap(cfg, n_copies, cells=cells)
     g, c, a = belief.cells, belief.cell_size, cfg.area_size
     k = cfg.max_detections
-    scale = np.array([1.0, 1.0, 20000.0, 300.0])  # the state's weather columns / the weather
+    from maritime_env.config import WEATHER_SCALES
+
+    scale = np.array([WEATHER_SCALES[k][1] for k in ("fog", "rain", "wave_length", "wave_amplitude")])  # state → units
     w0 = 3 * n_u + 6 * n_o  # where the weather starts in the state
     targets = np.zeros((n_copies, n_u, 3))
     since = np.full(n_copies, replan_every, dtype=np.int64)
@@ -434,10 +438,11 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
             for j, b in enumerate(plan.tolist()):
                 size = camera.footprint_size(z_star[j], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
                 kx, ky = _overlap_kernel(size[0], c), _overlap_kernel(size[1], c)
-                value = pod[j] * _separable_sum(poc[j], kx, ky)  # the POC a look centred on each cell removes
-                half = (len(kx) // 2, len(ky) // 2)
+                rx, ry = len(kx) // 2, len(ky) // 2
+                left = poc[j].copy()  # the POC the UAVs before this one leave after their looks
                 here = belief.to_map(pose_c[b, :, :2], b)  # (U, 2) in the map frame
                 for u in range(n_u):
+                    value = pod[j] * _separable_sum(left, kx, ky)  # the POC a look centred on each cell removes
                     dx = np.abs(centres[:, None] - here[u, 0])
                     dy = np.abs(centres[None, :] - here[u, 1])
                     travel = (np.maximum(dx, dy) if cfg.action_type == "continuous" else dx + dy) / cfg.max_speed
@@ -445,7 +450,11 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
                     i, jj = np.unravel_index(int(np.argmax(score)), score.shape)
                     targets[b, u, :2] = (np.array([i, jj]) + 0.5) * c + belief.offset[b]
                     targets[b, u, 2] = z_star[j]
-                    value[max(i - half[0], 0):i + half[0] + 1, max(jj - half[1], 0):jj + half[1] + 1] = 0.0
+                    # claim: the chosen look's footprint removes its share for the UAVs after this one
+                    x0, x1, y0, y1 = max(i - rx, 0), min(i + rx + 1, g), max(jj - ry, 0), min(jj + ry + 1, g)
+                    kernel = np.outer(kx[x0 - (i - rx):len(kx) - (i + rx + 1 - x1)],
+                                      ky[y0 - (jj - ry):len(ky) - (jj + ry + 1 - y1)])
+                    left[x0:x1, y0:y1] *= 1.0 - pod[j] * kernel
             since[plan] = 0
         since[:] += 1
         return _steer(cfg, pose, targets.reshape(-1, 3))
