@@ -44,12 +44,9 @@ from sb3_erppo.common.files import atomic_write_json
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 
 
-def severity(weather: dict[str, float]) -> float:
-    return weather["fog"] / 0.3 + weather["rain"] + weather["wave_amplitude"] / 80.0
-
-
 def severity_array(weather: np.ndarray) -> np.ndarray:
-    """:func:`severity` of rows of the simulator's weather arrays (columns fog, rain, wave_length, wave_amplitude)."""
+    """The weather's severity index, fog / 0.3 + rain + wave_amplitude / 80 (each scaled by the paper's range), of rows
+    of the simulator's weather arrays (columns fog, rain, wave_length, wave_amplitude)."""
     return weather[:, 0] / 0.3 + weather[:, 1] + weather[:, 3] / 80.0
 
 

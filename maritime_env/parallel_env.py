@@ -97,7 +97,7 @@ Headless machines: ``SDL_VIDEODRIVER=dummy``.
 Arguments
 ---------
 ``maritime_env.parallel_env(preset="paper", render_mode=None, observation_format="dict", **overrides)``:
-``preset`` one of ``maritime_env.PRESETS`` ("paper", "easy", "storm") or a ``MaritimeSearchConfig``;
+``preset`` one of ``maritime_env.PRESETS`` ("paper", "sar", "easy", "storm") or a ``MaritimeSearchConfig``;
 ``render_mode`` None, "human" or "rgb_array"; ``observation_format`` "dict" or "flat" (see Observations);
 ``overrides`` any config field (see ``MaritimeSearchConfig``); ``maritime_env.env(...)`` takes the same
 arguments. ``reset(seed=None, options=None)`` with options
@@ -270,13 +270,7 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
     if frames is None or len(frames) != core.n_uavs:
         frames = [rendering.render_camera_frame(core.camera_scene(b, u), core.display_rng(b, u))
                   for u in range(core.n_uavs)]
-    detections = [np.array(core.detections[b, u]) for u in range(core.n_uavs)]
-    sx = cfg.frame_size[0] / cfg.detection_image_size[0]  # the detections' pixels onto the rendered frame's
-    sy = cfg.frame_size[1] / cfg.detection_image_size[1]
-    if (sx, sy) != (1.0, 1.0):
-        for rows in detections:
-            rows[:, [2, 4]] *= sx
-            rows[:, [3, 5]] *= sy
+    detections = [detections_on_frame(cfg, core.detections[b, u], cfg.frame_size) for u in range(core.n_uavs)]
     annotated = [rendering.annotate_frame(f.copy(), detections[u], cfg.confirm_threshold)
                  for u, f in enumerate(frames)]
     height = cfg.frame_size[1]
@@ -287,6 +281,16 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
         fov_deg=cfg.camera_fov_deg, image_size=cfg.frame_size, threshold=cfg.confirm_threshold,
     )
     return rendering.compose_render(mission, annotated)
+
+
+def detections_on_frame(cfg: MaritimeSearchConfig, rows: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
+    """A copy of detection rows (k, 7) with their boxes (u, v, w, h) moved from the detector's pixel grid
+    (``cfg.detection_image_size``) onto a frame of ``frame_size`` (width, height) pixels."""
+    out = np.array(rows, dtype=np.float32)
+    width, height = cfg.detection_image_size
+    out[:, [2, 4]] *= frame_size[0] / width
+    out[:, [3, 5]] *= frame_size[1] / height
+    return out
 
 
 def parallel_env(preset: str | MaritimeSearchConfig = "paper", render_mode: str | None = None,

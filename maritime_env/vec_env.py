@@ -77,7 +77,7 @@ from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, r
 from maritime_env.viewer import HumanViewer, import_pygame
 
 __all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "frames_source", "make_vec_env",
-           "require_full_infos"]
+           "require_full_infos", "reset_infos_with_pose"]
 
 BACKENDS = ("supersuit", "batched")
 INFO_MODES = ("full", "minimal")
@@ -121,6 +121,18 @@ def frames_source(venv: Any) -> Any:
         if "step_frames" in vars(env):
             return env
         env = vars(env).get("venv")
+    return None
+
+
+def reset_infos_with_pose(venv: Any) -> list[dict[str, Any]] | None:
+    """The latest reset infos of the first env down a stack of VecEnv wrappers whose reset infos carry each
+    sub-env's ``"pose"`` (SB3's wrappers keep reset infos of their own that stay empty), else None."""
+    env = venv
+    while env is not None:
+        infos = getattr(env, "reset_infos", None)
+        if infos and len(infos) == venv.num_envs and all("pose" in info for info in infos):
+            return list(infos)
+        env = getattr(env, "venv", None)
     return None
 
 

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from maritime_env.vec_env import frames_source, require_full_infos
+from maritime_env.vec_env import frames_source, require_full_infos, reset_infos_with_pose
 from sb3_erppo.search.evaluation import (
     METRIC_NAMES,
     EpisodeTracker,
@@ -154,16 +154,12 @@ def _raw_state(venv: VecEnv, obs: Any) -> Any:
 
 
 def _reset_infos_with_pose(venv: VecEnv) -> list[Mapping[str, Any]]:
-    """The latest reset infos of the first env down the wrapper stack whose reset infos carry the poses (SB3's
-    wrappers keep reset infos of their own that stay empty)."""
-    env: Any = venv
-    while env is not None:
-        infos = getattr(env, "reset_infos", None)
-        if infos and len(infos) == venv.num_envs and all("pose" in info for info in infos):
-            return list(infos)
-        env = getattr(env, "venv", None)
-    raise ValueError("evaluate_episodes: no env of the stack reports the reset poses (the batched VecEnv's frame "
-                     "arrays or the SuperSuit VecEnv's reset infos); is this a maritime VecEnv?")
+    """:func:`maritime_env.vec_env.reset_infos_with_pose`, or an error naming what is missing."""
+    infos = reset_infos_with_pose(venv)
+    if infos is None:
+        raise ValueError("evaluate_episodes: no env of the stack reports the reset poses (the batched VecEnv's frame "
+                         "arrays or the SuperSuit VecEnv's reset infos); is this a maritime VecEnv?")
+    return infos
 
 
 def _initial_states(venv: VecEnv, n_copies: int, n_uavs: int) -> list[str]:

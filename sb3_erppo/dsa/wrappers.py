@@ -26,7 +26,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from maritime_env.core import FrameArrays
-from maritime_env.vec_env import frames_source, require_full_infos
+from maritime_env.vec_env import frames_source, require_full_infos, reset_infos_with_pose
 from sb3_erppo.dsa.features import CORE_TO_FEATURE_WEATHER, WEATHER_KEYS, camera_context, compute_features, env_config
 from sb3_erppo.erppo.erppo import DEFAULT_AMBIGUITY_KEY, UNKNOWN_AMBIGUITY
 from sb3_erppo.dsa.learner import DSALearner
@@ -192,14 +192,9 @@ class AmbiguityObservation(VecEnvWrapper):
         """The infos of each sub-env's latest reset. SB3's ``VecEnvWrapper`` (``VecMonitor``, ``VecNormalize``, ...)
         keeps reset infos of its own that stay empty, so when the wrapped env's lack the pose they are read from the
         simulator underneath: the wrapper sees each episode's own first pose wherever it sits in the stack."""
-        env: VecEnv = self.venv
-        while True:  # the first env down the stack whose reset infos carry the poses
-            infos = getattr(env, "reset_infos", None)
-            if infos and len(infos) == self.num_envs and any("pose" in info for info in infos):
-                return list(infos)
-            if not isinstance(env, VecEnvWrapper):
-                break
-            env = env.venv
+        infos = reset_infos_with_pose(self.venv)
+        if infos is not None:
+            return infos
         return list(getattr(self.venv, "reset_infos", None) or [{} for _ in range(self.num_envs)])
 
     # -- VecEnv API ------------------------------------------------------------------------------------------

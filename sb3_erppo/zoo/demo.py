@@ -54,9 +54,9 @@ def _annotated_best_frame(venv: Any, policy: Any, steps: int) -> np.ndarray | No
             # are scaled onto it
             zoom = max(1, int(np.ceil(768 / frame.shape[1])))
             frame = cv2.resize(frame, (frame.shape[1] * zoom, frame.shape[0] * zoom), interpolation=cv2.INTER_CUBIC)
-            detections = core.detections[0, uav].copy()
-            detections[:, [2, 4]] *= frame.shape[1] / core.config.detection_image_size[0]
-            detections[:, [3, 5]] *= frame.shape[0] / core.config.detection_image_size[1]
+            from maritime_env.parallel_env import detections_on_frame
+
+            detections = detections_on_frame(core.config, core.detections[0, uav], (frame.shape[1], frame.shape[0]))
             best_frame = rendering.annotate_frame(frame, detections, core.config.confirm_threshold)
             best_score = score
     return best_frame
