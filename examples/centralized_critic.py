@@ -31,7 +31,7 @@ obs = venv.reset()
 actions, _ = model.predict(obs, deterministic=True)
 scrambled = {**obs, "state": np.random.default_rng(0).uniform(-1, 1, obs["state"].shape).astype(np.float32)}
 same, _ = model.predict(scrambled, deterministic=True)
-local_only, _ = model.predict({"obs": obs["obs"]}, deterministic=True)
+local_only, _ = model.predict({k: v for k, v in obs.items() if k != "state"}, deterministic=True)
 assert np.array_equal(actions, same) and np.array_equal(actions, local_only)
 print("actor keys:", model.policy.actor_keys, "critic keys:", model.policy.critic_keys)
 print("the actor ignores the global state; decentralized predict works")

@@ -12,5 +12,6 @@ model.learn(total_timesteps=timesteps)
 model.save("erppo_quickstart")
 
 obs = venv.reset()
-actions, _ = model.predict({"obs": obs["obs"]}, deterministic=True)  # decentralized execution: no global state
+# decentralized execution: each UAV's own keys ("obs" and its belief map), no global state
+actions, _ = model.predict({k: v for k, v in obs.items() if k != "state"}, deterministic=True)
 print("actions of the 20 UAVs:", actions.shape)

@@ -34,7 +34,7 @@ import numpy as np
 
 from maritime_env import camera, detection, ocean
 from maritime_env import weather as atmosphere
-from maritime_env.config import MaritimeSearchConfig
+from maritime_env.config import MaritimeSearchConfig, default_map_cells
 
 __all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity"]
 
@@ -122,9 +122,7 @@ def drift_spread_rate(config: MaritimeSearchConfig, weather: np.ndarray) -> np.n
 def default_cells(config: MaritimeSearchConfig) -> int:
     """Cells per side: the area divided into squares no wider than the camera footprint at the middle of the start
     altitude band (the altitudes a search flies at), so one look covers about one cell."""
-    z = float(np.mean(config.initial_altitude_range))
-    width = float(camera.footprint_size(z, config.camera_fov_deg, config.image_size, tangent="numpy")[0])
-    return max(1, math.ceil(config.area_size / width))
+    return default_map_cells(config)
 
 
 class BeliefMap:
@@ -134,10 +132,13 @@ class BeliefMap:
     :param n_envs: envs in the batch
     :param cells: cells per side (the cell size is ``area_size / cells``); None: :func:`default_cells`
     :param pod: the :class:`PODProvider`; None: :class:`SensorPOD` of ``config``
+    :param coverage: also keep each UAV's and the team's coverage: per cell, the probability that the looks so far
+        would have detected a person there, ``1 − Π(1 − POD · overlap)`` over the UAV's (the team's) looks, in the
+        map's drifting frame (:attr:`own_coverage`, :attr:`team_coverage`)
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int, cells: int | None = None,
-                 pod: PODProvider | None = None) -> None:
+                 pod: PODProvider | None = None, coverage: bool = False) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
         cells = default_cells(config) if cells is None else cells
@@ -157,6 +158,10 @@ class BeliefMap:
         self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
         self._velocity = np.zeros((self.n_envs, 2))  # the known drift and spread, cached per weather and wind
         self._spread = np.zeros(self.n_envs)
+        # coverage as the probability of having missed a person in the cell: (U, B, g+1, g+1) per UAV, (B, g+1, g+1)
+        self.coverage = bool(coverage)
+        self._own_miss = np.ones((config.n_uavs if coverage else 0, self.n_envs, g + 1, g + 1))
+        self._team_miss = np.ones((self.n_envs if coverage else 0, g + 1, g + 1))
         self._drift_weather = np.full((self.n_envs, 4), np.nan)
         self._drift_wind = np.full((self.n_envs, 2), np.nan)
         self._pending = np.zeros(self.n_envs)  # variance [m²] of the spread not yet applied as a blur
@@ -192,6 +197,16 @@ class BeliefMap:
         total = mass.sum(axis=(1, 2), keepdims=True)
         return np.divide(mass, total, out=np.zeros_like(mass), where=total > 0)
 
+    @property
+    def own_coverage(self) -> np.ndarray:
+        """(U, B, cells, cells) each UAV's coverage of each cell (``coverage=True``)."""
+        return 1.0 - self._own_miss[:, :, :-1, :-1]
+
+    @property
+    def team_coverage(self) -> np.ndarray:
+        """(B, cells, cells) the team's coverage of each cell (``coverage=True``)."""
+        return 1.0 - self._team_miss[:, :-1, :-1]
+
     def to_map(self, ground_xy: np.ndarray, env_index: np.ndarray | slice = slice(None)) -> np.ndarray:
         """Ground positions (..., 2) [m] in the map's frame (which moves with the known drift)."""
         return np.asarray(ground_xy, dtype=np.float64) - self.offset[env_index]
@@ -216,65 +231,97 @@ class BeliefMap:
         self._mass[idx] = 0.0
         self._mass[idx, :-1, :-1] = prior / prior.sum(axis=(1, 2), keepdims=True)
         self._evidence[idx] = 1.0
+        # a new episode's first looks ask the provider (the table is for weather that stays): the map of an episode
+        # then depends on nothing before its reset
+        self._last_weather[idx] = np.nan
+        self._last_sun[idx] = np.nan
+        if self.coverage:
+            self._own_miss[:, idx] = 1.0
+            self._team_miss[idx] = 1.0
         self.offset[idx] = 0.0
         self.found[idx] = 0.0
         self._age[idx] = 0.0
         self._pending[idx] = 0.0
 
-    def advect(self, weather: np.ndarray, wind_direction: np.ndarray) -> None:
-        """One step of the known drift (:func:`known_drift_velocity`) for every env, and of the spread a planner
+    def advect(self, weather: np.ndarray, wind_direction: np.ndarray, env_indices: np.ndarray | None = None) -> None:
+        """One step of the known drift (:func:`known_drift_velocity`) for every env (or the envs ``env_indices``;
+        ``weather`` (B, 4) and ``wind_direction`` (B, 2) are always the whole batch's), and of the spread a planner
         knows but cannot resolve (:func:`drift_spread_rate`): each person's own leeway deviates from the mean by a
         constant velocity of the published spread, so the map's variance grows as σ_v² t², plus the eddy diffusion
         2 K t. The spread is applied as a Gaussian blur (mass-conserving, reflecting at the area's edges) each time
         an env's accumulated variance reaches a quarter cell squared."""
         dt = self.config.step_duration_s
+        rows = np.arange(self.n_envs) if env_indices is None else np.asarray(env_indices, dtype=np.int64).reshape(-1)
         weather = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
         wind_direction = np.asarray(wind_direction, dtype=np.float64).reshape(-1, 2)
-        stale = np.flatnonzero(~(np.all(weather == self._drift_weather, axis=1)
-                                 & np.all(wind_direction == self._drift_wind, axis=1)))
+        if env_indices is not None:
+            weather, wind_direction = weather[rows], wind_direction[rows]
+        stale = np.flatnonzero(~(np.all(weather == self._drift_weather[rows], axis=1)
+                                 & np.all(wind_direction == self._drift_wind[rows], axis=1)))
         if stale.size:  # the drift changes only with the weather and the wind
-            self._velocity[stale] = known_drift_velocity(self.config, weather[stale], wind_direction[stale])
-            self._spread[stale] = drift_spread_rate(self.config, weather[stale])
-            self._drift_weather[stale] = weather[stale]
-            self._drift_wind[stale] = wind_direction[stale]
-        self.offset += self._velocity * dt
-        sigma_v2 = self._spread
-        self._age += dt
-        self._pending += sigma_v2 * (self._age ** 2 - (self._age - dt) ** 2) + 2.0 * self.config.drift_diffusivity * dt
+            envs = rows[stale]
+            self._velocity[envs] = known_drift_velocity(self.config, weather[stale], wind_direction[stale])
+            self._spread[envs] = drift_spread_rate(self.config, weather[stale])
+            self._drift_weather[envs] = weather[stale]
+            self._drift_wind[envs] = wind_direction[stale]
+        if env_indices is None:
+            self.offset += self._velocity * dt
+            self._age += dt
+            age = self._age
+            self._pending += self._spread * (age ** 2 - (age - dt) ** 2) + 2.0 * self.config.drift_diffusivity * dt
+            pending = self._pending
+        else:
+            self.offset[rows] += self._velocity[rows] * dt
+            self._age[rows] += dt
+            age = self._age[rows]
+            self._pending[rows] += (self._spread[rows] * (age ** 2 - (age - dt) ** 2)
+                                    + 2.0 * self.config.drift_diffusivity * dt)
+            pending = self._pending[rows]
         quantum = (0.5 * self.cell_size) ** 2
-        due = np.flatnonzero(self._pending >= quantum)
-        if due.size:
+        due_at = np.flatnonzero(pending >= quantum)
+        if due_at.size:
             from scipy.ndimage import gaussian_filter
 
             g = self.cells
-            steps = np.floor(self._pending[due] / quantum)
+            due = rows[due_at]
+            steps = np.floor(pending[due_at] / quantum)
             for n in np.unique(steps):  # the envs that owe the same blur, at once
-                rows = due[steps == n]
+                envs = due[steps == n]
                 sigma = math.sqrt(n * quantum) / self.cell_size
-                self._mass[rows, :g, :g] = gaussian_filter(self._mass[rows, :g, :g], sigma=(0.0, sigma, sigma),
+                self._mass[envs, :g, :g] = gaussian_filter(self._mass[envs, :g, :g], sigma=(0.0, sigma, sigma),
                                                            mode="reflect", truncate=3.0)
-                self._evidence[rows] = 1.0 + gaussian_filter(self._evidence[rows] - 1.0, sigma=(0.0, sigma, sigma),
+                self._evidence[envs] = 1.0 + gaussian_filter(self._evidence[envs] - 1.0, sigma=(0.0, sigma, sigma),
                                                              mode="reflect", truncate=3.0)
-                self._pending[rows] -= n * quantum
+                self._pending[envs] -= n * quantum
 
     def update(self, uav_positions: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray,
-               detections: np.ndarray | None = None) -> np.ndarray:
+               detections: np.ndarray | None = None, env_indices: np.ndarray | None = None) -> np.ndarray:
         """Bayes' rule for one step of looks: ``uav_positions`` (B, U, 3), ``weather`` (B, 4) (simulator order),
         ``sun_elevation`` (B,), ``detections`` (B, U, k, 7) rows ``class_id, confidence, u, v, w, h, object_id``
-        (the object id is never read) in the detector's pixels. Returns the probability of success gained (B,)."""
+        (the object id is never read) in the detector's pixels. With ``env_indices`` (n,) only those envs look (the
+        arrays are still the whole batch's). Returns the probability of success gained (B,), or (n,) for a subset."""
         pos = np.asarray(uav_positions, dtype=np.float64)
-        n_b, n_u = pos.shape[:2]
-        if n_b != self.n_envs:
-            raise ValueError(f"uav_positions holds {n_b} envs, the map {self.n_envs}")
+        n_all, n_u = pos.shape[:2]
+        if n_all != self.n_envs:
+            raise ValueError(f"uav_positions holds {n_all} envs, the map {self.n_envs}")
+        weather = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+        sun = np.asarray(sun_elevation, dtype=np.float64).reshape(-1)
+        if env_indices is None:
+            rows = np.arange(n_all)
+        else:
+            rows = np.asarray(env_indices, dtype=np.int64).reshape(-1)
+            pos, weather, sun = pos[rows], weather[rows], sun[rows]
+            if detections is not None:
+                detections = np.asarray(detections)[rows]
+        n_b = rows.size
         z = pos[..., 2]
-        pod = self._pod(z, np.asarray(weather, dtype=np.float64).reshape(-1, 4),
-                        np.asarray(sun_elevation, dtype=np.float64).reshape(-1))
+        pod = self._pod(z, weather, sun, rows, env_indices is None)
         half = z[..., None] * self._half_per_metre  # (B, U, 2): the footprint's half width and half height
-        centre = pos[..., :2] - self.offset[:, None, :]
+        centre = pos[..., :2] - self.offset[rows, None, :]
         low, high = centre - half, centre + half  # (B, U, 2) footprint in the map frame
         c, g = self.cell_size, self.cells
         # cells a footprint of this step can touch per axis: from the highest UAV now (at most self._window)
-        k = min(self._window, math.ceil(2.0 * float(half.max()) / c) + 1)
+        k = min(self._window, math.ceil(2.0 * float(half.max()) / c) + 1) if n_b else 1
         first = np.floor(low * (1.0 / c)).astype(np.int64)  # (B, U, 2)
         index = first[..., None] + self._steps[:k]  # (B, U, 2, k)
         edges = index * c
@@ -286,48 +333,58 @@ class BeliefMap:
         index[outside] = g  # the trash row / column
         overlap *= 1.0 / c
         side = g + 1
-        flat_x = (np.arange(n_b)[:, None, None] * side + index[:, :, 0]) * side  # (B, U, k)
+        flat_x = (rows[:, None, None] * side + index[:, :, 0]) * side  # (B, U, k)
         flat = flat_x[..., :, None] + index[:, :, 1][..., None, :]  # (B, U, k, k) into the flattened mass
         q = pod[..., None, None] * overlap[:, :, 0][..., :, None] * overlap[:, :, 1][..., None, :]  # (B, U, k, k)
         mass = self._mass.reshape(-1)
         flat = np.ascontiguousarray(flat.transpose(1, 0, 2, 3).reshape(n_u, n_b, -1))  # (U, B, k²)
         q = np.ascontiguousarray(q.transpose(1, 0, 2, 3).reshape(n_u, n_b, -1))
         gained = np.zeros(n_b)
+        if self.coverage and n_u != self._own_miss.shape[0]:
+            raise ValueError(f"uav_positions holds {n_u} UAVs, the map's coverage {self._own_miss.shape[0]}")
+        team = self._team_miss.reshape(-1)
         for u in range(n_u):  # one UAV's window holds distinct cells (the trash cells have q = 0): safe fancy indexing
             cells = flat[u]
             values = mass[cells]
             removed = values * q[u]
             mass[cells] = values - removed
             gained += removed.sum(axis=1)
-        self.found = np.clip(self.found + gained, 0.0, 1.0)
+            if self.coverage:
+                keep = 1.0 - q[u]
+                own = self._own_miss[u].reshape(-1)
+                own[cells] *= keep
+                team[cells] *= keep
+        self.found[rows] = np.clip(self.found[rows] + gained, 0.0, 1.0)
         if detections is not None:  # evidence for a cell, after the search's accounting: a detection is no success
-            self._raise_detections(pos, np.asarray(detections))
+            self._raise_detections(pos, np.asarray(detections), rows)
         return gained
 
-    def _pod(self, z: np.ndarray, weather: np.ndarray, sun: np.ndarray) -> np.ndarray:
+    def _pod(self, z: np.ndarray, weather: np.ndarray, sun: np.ndarray, rows: np.ndarray, whole: bool) -> np.ndarray:
         """POD (B, U) of every look. The provider is a function of (altitude, weather, sun): an env whose weather and
         sun did not change since the previous step reads its POD from a table over a 1 m altitude grid (linear
         interpolation), built once per weather; an env whose weather changes every step (``weather_change_std``)
         asks the provider for each look."""
         n_u = z.shape[1]
-        steady = np.all(weather == self._last_weather, axis=1) & (sun == self._last_sun)
-        self._last_weather[:] = weather
-        self._last_sun[:] = sun
-        valid = np.all(weather == self._table_weather, axis=1) & (sun == self._table_sun)
+        steady = np.all(weather == self._last_weather[rows], axis=1) & (sun == self._last_sun[rows])
+        self._last_weather[rows] = weather
+        self._last_sun[rows] = sun
+        valid = np.all(weather == self._table_weather[rows], axis=1) & (sun == self._table_sun[rows])
         grid = self._pod_grid
         build = np.flatnonzero(steady & ~valid)
         if build.size:
             table = self.pod(np.tile(grid, build.size), np.repeat(weather[build], grid.size, axis=0),
                              np.repeat(sun[build], grid.size))
-            self._table[build] = np.clip(np.asarray(table, dtype=np.float64).reshape(build.size, grid.size), 0.0, 1.0)
-            self._table_weather[build] = weather[build]
-            self._table_sun[build] = sun[build]
+            envs = rows[build]
+            self._table[envs] = np.clip(np.asarray(table, dtype=np.float64).reshape(build.size, grid.size), 0.0, 1.0)
+            self._table_weather[envs] = weather[build]
+            self._table_sun[envs] = sun[build]
             valid[build] = True
         position = np.clip((z - grid[0]) / self._pod_step, 0.0, grid.size - 1.0)
         low = np.minimum(position.astype(np.int64), grid.size - 2)
         frac = position - low
-        lower = np.take_along_axis(self._table, low, axis=1)
-        upper = np.take_along_axis(self._table, low + 1, axis=1)
+        table = self._table if whole else self._table[rows]
+        lower = np.take_along_axis(table, low, axis=1)
+        upper = np.take_along_axis(table, low + 1, axis=1)
         pod = lower + frac * (upper - lower)
         direct = np.flatnonzero(~valid)
         if direct.size:
@@ -352,7 +409,7 @@ class BeliefMap:
         ratio = np.where(c >= self.config.confirm_threshold, 0.0, ratio)
         np.multiply.at(self._evidence, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
 
-    def _raise_detections(self, pos: np.ndarray, detections: np.ndarray) -> None:
+    def _raise_detections(self, pos: np.ndarray, detections: np.ndarray, rows: np.ndarray) -> None:
         cfg = self.config
         width, height = cfg.detection_image_size
         person = (detections[..., 0] == 0) & (detections[..., 1] > 0)  # (B, U, k)
@@ -362,4 +419,4 @@ class BeliefMap:
         gsd = camera.ground_sampling_distance(pos[b, u, 2], cfg.camera_fov_deg, width, tangent="numpy")
         ground = pos[b, u, :2] + np.stack([(detections[b, u, s, 2] - width / 2.0) * gsd,
                                            (detections[b, u, s, 3] - height / 2.0) * gsd], axis=-1)
-        self.raise_at(b, ground, detections[b, u, s, 1])
+        self.raise_at(rows[b], ground, detections[b, u, s, 1])

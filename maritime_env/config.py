@@ -40,14 +40,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ACTION_TYPES", "DETECTORS", "PRESETS", "REWARDS", "WEATHER_SCALES", "MaritimeSearchConfig", "make_config"]
+__all__ = ["ACTION_TYPES", "DETECTORS", "PRESETS", "REWARDS", "V0_OVERRIDES", "WEATHER_SCALES", "MaritimeSearchConfig",
+           "make_config"]
 
 #: Allowed values of the string-valued fields.
 ACTION_TYPES = ("continuous", "discrete")
 #: The built-in detector names; :func:`maritime_env.detectors.register_detector` adds more (the config accepts any
 #: name in :func:`maritime_env.detectors.registered_detectors`).
 DETECTORS = ("analytic", "image", "onnx")
-REWARDS = ("detections", "information")
+REWARDS = ("pos", "detections", "information")
+
+#: The overrides that give a config the v0 interface (``MaritimeSearch-v0``, ``maritime_search_v0``): no belief map in
+#: the observation, the paper's detection-count reward.
+V0_OVERRIDES: dict[str, Any] = {"belief_map": False, "reward": "detections"}
 
 #: The scale of each weather/sea-state quantity (what a value *can* be, not what an episode draws).
 #: fog and rain are AirSim's 0-1 sliders; wave length and amplitude are the Unreal ocean's units (cm).
@@ -116,14 +121,46 @@ class MaritimeSearchConfig:
     (a dict is accepted and stored as its pairs, so the config stays hashable and serializable), e.g.
     ``{"a person in water": 0, "ship": 1}``; unmapped model classes are dropped. None: the detector's default
     (:class:`maritime_env.detectors.ONNXDetector`). None for ``"analytic"``/``"image"``."""
-    reward: str = "detections"
-    """``"detections"``: paper's reward, number of ground-truth objects detected (correct class) in the image;
-    ``"information"``: increase of the team's best locational probability per object (paper Eq. (value))."""
+    reward: str = "pos"
+    """``"pos"`` (default): the search-theory reward, a bonus per newly confirmed object minus a penalty per false
+    confirmation, plus the potential-based shaping ``pos_reward_scale · (shaping_gamma · POS' − POS)`` with POS the
+    team's probability of success on its belief map (``belief_map`` must be on; module docstring of
+    :mod:`maritime_env.parallel_env`). ``"detections"``: the paper's reward, the number of ground-truth objects
+    detected (correct class) in the image (the v0 default); ``"information"``: the increase of the team's best
+    locational probability per object (paper Eq. (value))."""
     team_reward: bool = True
     """Share one reward among all UAVs. With ``reward="detections"`` the team reward counts *distinct* objects
     detected by any UAV this step, so five UAVs staring at the ship earn no more than one (it rewards spreading
     out), and a centralized critic that sees only the global state can predict it. ``False``: each UAV counts
-    the objects in its own image (the paper's literal per-image R_t). The information reward is always a team reward."""
+    the objects in its own image (the paper's literal per-image R_t). The information and POS rewards are always
+    team rewards."""
+    confirm_bonus: float = 1.0
+    """``reward="pos"``: reward per object confirmed for the first time (the task's own objective)."""
+    false_confirm_penalty: float = 0.5
+    """``reward="pos"``: penalty per false confirmation, a detection reported at or above ``confirm_threshold``
+    that is clutter or of the wrong class."""
+    pos_reward_scale: float = 1.0
+    """``reward="pos"``: weight of the POS shaping term; its episode sum is at most about 1 (a probability)."""
+    shaping_gamma: float = 0.99
+    """``reward="pos"``: the discount of the potential-based shaping F = γ·Φ(s') − Φ(s), Φ = POS. It leaves the
+    optimal policy of the bonus/penalty task unchanged (Ng, Harada and Russell 1999) when it equals the learner's
+    discount; the packaged YAMLs use 0.99."""
+
+    # --- belief map (v1) ---
+    belief_map: bool = True
+    """Keep the team's belief map (probability of containment over a grid, :mod:`maritime_env.belief`) in every env:
+    each agent's observation gains the keys ``"map"`` (an egocentric crop) and ``"map_coarse"`` (the whole map,
+    pooled), and ``"state"`` the pooled team map. False: the v0 observation (``"obs"`` and ``"state"`` only)."""
+    map_cells: int | None = None
+    """Cells per side of the belief map (cell size ``area_size / map_cells``). None: the smallest multiple of
+    ``map_coarse`` at least :func:`maritime_env.belief.default_cells` (cells about one camera footprint wide at the
+    middle of the start altitudes). It must be a multiple of ``map_coarse``."""
+    map_coarse: int = 8
+    """Cells per side of the pooled views (``"map_coarse"`` and the state's map): blocks of
+    ``map_cells / map_coarse`` cells."""
+    map_crop: int | None = None
+    """Side of the egocentric crop ``"map"`` in cells, odd (the UAV's cell in the middle). None: 9, or the largest
+    odd number not above ``map_cells``."""
 
     # --- UAVs and camera ---
     min_altitude: float = 10.0
@@ -292,8 +329,22 @@ class MaritimeSearchConfig:
                                  f"{sensor:.3f}: allowed the same aspect ratio (within 1 %)")
         if self.max_climb_speed is not None:
             _check_positive(self, "max_climb_speed")
+        _check_map(self)
 
     # ------------------------------------------------------------------ derived sizes
+    @property
+    def map_shape(self) -> tuple[int, int, int]:
+        """(cells, coarse cells, crop cells) per side of the belief map in force (``map_cells``, ``map_coarse``,
+        ``map_crop`` with their defaults resolved)."""
+        coarse = self.map_coarse
+        cells = self.map_cells
+        if cells is None:
+            cells = coarse * math.ceil(default_map_cells(self) / coarse)
+        crop = self.map_crop
+        if crop is None:
+            crop = min(9, cells if cells % 2 else cells - 1)
+        return int(cells), int(coarse), int(crop)
+
     @property
     def climb_speed(self) -> float:
         """The vertical speed limit in force [m/step]: ``max_climb_speed``, else ``max_speed``."""
@@ -362,6 +413,45 @@ def _check_detector(cfg: MaritimeSearchConfig) -> None:
                          f"(e.g. 'onnx'); detector={cfg.detector!r} takes neither: leave them None")
     if cfg.detector == "onnx" and weights is None:
         raise ValueError("detector_weights=None: detector='onnx' needs the path of a YOLOv8 / YOLO-World ONNX file")
+
+
+def default_map_cells(config: MaritimeSearchConfig) -> int:
+    """Cells per side of a belief map whose cells are no wider than the camera footprint (2 z tan(fov / 2)) at the
+    middle of the start altitudes, the altitudes a search flies at: one look covers about one cell."""
+    z = 0.5 * (config.initial_altitude_range[0] + config.initial_altitude_range[1])
+    width = 2.0 * z * math.tan(math.radians(config.camera_fov_deg) / 2.0)
+    return max(1, math.ceil(config.area_size / width))
+
+
+def _check_map(cfg: MaritimeSearchConfig) -> None:
+    for name in ("belief_map",):
+        if not isinstance(getattr(cfg, name), bool):
+            raise ValueError(f"{name}={getattr(cfg, name)!r}: allowed True or False")
+    for name in ("confirm_bonus", "false_confirm_penalty", "pos_reward_scale"):
+        _check_nonnegative(cfg, name)
+    if not _is_number(cfg.shaping_gamma) or not 0.0 < cfg.shaping_gamma <= 1.0:
+        raise ValueError(f"shaping_gamma={cfg.shaping_gamma!r}: allowed (0, 1] (the learner's discount)")
+    _check_int(cfg, "map_coarse", 1)
+    if cfg.map_coarse > 64:
+        raise ValueError(f"map_coarse={cfg.map_coarse!r}: allowed an integer in [1, 64]")
+    if cfg.map_cells is not None:
+        _check_int(cfg, "map_cells", 1)
+        if cfg.map_cells > 1024:
+            raise ValueError(f"map_cells={cfg.map_cells!r}: allowed None or an integer in [1, 1024]")
+        if cfg.map_cells % cfg.map_coarse:
+            raise ValueError(f"map_cells={cfg.map_cells!r} is not a multiple of map_coarse={cfg.map_coarse!r}: the "
+                             f"pooled views need whole blocks (allowed multiples of {cfg.map_coarse}, or None)")
+    if cfg.map_crop is not None:
+        _check_int(cfg, "map_crop", 1)
+        if cfg.map_crop % 2 == 0:
+            raise ValueError(f"map_crop={cfg.map_crop!r}: allowed an odd number of cells (the UAV's cell in the middle)")
+        cells = cfg.map_shape[0]
+        if cfg.map_crop > cells:
+            raise ValueError(f"map_crop={cfg.map_crop!r} is larger than the map ({cells} cells per side, map_cells="
+                             f"{cfg.map_cells!r}): allowed an odd number <= {cells}")
+    if cfg.reward == "pos" and not cfg.belief_map:
+        raise ValueError("reward='pos' needs the belief map (belief_map=True): POS is the map's probability of "
+                         "success; with belief_map=False use reward='detections' or 'information'")
 
 
 def _is_number(value: Any) -> bool:

@@ -24,9 +24,11 @@ import numpy as np
 
 from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
+from maritime_env.belief import BeliefMap
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
-__all__ = ["DISCRETE_MOVES", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays", "SimulationCore", "validate_reset_options"]
+__all__ = ["DISCRETE_MOVES", "MAP_CHANNELS", "MAP_COARSE_CHANNELS", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays",
+           "SimulationCore", "validate_reset_options"]
 
 RNG_CHUNK = 32
 N_CLUTTER_MODES = 3
@@ -36,6 +38,10 @@ DISCRETE_MOVES = np.array(
     [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
 _RESET_OPTION_KEYS = ("weather", "uav_positions", "object_positions")
+#: Channels of the observation key ``"map"`` (the egocentric crop); outside the map a cell reads POC 0, coverage 1.
+MAP_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates")
+#: Channels of ``"map_coarse"`` (the whole map in blocks).
+MAP_COARSE_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates", "self")
 
 
 class FrameArrays(NamedTuple):
@@ -219,6 +225,19 @@ class SimulationCore:
         self.obs_dim = 3 + 1 + 2 + 3 * (n_u - 1) + 5 * cfg.max_detections + 1
         self.state_dim = 3 * n_u + 6 * n_o + 8
 
+        # --- the team's belief map (config.belief_map): planner state that the observations and the "pos" reward read
+        self.belief: BeliefMap | None = None
+        if cfg.belief_map:
+            self.map_cells, self.map_coarse, self.map_crop = cfg.map_shape
+            self.belief = BeliefMap(cfg, n_b, cells=self.map_cells, coverage=True)
+            self.state_dim += 2 * self.map_coarse ** 2
+            self._rings["map"] = BufferRing()
+            self._rings["map_coarse"] = BufferRing()
+        #: the team's probability of success on its belief map after the last step (the "pos" reward's potential)
+        self.pos = np.zeros(n_b)
+        #: detections at or above confirm_threshold that were clutter or of the wrong class, in the last step (B,)
+        self.false_confirmations = np.zeros(n_b, dtype=np.int64)
+
     # ================================================================== reset
     def seed_env(self, env_index: int, seed: int | None) -> None:
         """(Re)create env ``env_index``'s generators from ``seed`` (None: fresh OS entropy)."""
@@ -316,7 +335,18 @@ class SimulationCore:
         self.terminated[idx] = False
         self.truncated[idx] = False
         self._update_confirmation(idx)
+        self.false_confirmations[idx] = 0
+        if self.belief is not None:
+            self._reset_map(idx)
         self._freeze_shared()
+
+    def _reset_map(self, idx: np.ndarray) -> None:
+        """The belief map of new episodes: the prior around the datum, the first looks, one step of known drift."""
+        belief = self.belief
+        belief.reset(idx, self.ship_initial_position[idx])
+        belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections, env_indices=idx)
+        belief.advect(self.weather, self.wind_direction, env_indices=idx)
+        self.pos[idx] = belief.found[idx]
 
     # ================================================================== step
     def actions_to_velocity(self, actions: np.ndarray) -> np.ndarray:
@@ -371,10 +401,24 @@ class SimulationCore:
         if cfg.weather_change_std > 0.0:
             self._change_weather(normals[:, base + 2 * n_o:base + 2 * n_o + 4])
         previous_best = self.best_probability
+        previous_confirmed = self.confirmed
         self._sense(slice(None))
         self._update_confirmation(slice(None))
+        self.false_confirmations = self._count_false_confirmations()
+        if self.belief is not None:
+            self.belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections)
+            self.belief.advect(self.weather, self.wind_direction)
+        terminated = np.all(self.confirmed, axis=1)
         correct = self.correct
-        if cfg.reward == "detections":
+        if cfg.reward == "pos":
+            found = self.belief.found.copy()
+            # potential-based shaping γΦ(s') − Φ(s), Φ = POS, with Φ = 0 once the episode terminates (Ng et al. 1999)
+            shaping = cfg.shaping_gamma * np.where(terminated, 0.0, found) - self.pos
+            newly = (self.confirmed & ~previous_confirmed).sum(axis=1)
+            team = (cfg.confirm_bonus * newly - cfg.false_confirm_penalty * self.false_confirmations
+                    + cfg.pos_reward_scale * shaping).astype(np.float32)
+            rewards = np.repeat(team[:, None], self.n_uavs, axis=1)
+        elif cfg.reward == "detections":
             if cfg.team_reward:
                 seen = correct[:, 0].copy()
                 for u in range(1, self.n_uavs):  # any over UAVs, one (B, O) pass each
@@ -387,9 +431,21 @@ class SimulationCore:
             gain = (self.best_probability - previous_best).sum(axis=1).astype(np.float32)
             rewards = np.repeat(gain[:, None], self.n_uavs, axis=1)
         self.rewards = rewards
-        self.terminated = np.all(self.confirmed, axis=1)
+        if self.belief is not None:
+            self.pos = self.belief.found.copy()
+        self.terminated = terminated
         self.truncated = (self.steps >= cfg.max_steps) & ~self.terminated
         self._freeze_shared()
+
+    def _count_false_confirmations(self) -> np.ndarray:
+        """(B,) detections this step at or above ``confirm_threshold`` that are clutter or of the wrong class."""
+        det = self.detections
+        sure = det[..., 1] >= self.config.confirm_threshold
+        if not sure.any():
+            return np.zeros(self.n_envs, dtype=np.int64)
+        oid = det[..., 6].astype(np.int64)
+        right = (oid >= 0) & (det[..., 0].astype(np.int64) == self.object_classes[np.maximum(oid, 0)])
+        return (sure & ~right).sum(axis=(1, 2))
 
     def _freeze_shared(self) -> None:
         """Make the arrays whose views infos hand out read-only: they are replaced, never written in place, so a
@@ -623,7 +679,91 @@ class SimulationCore:
         state[:, o + 4:o + 6] = self.wind_direction
         state[:, o + 6] = vis
         state[:, o + 7] = time_fraction
+        if self.belief is not None:  # the pooled team map: POC blocks, then team-coverage blocks
+            poc, team = self._pooled()[:2]
+            o += 8
+            n_c = self.map_coarse ** 2
+            state[:, o:o + n_c] = poc.reshape(n_b, -1)
+            state[:, o + n_c:o + 2 * n_c] = team.reshape(n_b, -1)
         return obs, state
+
+    def observation_arrays(self) -> dict[str, np.ndarray]:
+        """Every observation key of every agent, batched: ``"obs"`` (B, U, obs_dim), ``"state"`` (B, state_dim),
+        and with the belief map ``"map"`` and ``"map_coarse"`` (:meth:`observe_map`)."""
+        obs, state = self.observe()
+        arrays = {"obs": obs, "state": state}
+        if self.belief is not None:
+            arrays.update(self.observe_map())
+        return arrays
+
+    def _pooled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The belief map now: pooled POC (B, G, G) scaled to its largest block, pooled team coverage (B, G, G), the
+        full POC (B, g, g) scaled to its largest cell, and the UAVs' cells (B, U, 2) in the map (may lie outside)."""
+        belief = self.belief
+        g, n_c = self.map_cells, self.map_coarse
+        f = g // n_c
+        n_b = self.n_envs
+        mass = belief.mass * belief._evidence
+        poc_peak = mass.max(axis=(1, 2), keepdims=True)
+        poc = np.divide(mass, poc_peak, out=np.zeros_like(mass), where=poc_peak > 0)
+        blocks = mass.reshape(n_b, n_c, f, n_c, f).sum(axis=(2, 4))
+        peak = blocks.max(axis=(1, 2), keepdims=True)
+        poc_blocks = np.divide(blocks, peak, out=np.zeros_like(blocks), where=peak > 0)
+        team_blocks = belief.team_coverage.reshape(n_b, n_c, f, n_c, f).mean(axis=(2, 4))
+        cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size)
+        return poc_blocks, team_blocks, poc, cells.astype(np.int64)
+
+    def observe_map(self) -> dict[str, np.ndarray]:
+        """The belief map's observation keys of every agent (``config.belief_map``): ``"map"`` (B, U, 4, L, L), the
+        L × L cells around the UAV's own cell (:data:`MAP_CHANNELS`: POC scaled to the map's largest cell, the
+        UAV's own coverage, the team's, and the number of teammates in the cell over U − 1; outside the map POC 0
+        and coverage 1), and ``"map_coarse"`` (B, U, 5, G, G), the whole map in G × G blocks
+        (:data:`MAP_COARSE_CHANNELS`: POC per block scaled to the largest block, mean own and team coverage,
+        teammates per block over U − 1, and the block the UAV is in). float32 in [0, 1]; x is the first spatial axis."""
+        if self.belief is None:
+            raise RuntimeError("observe_map() needs the belief map: the config has belief_map=False")
+        belief = self.belief
+        n_b, n_u = self.n_envs, self.n_uavs
+        g, n_c, side = self.map_cells, self.map_coarse, self.map_crop
+        r, f = side // 2, g // n_c
+        poc_blocks, team_blocks, poc, cells = self._pooled()
+        team = belief.team_coverage  # (B, g, g)
+        own = belief.own_coverage  # (U, B, g, g)
+        inside = np.all((cells >= 0) & (cells < g), axis=-1)  # (B, U)
+        counts = np.zeros((n_b, g, g))
+        b_index = np.broadcast_to(np.arange(n_b)[:, None], (n_b, n_u))
+        np.add.at(counts, (b_index[inside], cells[..., 0][inside], cells[..., 1][inside]), 1.0)
+        mates = 1.0 / max(1, n_u - 1)
+        # the crop: cells[..] + (−r … r) per axis; outside the map masked
+        ix = cells[..., 0, None] + np.arange(-r, r + 1)  # (B, U, L)
+        iy = cells[..., 1, None] + np.arange(-r, r + 1)
+        ok_x, ok_y = (ix >= 0) & (ix < g), (iy >= 0) & (iy < g)
+        np.clip(ix, 0, g - 1, out=ix)
+        np.clip(iy, 0, g - 1, out=iy)
+        mask = ok_x[..., :, None] & ok_y[..., None, :]  # (B, U, L, L)
+        env_level = np.stack([poc, team, counts], axis=-1)  # (B, g, g, 3): one gather for the env-level channels
+        bi = np.arange(n_b)[:, None, None, None]
+        picked = env_level[bi, ix[..., :, None], iy[..., None, :]]  # (B, U, L, L, 3)
+        ui = np.arange(n_u)[None, :, None, None]
+        own_crop = own[ui, bi, ix[..., :, None], iy[..., None, :]]  # (B, U, L, L)
+        crop = self._rings["map"].take((n_b, n_u, len(MAP_CHANNELS), side, side), np.float32)
+        crop[:, :, 0] = np.where(mask, picked[..., 0], 0.0)
+        crop[:, :, 1] = np.where(mask, own_crop, 1.0)
+        crop[:, :, 2] = np.where(mask, picked[..., 1], 1.0)
+        mates_crop = picked[..., 2]
+        mates_crop[:, :, r, r] -= inside  # the UAV itself is not its own teammate
+        crop[:, :, 3] = np.where(mask, mates_crop * mates, 0.0)
+        coarse = self._rings["map_coarse"].take((n_b, n_u, len(MAP_COARSE_CHANNELS), n_c, n_c), np.float32)
+        coarse[:, :, 0] = poc_blocks[:, None]
+        coarse[:, :, 1] = own.reshape(n_u, n_b, n_c, f, n_c, f).mean(axis=(3, 5)).transpose(1, 0, 2, 3)
+        coarse[:, :, 2] = team_blocks[:, None]
+        block_counts = counts.reshape(n_b, n_c, f, n_c, f).sum(axis=(2, 4))
+        mine = np.zeros((n_b, n_u, n_c, n_c))
+        bu = np.nonzero(inside)
+        mine[bu[0], bu[1], cells[..., 0][inside] // f, cells[..., 1][inside] // f] = 1.0
+        coarse[:, :, 3] = (block_counts[:, None] - mine) * mates
+        coarse[:, :, 4] = mine
+        return {"map": crop, "map_coarse": coarse}
 
     def _detection_slots(self, pos: np.ndarray, slots: np.ndarray) -> None:
         """Write the observation's detection slots into ``slots`` (B·U, k, 5) float32 (a view of the observation):

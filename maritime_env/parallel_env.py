@@ -123,7 +123,7 @@ from pettingzoo import ParallelEnv
 
 from maritime_env import camera
 from maritime_env.config import MaritimeSearchConfig, make_config
-from maritime_env.core import SimulationCore
+from maritime_env.core import MAP_CHANNELS, MAP_COARSE_CHANNELS, SimulationCore
 from maritime_env.viewer import HumanViewer, import_pygame
 
 __all__ = ["OBSERVATION_FORMATS", "MaritimeSearchParallelEnv", "build_spaces", "parallel_env"]
@@ -134,10 +134,15 @@ OBSERVATION_FORMATS = ("dict", "flat")
 
 def build_spaces(cfg: MaritimeSearchConfig, core: SimulationCore) -> tuple[spaces.Dict, spaces.Space]:
     """The per-agent observation and action spaces of a config (shared by the ParallelEnv and the VecEnvs)."""
-    observation_space = spaces.Dict({
+    keys: dict[str, spaces.Space] = {
         "obs": spaces.Box(-1.0, 1.0, (core.obs_dim,), dtype=np.float32),
         "state": spaces.Box(-1.0, 1.0, (core.state_dim,), dtype=np.float32),
-    })
+    }
+    if core.belief is not None:
+        crop, coarse = core.map_crop, core.map_coarse
+        keys["map"] = spaces.Box(0.0, 1.0, (len(MAP_CHANNELS), crop, crop), dtype=np.float32)
+        keys["map_coarse"] = spaces.Box(0.0, 1.0, (len(MAP_COARSE_CHANNELS), coarse, coarse), dtype=np.float32)
+    observation_space = spaces.Dict(keys)
     if cfg.action_type == "continuous":
         action_space: spaces.Space = spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)
     else:
@@ -149,7 +154,7 @@ class MaritimeSearchParallelEnv(ParallelEnv):
     """PettingZoo ParallelEnv over :class:`~maritime_env.core.SimulationCore` with a batch of one."""
 
     metadata: ClassVar[dict[str, Any]] = {
-        "name": "maritime_search_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True,
+        "name": "maritime_search_v1", "render_modes": ["human", "rgb_array"], "is_parallelizable": True,
         "render_fps": 10,
     }
 
@@ -247,12 +252,24 @@ class MaritimeSearchParallelEnv(ParallelEnv):
         return self.core.camera_scene(0, self.possible_agents.index(agent))
 
     def _observations(self) -> dict[str, Any]:
-        obs, state = self.core.observe()
+        arrays = self.core.observation_arrays()
+        n = len(self.possible_agents)
+        state = arrays["state"]
         if self.observation_format == "flat":  # the Dict's parts in the Dict space's order, as spaces.flatten does
-            parts = {"obs": obs[0], "state": np.broadcast_to(state[0], (len(self.possible_agents), state.shape[1]))}
+            parts = {"obs": arrays["obs"][0], "state": np.broadcast_to(state[0], (n, state.shape[1]))}
+            for key in ("map", "map_coarse"):
+                if key in arrays:
+                    parts[key] = arrays[key][0].reshape(n, -1)
             flat = np.concatenate([parts[key] for key in self._dict_observation_space.spaces], axis=1)
             return dict(zip(self.possible_agents, flat, strict=True))
-        return {a: {"obs": obs[0, i], "state": state[0].copy()} for i, a in enumerate(self.possible_agents)}
+        maps = [key for key in ("map", "map_coarse") if key in arrays]
+        out = {}
+        for i, a in enumerate(self.possible_agents):
+            entry = {"obs": arrays["obs"][0, i], "state": state[0].copy()}
+            for key in maps:
+                entry[key] = arrays[key][0, i].copy()
+            out[a] = entry
+        return out
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         return dict(zip(self.possible_agents, self.core.agent_infos(), strict=True))

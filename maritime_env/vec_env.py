@@ -212,14 +212,18 @@ class BatchedMaritimeVecEnv(VecEnv):
         self._reset_options()
         self.reset_infos = self._infos(None)
         self.step_frames = self.current_frames = self.core.frame_arrays()
-        obs, state = self.core.observe()
-        return self._flatten(obs, state)
+        return self._flatten(self.core.observation_arrays())
 
-    def _flatten(self, obs: np.ndarray, state: np.ndarray) -> dict[str, np.ndarray]:
+    def _flatten(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         # np.repeat(state, n_uavs, axis=0), written into an earlier step's array that nothing holds any more
+        state = arrays["state"]
         states = self._state_ring.take((self.num_envs, state.shape[-1]), state.dtype)
         np.copyto(states.reshape(self.n_copies, self.n_uavs, -1), state[:, None, :])
-        return {"obs": obs.reshape(self.num_envs, -1), "state": states}
+        out = {"obs": arrays["obs"].reshape(self.num_envs, -1), "state": states}
+        for key in ("map", "map_coarse"):
+            if key in arrays:
+                out[key] = arrays[key].reshape(self.num_envs, *arrays[key].shape[2:])
+        return out
 
     # ------------------------------------------------------------------ step
     def step_async(self, actions: np.ndarray) -> None:
@@ -252,18 +256,22 @@ class BatchedMaritimeVecEnv(VecEnv):
         self.step_frames = self.current_frames = core.frame_arrays()
         rewards = core.rewards.reshape(-1).copy()
         dones = np.repeat(terminated | truncated, n_u)
-        obs, state = core.observe()
+        arrays = core.observation_arrays()
         if done_envs.size:
+            maps = [key for key in ("map", "map_coarse") if key in arrays]
             for b in done_envs.tolist():
                 for u in range(n_u):
-                    infos[b * n_u + u]["terminal_observation"] = {"obs": obs[b, u].copy(), "state": state[b].copy()}
+                    terminal = {"obs": arrays["obs"][b, u].copy(), "state": arrays["state"][b].copy()}
+                    for key in maps:
+                        terminal[key] = arrays[key][b, u].copy()
+                    infos[b * n_u + u]["terminal_observation"] = terminal
             core.reset(done_envs)
             reset_infos = self._infos(done_envs)
             for j, b in enumerate(done_envs.tolist()):
                 self.reset_infos[b * n_u:(b + 1) * n_u] = reset_infos[j * n_u:(j + 1) * n_u]
             self.current_frames = core.frame_arrays()
-            obs, state = core.observe()
-        return self._flatten(obs, state), rewards, dones, infos
+            arrays = core.observation_arrays()
+        return self._flatten(arrays), rewards, dones, infos
 
     def _infos(self, env_indices: np.ndarray | None, time_limit_truncated: np.ndarray | None = None
                ) -> list[dict[str, Any]]:

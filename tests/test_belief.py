@@ -188,7 +188,7 @@ def test_the_pod_table_matches_the_provider():
             weather = weather + np.array([0.01, 0.0, 0.0, 1.0])  # the weather moves: asked directly this step
         z = rng.uniform(SAR.min_altitude, SAR.max_altitude, (3, 5))
         expected = m.pod(z.reshape(-1), np.repeat(weather, 5, axis=0), np.repeat(sun, 5)).reshape(3, 5)
-        np.testing.assert_allclose(m._pod(z, weather, sun), expected, atol=0.02)
+        np.testing.assert_allclose(m._pod(z, weather, sun, np.arange(len(z)), True), expected, atol=0.02)
 
 
 @pytest.mark.parametrize("fog, rain, amplitude", [(0.0, 0.0, 5.0), (0.15, 0.5, 40.0), (0.28, 0.9, 75.0)])

@@ -11,6 +11,7 @@ from pettingzoo.test import api_test, parallel_api_test
 
 import maritime_env
 from maritime_env import PRESETS, MaritimeSearchConfig
+from maritime_env.config import V0_OVERRIDES
 
 INFO_KEYS = {"detections", "pose", "weather", "step", "locational_probabilities", "n_false_positives", "sun_elevation",
              "datum"}
@@ -40,14 +41,20 @@ def test_aec_api():
 
 def test_metadata_and_cached_spaces():
     env = maritime_env.parallel_env()
-    assert env.metadata["name"] == "maritime_search_v0"
+    assert env.metadata["name"] == "maritime_search_v1"
     assert env.metadata["render_modes"] == ["human", "rgb_array"]
     assert env.metadata["is_parallelizable"]
     assert env.possible_agents == [f"uav_{i}" for i in range(5)]
     assert env.observation_space("uav_0") is env.observation_space("uav_0")
     assert env.action_space("uav_3") is env.action_space("uav_3")
     assert env.observation_space("uav_0")["obs"].shape == (59,)
-    assert env.observation_space("uav_0")["state"].shape == (41,)
+    # v1: the pooled 8 × 8 team map (POC and team coverage) after the 41 numbers of v0, and the two map keys
+    assert env.observation_space("uav_0")["state"].shape == (41 + 2 * 64,)
+    assert env.observation_space("uav_0")["map"].shape == (4, 7, 7)  # 8 cells of 62.5 m: the largest odd crop is 7
+    assert env.observation_space("uav_0")["map_coarse"].shape == (5, 8, 8)
+    v0 = maritime_env.parallel_env(**V0_OVERRIDES)
+    assert list(v0.observation_space("uav_0").spaces) == ["obs", "state"]
+    assert v0.observation_space("uav_0")["state"].shape == (41,)
 
 
 def test_paper_preset_matches_table():
@@ -177,7 +184,7 @@ def _calm_scene(env, seed=0, altitude=12.0):
 
 
 def test_confirmation_terminates_and_detection_reward_counts_objects():
-    env = maritime_env.parallel_env("easy", action_type="discrete")
+    env = maritime_env.parallel_env("easy", action_type="discrete", reward="detections")
     _calm_scene(env)
     total = 0
     for _ in range(20):
@@ -198,7 +205,7 @@ def test_confirmation_terminates_and_detection_reward_counts_objects():
 
 
 def test_individual_and_information_rewards():
-    env = maritime_env.parallel_env("easy", action_type="discrete", team_reward=False)
+    env = maritime_env.parallel_env("easy", action_type="discrete", team_reward=False, reward="detections")
     _calm_scene(env)
     _, rewards, _, _, infos = env.step({a: 0 for a in env.agents})
     for a in env.possible_agents:

@@ -120,7 +120,8 @@ def test_flat_observations_are_the_flattened_dict():
     dict_space = dict_env.observation_space(agent)
     space = flat_env.observation_space(agent)
     assert isinstance(space, spaces.Box) and space == spaces.flatten_space(dict_space)
-    assert space.shape == (dict_space["obs"].shape[0] + dict_space["state"].shape[0],) and space.dtype == np.float32
+    assert space.shape == (sum(int(np.prod(s.shape)) for s in dict_space.spaces.values()),) and space.dtype == np.float32
+    assert list(dict_space.spaces) == ["map", "map_coarse", "obs", "state"]  # gymnasium sorts the keys
     flat_obs, _ = flat_env.reset(seed=4)
     dict_obs, _ = dict_env.reset(seed=4)
     rng = np.random.default_rng(1)

@@ -20,7 +20,7 @@ TINY = {
 EXPECTED = {
     "quickstart.py": "actions of the 20 UAVs",
     "centralized_critic.py": "decentralized predict works",
-    "dsa_survey_and_fit.py": "actor keys: ('obs', 'ambiguity')",
+    "dsa_survey_and_fit.py": "actor keys: ('obs', 'ambiguity', 'map', 'map_coarse')",
     "compare_with_ppo.py": "erppo",
     "retraining.py": "reward gap (ERPPO - MAPPO)",
 }

@@ -5,6 +5,7 @@ This package is the algorithm alone: it imports neither the DSA learner (:mod:`s
 """
 
 from sb3_erppo.erppo.buffers import ERDictRolloutBuffer, ERRolloutBuffer
+from sb3_erppo.erppo.extractors import GridCNN, MapExtractor
 from sb3_erppo.erppo.erppo import ER_ENTROPIES, ER_GATINGS, ERPPO, UNKNOWN_AMBIGUITY, parse_quantile
 from sb3_erppo.erppo.policies import (
     CentralizedCriticPolicy,
@@ -23,6 +24,8 @@ __all__ = [
     "CentralizedCriticPolicy",
     "CnnPolicy",
     "ERDictRolloutBuffer",
+    "GridCNN",
+    "MapExtractor",
     "ERRolloutBuffer",
     "MlpPolicy",
     "MultiInputPolicy",

@@ -3,7 +3,7 @@
 ``CentralizedCriticPolicy`` implements centralized training with decentralized execution: the actor reads only
 its *actor keys* (default ``"obs"``, plus ``"ambiguity"`` when the space has it) and the critic reads only its
 *critic keys* (default ``"state"``, the global state). SB3's ``share_features_extractor=False`` alone does not do
-this: both of its extractors see the whole Dict. Here each side gets a ``CombinedExtractor`` built on the
+this: both of its extractors see the whole Dict. Here each side gets its own extractor built on the
 sub-space of its own keys, so a change of ``"state"`` cannot reach the actor (tests/test_policies.py proves it),
 and ``predict({"obs": ...})`` works without ``"state"``.
 
@@ -38,11 +38,13 @@ from gymnasium import spaces
 from stable_baselines3.common.distributions import DiagGaussianDistribution, Distribution
 from stable_baselines3.common.policies import ActorCriticCnnPolicy, ActorCriticPolicy, BaseModel, MultiInputActorCriticPolicy
 from stable_baselines3.common.preprocessing import get_action_dim, is_image_space, maybe_transpose
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.common.utils import get_device, is_vectorized_observation, obs_as_tensor
 from torch import nn
 from torch.distributions import Normal
+
+from sb3_erppo.erppo.extractors import MapExtractor
 
 _base_extract_features = BaseModel.extract_features
 
@@ -319,10 +321,12 @@ class CentralizedCriticPolicy(StateDependentStdMixin, MultiInputActorCriticPolic
 
     All of SB3's ``MultiInputActorCriticPolicy`` arguments keep their meaning, except that the features extractor
     can never be shared (``share_features_extractor=True`` raises): each side builds ``features_extractor_class`` on
-    the sub-space of its own keys.
+    the sub-space of its own keys. The default extractor is :class:`~sb3_erppo.erppo.extractors.MapExtractor`: a
+    small CNN per map key, otherwise exactly SB3's ``CombinedExtractor``.
 
     :param actor_keys: Dict keys the actor (and so deployment) reads. Default: ``("obs",)``, plus ``"ambiguity"``
-        when the observation space has that key (the DSA learner's M̂ is the paper's inductive bias for the actor).
+        (the DSA learner's M̂, the paper's inductive bias for the actor), ``"map"`` and ``"map_coarse"`` (the
+        simulator's belief map) when the observation space has them.
     :param critic_keys: Dict keys the critic reads. Default ``("state",)``: the environment's global state.
         With parameter sharing every agent's critic input is then the same; add ``"obs"`` to give the critic the
         agent's own view too (MAPPO's "agent-specific global state").
@@ -350,7 +354,7 @@ class CentralizedCriticPolicy(StateDependentStdMixin, MultiInputActorCriticPolic
         full_std: bool = True,
         use_expln: bool = False,
         squash_output: bool = False,
-        features_extractor_class: type[BaseFeaturesExtractor] = CombinedExtractor,
+        features_extractor_class: type[BaseFeaturesExtractor] = MapExtractor,
         features_extractor_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = False,
         normalize_images: bool = True,
@@ -373,7 +377,7 @@ class CentralizedCriticPolicy(StateDependentStdMixin, MultiInputActorCriticPolic
                 "features extractor: share_features_extractor must be False"
             )
         if actor_keys is None:
-            actor_keys = ("obs", "ambiguity") if "ambiguity" in observation_space.spaces else ("obs",)
+            actor_keys = tuple(k for k in ("obs", "ambiguity", "map", "map_coarse") if k in observation_space.spaces)
         self.actor_keys = _check_keys(observation_space, actor_keys, "actor")
         self.critic_keys = _check_keys(observation_space, critic_keys, "critic")
         if not (isinstance(critic_lr_scale, (int, float)) and np.isfinite(critic_lr_scale) and critic_lr_scale > 0):

@@ -1,5 +1,5 @@
 # SB3's DQN with parameter sharing on the local observation (discrete actions only).
-MaritimeSearchDiscrete-v0:
+MaritimeSearchDiscrete-v0: &maritime_discrete
   n_envs: 64
   n_timesteps: !!float 1e6
   policy: MlpPolicy
@@ -20,3 +20,6 @@ MaritimeSearchDiscrete-v0:
   exploration_fraction: 0.2
   exploration_final_eps: 0.05
   policy_kwargs: "dict(net_arch=[128, 128])"
+
+# v1 (the belief map in the observation, the POS reward): the same settings.
+MaritimeSearchDiscrete-v1: *maritime_discrete

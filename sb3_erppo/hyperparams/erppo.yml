@@ -38,5 +38,9 @@ MaritimeSearch-v0: &maritime
     retrain_epochs: 2
     buffer_size: 200000
 
-MaritimeSearchDiscrete-v0:
+MaritimeSearchDiscrete-v0: &maritime_discrete
   <<: *maritime
+
+# v1 (the belief map in the observation, the POS reward): the same settings.
+MaritimeSearch-v1: *maritime
+MaritimeSearchDiscrete-v1: *maritime_discrete

@@ -23,5 +23,9 @@ MaritimeSearch-v0: &maritime
   huber_delta: 10.0
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), layer_norm=True, normalize_value=True, optimizer_kwargs=dict(fused=True))"
 
-MaritimeSearchDiscrete-v0:
+MaritimeSearchDiscrete-v0: &maritime_discrete
   <<: *maritime
+
+# v1 (the belief map in the observation, the POS reward): the same settings.
+MaritimeSearch-v1: *maritime
+MaritimeSearchDiscrete-v1: *maritime_discrete

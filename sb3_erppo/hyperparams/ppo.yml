@@ -13,5 +13,9 @@ MaritimeSearch-v0: &maritime
   ent_coef: 0.0
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), actor_keys=('obs',), critic_keys=('obs',), optimizer_kwargs=dict(fused=True))"
 
-MaritimeSearchDiscrete-v0:
+MaritimeSearchDiscrete-v0: &maritime_discrete
   <<: *maritime
+
+# v1 (the belief map in the observation, the POS reward): the same settings.
+MaritimeSearch-v1: *maritime
+MaritimeSearchDiscrete-v1: *maritime_discrete

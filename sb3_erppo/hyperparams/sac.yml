@@ -1,5 +1,5 @@
 # SAC with parameter sharing on the local observation (continuous actions only).
-MaritimeSearch-v0:
+MaritimeSearch-v0: &maritime
   n_envs: 64
   n_timesteps: !!float 1e6
   policy: MlpPolicy
@@ -18,3 +18,6 @@ MaritimeSearch-v0:
   # (benchmarks/offpolicy_throughput.py)
   gradient_steps: 64
   policy_kwargs: "dict(net_arch=[128, 128])"
+
+# v1 (the belief map in the observation, the POS reward): the same settings.
+MaritimeSearch-v1: *maritime

@@ -36,6 +36,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize, sync_envs_normalization
 
+from maritime_env.config import V0_OVERRIDES
 from sb3_erppo.dsa import AmbiguityObservation, DSACallback, DSALearner, survey
 from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY
 
@@ -59,10 +60,14 @@ __all__ = [
 
 HYPERPARAMS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "hyperparams")
 
-#: gymnasium id -> simulator config overrides
+#: gymnasium id -> simulator config overrides. v1 (the belief map in the observation, the POS reward) is the current
+#: interface; v0 keeps the first release's observation and detection-count reward (maritime_env.config.V0_OVERRIDES),
+#: so that runs saved with it load and play as they were trained.
 MARITIME_ENV_IDS: dict[str, dict[str, Any]] = {
-    "MaritimeSearch-v0": {"action_type": "continuous"},
-    "MaritimeSearchDiscrete-v0": {"action_type": "discrete"},
+    "MaritimeSearch-v1": {"action_type": "continuous"},
+    "MaritimeSearchDiscrete-v1": {"action_type": "discrete"},
+    "MaritimeSearch-v0": {"action_type": "continuous", **V0_OVERRIDES},
+    "MaritimeSearchDiscrete-v0": {"action_type": "discrete", **V0_OVERRIDES},
 }
 
 #: seeds of evaluation envs are offset by this, so evaluation never replays training episodes
