@@ -135,10 +135,14 @@ class BeliefMap:
     :param coverage: also keep each UAV's and the team's coverage: per cell, the probability that the looks so far
         would have detected a person there, ``1 − Π(1 − POD · overlap)`` over the UAV's (the team's) looks, in the
         map's drifting frame (:attr:`own_coverage`, :attr:`team_coverage`)
+
+    :param blocks: with ``coverage``, also keep the coverage pooled over ``blocks × blocks`` blocks of cells
+        (:attr:`own_block_coverage`, :attr:`team_block_coverage`), updated with each look instead of summed over the
+        whole map every step; ``cells`` must be a multiple of it. 0: not kept
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int, cells: int | None = None,
-                 pod: PODProvider | None = None, coverage: bool = False) -> None:
+                 pod: PODProvider | None = None, coverage: bool = False, blocks: int = 0) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
         cells = default_cells(config) if cells is None else cells
@@ -158,10 +162,25 @@ class BeliefMap:
         self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
         self._velocity = np.zeros((self.n_envs, 2))  # the known drift and spread, cached per weather and wind
         self._spread = np.zeros(self.n_envs)
-        # coverage as the probability of having missed a person in the cell: (U, B, g+1, g+1) per UAV, (B, g+1, g+1)
+        # coverage as the probability of having missed a person in the cell: (U, B, g+1, g+1) per UAV, (B, g+1, g+1);
+        # the trash row and column hold 0 (outside the map counts as covered: there is nothing to find)
         self.coverage = bool(coverage)
         self._own_miss = np.ones((config.n_uavs if coverage else 0, self.n_envs, g + 1, g + 1))
         self._team_miss = np.ones((self.n_envs if coverage else 0, g + 1, g + 1))
+        for miss in (self._own_miss, self._team_miss):
+            miss[..., g, :] = 0.0
+            miss[..., :, g] = 0.0
+        if isinstance(blocks, bool) or not isinstance(blocks, (int, np.integer)) or blocks < 0 \
+                or (blocks and (not coverage or g % blocks)):
+            raise ValueError(f"blocks={blocks!r}: allowed 0, or with coverage=True a divisor of cells={g}")
+        self.blocks = int(blocks)
+        n_blocks = self.blocks ** 2 + 1  # per env: the blocks, then one for the trash cells
+        self._block_size = g // self.blocks if self.blocks else 0
+        # summed miss probability per block (the trash block unused): (U, B·(G²+1)) and (B·(G²+1),)
+        self._own_block_miss = np.zeros((config.n_uavs if self.blocks else 0, self.n_envs * n_blocks))
+        self._team_block_miss = np.zeros(self.n_envs * n_blocks if self.blocks else 0)
+        self._own_block_miss[:] = self._block_size ** 2
+        self._team_block_miss[:] = self._block_size ** 2
         self._drift_weather = np.full((self.n_envs, 4), np.nan)
         self._drift_wind = np.full((self.n_envs, 2), np.nan)
         self._pending = np.zeros(self.n_envs)  # variance [m²] of the spread not yet applied as a blur
@@ -203,6 +222,20 @@ class BeliefMap:
         return 1.0 - self._own_miss[:, :, :-1, :-1]
 
     @property
+    def own_block_coverage(self) -> np.ndarray:
+        """(U, B, G, G) each UAV's mean coverage per block of cells (``blocks`` = G)."""
+        n = self.blocks
+        return 1.0 - self._own_block_miss.reshape(-1, self.n_envs, n * n + 1)[..., :-1].reshape(
+            -1, self.n_envs, n, n) / self._block_size ** 2
+
+    @property
+    def team_block_coverage(self) -> np.ndarray:
+        """(B, G, G) the team's mean coverage per block of cells (``blocks`` = G)."""
+        n = self.blocks
+        return 1.0 - self._team_block_miss.reshape(self.n_envs, n * n + 1)[:, :-1].reshape(
+            self.n_envs, n, n) / self._block_size ** 2
+
+    @property
     def team_coverage(self) -> np.ndarray:
         """(B, cells, cells) the team's coverage of each cell (``coverage=True``)."""
         return 1.0 - self._team_miss[:, :-1, :-1]
@@ -236,8 +269,14 @@ class BeliefMap:
         self._last_weather[idx] = np.nan
         self._last_sun[idx] = np.nan
         if self.coverage:
-            self._own_miss[:, idx] = 1.0
-            self._team_miss[idx] = 1.0
+            g = self.cells
+            self._own_miss[:, idx, :g, :g] = 1.0
+            self._team_miss[idx, :g, :g] = 1.0
+        if self.blocks:
+            n_blocks = self.blocks ** 2 + 1
+            at = (idx[:, None] * n_blocks + np.arange(n_blocks)).reshape(-1)
+            self._own_block_miss[:, at] = self._block_size ** 2
+            self._team_block_miss[at] = self._block_size ** 2
         self.offset[idx] = 0.0
         self.found[idx] = 0.0
         self._age[idx] = 0.0
@@ -343,6 +382,14 @@ class BeliefMap:
         if self.coverage and n_u != self._own_miss.shape[0]:
             raise ValueError(f"uav_positions holds {n_u} UAVs, the map's coverage {self._own_miss.shape[0]}")
         team = self._team_miss.reshape(-1)
+        if self.blocks:  # each window cell's block, (U, B, k²), the trash cells in the env's last block
+            n_blocks, f = self.blocks ** 2 + 1, self._block_size
+            bx, by = index[:, :, 0] // f, index[:, :, 1] // f  # (B, U, k); the trash index g gives blocks
+            local = (bx[..., :, None] * self.blocks + by[..., None, :])
+            local[(bx == self.blocks)[..., :, None] | (by == self.blocks)[..., None, :]] = n_blocks - 1
+            block = local + (rows * n_blocks)[:, None, None, None]
+            block = np.ascontiguousarray(block.transpose(1, 0, 2, 3).reshape(n_u, n_b, -1))
+            n_all_blocks = self.n_envs * n_blocks
         for u in range(n_u):  # one UAV's window holds distinct cells (the trash cells have q = 0): safe fancy indexing
             cells = flat[u]
             values = mass[cells]
@@ -350,10 +397,16 @@ class BeliefMap:
             mass[cells] = values - removed
             gained += removed.sum(axis=1)
             if self.coverage:
-                keep = 1.0 - q[u]
                 own = self._own_miss[u].reshape(-1)
-                own[cells] *= keep
-                team[cells] *= keep
+                seen = own[cells]
+                lost = seen * q[u]
+                own[cells] = seen - lost
+                seen_team = team[cells]
+                lost_team = seen_team * q[u]
+                team[cells] = seen_team - lost_team
+                if self.blocks:
+                    self._own_block_miss[u] -= np.bincount(block[u].reshape(-1), lost.reshape(-1), n_all_blocks)
+                    self._team_block_miss -= np.bincount(block[u].reshape(-1), lost_team.reshape(-1), n_all_blocks)
         self.found[rows] = np.clip(self.found[rows] + gained, 0.0, 1.0)
         if detections is not None:  # evidence for a cell, after the search's accounting: a detection is no success
             self._raise_detections(pos, np.asarray(detections), rows)

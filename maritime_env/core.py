@@ -38,6 +38,8 @@ DISCRETE_MOVES = np.array(
     [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64
 )
 _RESET_OPTION_KEYS = ("weather", "uav_positions", "object_positions")
+#: POC values below this fraction of the map's peak are observed as 0 (module constant of :meth:`SimulationCore.observe_map`)
+MAP_FLOOR = 1e-6
 #: Channels of the observation key ``"map"`` (the egocentric crop); outside the map a cell reads POC 0, coverage 1.
 MAP_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates")
 #: Channels of ``"map_coarse"`` (the whole map in blocks).
@@ -229,10 +231,12 @@ class SimulationCore:
         self.belief: BeliefMap | None = None
         if cfg.belief_map:
             self.map_cells, self.map_coarse, self.map_crop = cfg.map_shape
-            self.belief = BeliefMap(cfg, n_b, cells=self.map_cells, coverage=True)
+            self.belief = BeliefMap(cfg, n_b, cells=self.map_cells, coverage=True, blocks=self.map_coarse)
             self.state_dim += 2 * self.map_coarse ** 2
             self._rings["map"] = BufferRing()
             self._rings["map_coarse"] = BufferRing()
+        self._map_version = 0  # bumped by every step and reset: the pooled map is computed once per version
+        self._map_cache: tuple[int, Any] = (-1, None)
         #: the team's probability of success on its belief map after the last step (the "pos" reward's potential)
         self.pos = np.zeros(n_b)
         #: detections at or above confirm_threshold that were clutter or of the wrong class, in the last step (B,)
@@ -338,6 +342,7 @@ class SimulationCore:
         self.false_confirmations[idx] = 0
         if self.belief is not None:
             self._reset_map(idx)
+        self._map_version += 1
         self._freeze_shared()
 
     def _reset_map(self, idx: np.ndarray) -> None:
@@ -433,6 +438,7 @@ class SimulationCore:
         self.rewards = rewards
         if self.belief is not None:
             self.pos = self.belief.found.copy()
+        self._map_version += 1
         self.terminated = terminated
         self.truncated = (self.steps >= cfg.max_steps) & ~self.terminated
         self._freeze_shared()
@@ -680,7 +686,8 @@ class SimulationCore:
         state[:, o + 6] = vis
         state[:, o + 7] = time_fraction
         if self.belief is not None:  # the pooled team map: POC blocks, then team-coverage blocks
-            poc, team = self._pooled()[:2]
+            pooled = self._pooled()
+            poc, team = pooled["poc_blocks"], pooled["team_blocks"]
             o += 8
             n_c = self.map_coarse ** 2
             state[:, o:o + n_c] = poc.reshape(n_b, -1)
@@ -696,22 +703,47 @@ class SimulationCore:
             arrays.update(self.observe_map())
         return arrays
 
-    def _pooled(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The belief map now: pooled POC (B, G, G) scaled to its largest block, pooled team coverage (B, G, G), the
-        full POC (B, g, g) scaled to its largest cell, and the UAVs' cells (B, U, 2) in the map (may lie outside)."""
+    def _pooled(self) -> dict[str, np.ndarray]:
+        """The belief map now, computed once per step or reset: ``poc_blocks`` (B, G, G) POC per block scaled to the
+        largest block, ``team_blocks`` (B, G, G) the team's mean coverage per block, ``poc`` (B, g+1, g+1) POC per cell
+        scaled to the largest cell (0 in the trash row and column), and ``cells`` (B, U, 2) the UAVs' cells in the map
+        (may lie outside it)."""
+        if self._map_cache[0] == self._map_version:
+            return self._map_cache[1]
         belief = self.belief
-        g, n_c = self.map_cells, self.map_coarse
-        f = g // n_c
-        n_b = self.n_envs
-        mass = belief.mass * belief._evidence
-        poc_peak = mass.max(axis=(1, 2), keepdims=True)
-        poc = np.divide(mass, poc_peak, out=np.zeros_like(mass), where=poc_peak > 0)
-        blocks = mass.reshape(n_b, n_c, f, n_c, f).sum(axis=(2, 4))
-        peak = blocks.max(axis=(1, 2), keepdims=True)
+        g = self.map_cells
+        mass = np.zeros_like(belief._mass)
+        np.multiply(belief._mass[:, :g, :g], belief._evidence, out=mass[:, :g, :g])
+        peak = mass.reshape(self.n_envs, -1).max(axis=1)[:, None, None]
+        poc = mass / np.where(peak > 0, peak, 1.0)
+        # below a millionth of the peak a cell reads 0: the blur leaves values that would be float32 denormals,
+        # which slow every network that reads them by several times on x86
+        poc[poc < MAP_FLOOR] = 0.0
+        blocks = self._block_sums(mass)
+        peak = blocks.reshape(self.n_envs, -1).max(axis=1)[:, None, None]
         poc_blocks = np.divide(blocks, peak, out=np.zeros_like(blocks), where=peak > 0)
-        team_blocks = belief.team_coverage.reshape(n_b, n_c, f, n_c, f).mean(axis=(2, 4))
-        cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size)
-        return poc_blocks, team_blocks, poc, cells.astype(np.int64)
+        poc_blocks[poc_blocks < MAP_FLOOR] = 0.0
+        team_blocks = belief.team_block_coverage
+        cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size).astype(np.int64)
+        pooled = {"poc_blocks": poc_blocks, "team_blocks": team_blocks, "poc": poc, "cells": cells}
+        self._map_cache = (self._map_version, pooled)
+        return pooled
+
+    def _block_sums(self, grids: np.ndarray) -> np.ndarray:
+        """(N, g+1, g+1) → (N, G, G) sums over blocks of f × f cells (the trash row and column left out), by strided
+        additions. Not a matrix product: the BLAS threads it would wake keep spinning after the call and take the
+        cores from the learner's threads (a 2-3× slower training step on 2 cores)."""
+        n, g, n_c = grids.shape[0], self.map_cells, self.map_coarse
+        f = g // n_c
+        cells = grids[:, :g, :g].reshape(n, g, n_c, f)
+        by_y = cells[..., 0].copy()
+        for i in range(1, f):
+            by_y += cells[..., i]
+        rows = by_y.reshape(n, n_c, f, n_c)
+        out = rows[:, :, 0].copy()
+        for i in range(1, f):
+            out += rows[:, :, i]
+        return out
 
     def observe_map(self) -> dict[str, np.ndarray]:
         """The belief map's observation keys of every agent (``config.belief_map``): ``"map"`` (B, U, 4, L, L), the
@@ -725,40 +757,38 @@ class SimulationCore:
         belief = self.belief
         n_b, n_u = self.n_envs, self.n_uavs
         g, n_c, side = self.map_cells, self.map_coarse, self.map_crop
-        r, f = side // 2, g // n_c
-        poc_blocks, team_blocks, poc, cells = self._pooled()
-        team = belief.team_coverage  # (B, g, g)
-        own = belief.own_coverage  # (U, B, g, g)
+        r, f, g1 = side // 2, g // n_c, g + 1
+        pooled = self._pooled()
+        cells = pooled["cells"]
         inside = np.all((cells >= 0) & (cells < g), axis=-1)  # (B, U)
-        counts = np.zeros((n_b, g, g))
-        b_index = np.broadcast_to(np.arange(n_b)[:, None], (n_b, n_u))
-        np.add.at(counts, (b_index[inside], cells[..., 0][inside], cells[..., 1][inside]), 1.0)
-        mates = 1.0 / max(1, n_u - 1)
-        # the crop: cells[..] + (−r … r) per axis; outside the map masked
+        env_of = np.broadcast_to(np.arange(n_b)[:, None], (n_b, n_u))
+        # flat indices into (B, g+1, g+1) arrays; cells outside the map read the trash row or column (POC 0, coverage 1)
         ix = cells[..., 0, None] + np.arange(-r, r + 1)  # (B, U, L)
         iy = cells[..., 1, None] + np.arange(-r, r + 1)
-        ok_x, ok_y = (ix >= 0) & (ix < g), (iy >= 0) & (iy < g)
-        np.clip(ix, 0, g - 1, out=ix)
-        np.clip(iy, 0, g - 1, out=iy)
-        mask = ok_x[..., :, None] & ok_y[..., None, :]  # (B, U, L, L)
-        env_level = np.stack([poc, team, counts], axis=-1)  # (B, g, g, 3): one gather for the env-level channels
-        bi = np.arange(n_b)[:, None, None, None]
-        picked = env_level[bi, ix[..., :, None], iy[..., None, :]]  # (B, U, L, L, 3)
-        ui = np.arange(n_u)[None, :, None, None]
-        own_crop = own[ui, bi, ix[..., :, None], iy[..., None, :]]  # (B, U, L, L)
+        ix[(ix < 0) | (ix >= g)] = g
+        iy[(iy < 0) | (iy >= g)] = g
+        row = (np.arange(n_b)[:, None, None] * g1 + ix) * g1  # (B, U, L)
+        flat = row[..., :, None] + iy[..., None, :]  # (B, U, L, L); the trash row and column hold the outside values
+        mates = 1.0 / max(1, n_u - 1)
         crop = self._rings["map"].take((n_b, n_u, len(MAP_CHANNELS), side, side), np.float32)
-        crop[:, :, 0] = np.where(mask, picked[..., 0], 0.0)
-        crop[:, :, 1] = np.where(mask, own_crop, 1.0)
-        crop[:, :, 2] = np.where(mask, picked[..., 1], 1.0)
-        mates_crop = picked[..., 2]
-        mates_crop[:, :, r, r] -= inside  # the UAV itself is not its own teammate
-        crop[:, :, 3] = np.where(mask, mates_crop * mates, 0.0)
+        crop[:, :, 0] = pooled["poc"].reshape(-1)[flat]
+        own_flat = flat + (np.arange(n_u) * (n_b * g1 * g1))[None, :, None, None]
+        crop[:, :, 1] = 1.0 - belief._own_miss.reshape(-1)[own_flat]
+        crop[:, :, 2] = 1.0 - belief._team_miss.reshape(-1)[flat]
+        # teammates: UAV j in UAV i's crop at (cell_j − cell_i + r), for j ≠ i
+        offset = cells[:, None, :, :] - cells[:, :, None, :]  # (B, i, j, 2)
+        near = np.all(np.abs(offset) <= r, axis=-1) & ~np.eye(n_u, dtype=bool)[None]
+        b_i, i_i, j_i = np.nonzero(near)
+        mates_crop = np.zeros((n_b, n_u, side, side), dtype=np.float32)
+        np.add.at(mates_crop, (b_i, i_i, offset[b_i, i_i, j_i, 0] + r, offset[b_i, i_i, j_i, 1] + r), mates)
+        crop[:, :, 3] = mates_crop
         coarse = self._rings["map_coarse"].take((n_b, n_u, len(MAP_COARSE_CHANNELS), n_c, n_c), np.float32)
-        coarse[:, :, 0] = poc_blocks[:, None]
-        coarse[:, :, 1] = own.reshape(n_u, n_b, n_c, f, n_c, f).mean(axis=(3, 5)).transpose(1, 0, 2, 3)
-        coarse[:, :, 2] = team_blocks[:, None]
-        block_counts = counts.reshape(n_b, n_c, f, n_c, f).sum(axis=(2, 4))
-        mine = np.zeros((n_b, n_u, n_c, n_c))
+        coarse[:, :, 0] = pooled["poc_blocks"][:, None]
+        coarse[:, :, 1] = belief.own_block_coverage.transpose(1, 0, 2, 3)
+        coarse[:, :, 2] = pooled["team_blocks"][:, None]
+        block = ((env_of * n_c + cells[..., 0] // f) * n_c + cells[..., 1] // f)  # (B, U) flat block index
+        block_counts = np.bincount(block[inside], minlength=n_b * n_c * n_c).reshape(n_b, n_c, n_c)
+        mine = np.zeros((n_b, n_u, n_c, n_c), dtype=np.float32)
         bu = np.nonzero(inside)
         mine[bu[0], bu[1], cells[..., 0][inside] // f, cells[..., 1][inside] // f] = 1.0
         coarse[:, :, 3] = (block_counts[:, None] - mine) * mates

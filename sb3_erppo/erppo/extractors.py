@@ -23,15 +23,19 @@ __all__ = ["GridCNN", "MapExtractor"]
 
 
 class GridCNN(nn.Module):
-    """A small CNN for a (C, H, W) float grid of a few cells per side: 3 × 3 convolutions with padding 1, the
-    first at stride 1 and the others at stride 2, ReLU, then a linear layer to ``features_dim`` with ReLU.
+    """A small CNN for a (C, H, W) float grid of a few cells per side: 3 × 3 convolutions at stride 2 with padding
+    1 (overlapping windows that halve the grid), each with ReLU, then a linear layer to ``features_dim`` with ReLU.
+
+    The default, one convolution of 16 channels, is what a 2-core CPU trains at the packaged YAML's rate: on a 9 × 9
+    crop and an 8 × 8 view it costs about 7 µs per sample and epoch to train, where a second convolution (8 then 16
+    channels) costs 29 µs and a stride-1 first layer 10-30 µs (``benchmarks/map_throughput.py``).
 
     :param space: the key's ``Box`` of shape (C, H, W)
     :param channels: output channels of each convolution (at least one)
     :param features_dim: the output size
     """
 
-    def __init__(self, space: spaces.Box, channels: Sequence[int] = (8, 16), features_dim: int = 64) -> None:
+    def __init__(self, space: spaces.Box, channels: Sequence[int] = (16,), features_dim: int = 64) -> None:
         super().__init__()
         if len(space.shape) != 3:
             raise ValueError(f"GridCNN needs a (channels, height, width) Box, got shape {space.shape}")
@@ -42,8 +46,8 @@ class GridCNN(nn.Module):
             raise ValueError(f"features_dim={features_dim!r}: allowed an integer >= 1")
         layers: list[nn.Module] = []
         previous = space.shape[0]
-        for i, c in enumerate(channels):
-            layers += [nn.Conv2d(previous, c, kernel_size=3, stride=1 if i == 0 else 2, padding=1), nn.ReLU()]
+        for c in channels:
+            layers += [nn.Conv2d(previous, c, kernel_size=3, stride=2, padding=1), nn.ReLU()]
             previous = c
         layers.append(nn.Flatten())
         self.cnn = nn.Sequential(*layers)
@@ -71,7 +75,7 @@ class MapExtractor(BaseFeaturesExtractor):
     :param normalized_image: ``CombinedExtractor``'s argument, for image keys
     """
 
-    def __init__(self, observation_space: spaces.Dict, grid_channels: Sequence[int] = (8, 16),
+    def __init__(self, observation_space: spaces.Dict, grid_channels: Sequence[int] = (16,),
                  grid_features_dim: int = 64, cnn_output_dim: int = 256, normalized_image: bool = False) -> None:
         super().__init__(observation_space, features_dim=1)
         extractors: dict[str, nn.Module] = {}
