@@ -603,7 +603,7 @@ def test_erppo_centralized_critic_learns_on_the_simulator(action_type: str, back
                            ambiguity_threshold=0.3, er_gating="sample")
     before = {k: v.clone() for k, v in model.policy.state_dict().items()}
     model.learn(32 * 5 * 3)
-    assert model.policy.actor_keys == ("obs", "ambiguity") and model.policy.critic_keys == ("state",)
+    assert model.policy.actor_keys == ("obs", "ambiguity", "map", "map_coarse") and model.policy.critic_keys == ("state",)
     assert any(not th.equal(before[k], v) for k, v in model.policy.state_dict().items())
     for record in model.records:
         assert all(np.isfinite(record[k]) for k in ("train/loss", "train/er_loss", "train/value_loss"))

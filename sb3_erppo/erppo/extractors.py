@@ -26,9 +26,8 @@ class GridCNN(nn.Module):
     """A small CNN for a (C, H, W) float grid of a few cells per side: 3 × 3 convolutions at stride 2 with padding
     1 (overlapping windows that halve the grid), each with ReLU, then a linear layer to ``features_dim`` with ReLU.
 
-    The default, one convolution of 16 channels, is what a 2-core CPU trains at the packaged YAML's rate: on a 9 × 9
-    crop and an 8 × 8 view it costs about 7 µs per sample and epoch to train, where a second convolution (8 then 16
-    channels) costs 29 µs and a stride-1 first layer 10-30 µs (``benchmarks/map_throughput.py``).
+    The default, one convolution of 16 channels, is what a 2-core CPU trains at the packaged YAML's rate: a second
+    convolution costs several times more per sample on small grids (``benchmarks/belief_throughput.py`` times both).
 
     :param space: the key's ``Box`` of shape (C, H, W)
     :param channels: output channels of each convolution (at least one)

@@ -1,0 +1,160 @@
+"""The belief map in the simulator (v1): observation keys, the POS reward, its errors, and the map extractor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import CombinedExtractor
+
+import maritime_env
+from maritime_env.config import V0_OVERRIDES, make_config
+from maritime_env.core import MAP_CHANNELS, MAP_COARSE_CHANNELS
+from sb3_erppo import ERPPO
+from sb3_erppo.erppo.extractors import GridCNN, MapExtractor
+
+
+def _play(env, steps, rng, actions=None):
+    for _ in range(steps):
+        if not env.agents:
+            break
+        acts = actions if actions is not None else {a: rng.uniform(-1, 1, 3).astype(np.float32) for a in env.agents}
+        yield env.step(acts)
+
+
+def test_v1_observation_keys_shapes_and_bounds():
+    env = maritime_env.parallel_env("sar")
+    cells, coarse, crop = env.config.map_shape
+    assert (cells, coarse, crop) == (32, 8, 9)  # 31 footprint-wide cells, rounded up to whole 8 × 8 blocks
+    space = env.observation_space("uav_0")
+    assert space["map"].shape == (len(MAP_CHANNELS), crop, crop)
+    assert space["map_coarse"].shape == (len(MAP_COARSE_CHANNELS), coarse, coarse)
+    obs, _ = env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for obs, *_ in _play(env, 40, rng):
+        cells = env.core._pooled()["cells"][0]
+        for i, (agent, o) in enumerate(obs.items()):
+            assert space.contains(o), agent
+            # the UAV is in one block of its coarse view while it flies over the map (which drifts with the water)
+            assert o["map_coarse"][4].sum() == float(np.all((cells[i] >= 0) & (cells[i] < 32)))
+    assert list(maritime_env.parallel_env(**V0_OVERRIDES).observation_space("uav_0").spaces) == ["obs", "state"]
+
+
+def test_a_look_lowers_poc_and_raises_coverage_where_the_uav_looks():
+    env = maritime_env.parallel_env("sar", weather_change_std=0.0)
+    datum_uav = None
+    obs, infos = env.reset(seed=3, options={"weather": {"fog": 0.0, "rain": 0.0, "wave_amplitude": 5.0}})
+    core = env.core
+    # put UAV 0 over the datum, low enough to see a person, and hover there
+    datum = infos["uav_0"]["datum"]
+    uavs = core.uav_positions[0].copy()
+    uavs[0] = [datum[0], datum[1], 30.0]
+    uavs[1] = [datum[0], datum[1], 30.0]  # a teammate in the same cell
+    obs, infos = env.reset(seed=3, options={"weather": {"fog": 0.0, "rain": 0.0, "wave_amplitude": 5.0},
+                                            "uav_positions": uavs})
+    r = env.config.map_shape[2] // 2
+    first = obs["uav_0"]["map"]
+    # own and team coverage of the cell looked at (a 30 m footprint covers about a third of a 62.5 m cell); the
+    # teammate over the same cell adds its look to the team's
+    assert 0.0 < first[1, r, r] < first[2, r, r]
+    assert first[3, r, r] == pytest.approx(1.0 / (env.config.n_uavs - 1))  # one teammate in the cell
+    hover = {a: np.zeros(3, np.float32) for a in env.agents}
+    before = core.belief.mass[0].sum()
+    for obs, *_ in _play(env, 3, None, hover):
+        datum_uav = obs["uav_0"]
+    assert core.belief.mass[0].sum() < before  # looking without finding takes probability away
+    assert datum_uav["map"][1, r, r] > first[1, r, r]  # looking again covers more
+    assert datum_uav["map"][0, r, r] < first[0, r, r] or first[0, r, r] == 0.0  # and leaves less to find there
+    assert core.pos[0] == pytest.approx(1.0 - core.belief.mass[0].sum(), abs=1e-9)
+
+
+def test_pos_reward_is_potential_based_shaping_plus_the_confirmation_terms():
+    env = maritime_env.parallel_env("easy", confirm_bonus=0.0, false_confirm_penalty=0.0, shaping_gamma=1.0,
+                                    max_steps=40)
+    env.reset(seed=7)
+    start = env.core.pos[0]
+    total, rng = 0.0, np.random.default_rng(2)
+    for _, rewards, terms, truncs, _ in _play(env, 50, rng):
+        total += rewards["uav_0"]
+        assert len(set(rewards.values())) == 1  # a team reward
+        ended = any(terms.values())
+    end = 0.0 if ended else env.core.pos[0]
+    # with γ = 1 the shaping telescopes: its sum is Φ(last) − Φ(first), with Φ = 0 at termination
+    assert total == pytest.approx(end - start, abs=1e-5)
+    # the bonus counts first confirmations, the penalty confident clutter or wrong-class detections
+    env = maritime_env.parallel_env("easy", confirm_bonus=2.0, false_confirm_penalty=0.5, pos_reward_scale=0.0)
+    env.reset(seed=8)
+    core = env.core
+    for _ in range(100):
+        if not env.agents:
+            break
+        confirmed = core.confirmed[0].copy()
+        _, rewards, *_ = env.step({a: np.zeros(3, np.float32) for a in env.agents})
+        newly = int((core.confirmed[0] & ~confirmed).sum())
+        assert rewards["uav_0"] == pytest.approx(2.0 * newly - 0.5 * core.false_confirmations[0])
+
+
+def test_both_backends_give_the_same_maps():
+    kwargs = dict(preset="easy", max_steps=15)
+    batched = maritime_env.make_vec_env(2, seed=4, backend="batched", **kwargs)
+    supersuit = maritime_env.make_vec_env(2, seed=4, backend="supersuit", **kwargs)
+    a, b = batched.reset(), supersuit.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        for key in ("map", "map_coarse", "state"):
+            np.testing.assert_array_equal(a[key], b[key])
+        actions = rng.uniform(-1, 1, (batched.num_envs, 3)).astype(np.float32)
+        a, ra, _, _ = batched.step(actions)
+        b, rb, _, _ = supersuit.step(actions)
+        np.testing.assert_array_equal(ra, rb)
+    supersuit.close()
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    ({"map_cells": 12}, r"map_cells=12 is not a multiple of map_coarse=8"),
+    ({"map_crop": 4}, r"map_crop=4: allowed an odd number"),
+    ({"map_cells": 8, "map_crop": 9}, r"map_crop=9 is larger than the map \(8 cells per side"),
+    ({"belief_map": False}, r"reward='pos' needs the belief map"),
+    ({"shaping_gamma": 0.0}, r"shaping_gamma=0.0: allowed \(0, 1\]"),
+    ({"map_coarse": 0}, r"map_coarse=0: allowed an integer >= 1"),
+])
+def test_bad_map_settings_name_the_key(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        make_config("sar", **overrides)
+
+
+def test_a_drift_model_needs_its_datum():
+    from maritime_env.belief import BeliefMap
+
+    belief = BeliefMap(make_config("sar"), 2)
+    with pytest.raises(ValueError, match="needs the datum"):
+        belief.reset([0, 1], None)
+
+
+def test_map_extractor_is_combined_extractor_on_vector_keys_and_a_cnn_on_maps():
+    vector = spaces.Dict({"a": spaces.Box(-1, 1, (3,)), "b": spaces.Box(-1, 1, (5,))})
+    ours, sb3 = MapExtractor(vector), CombinedExtractor(vector)
+    assert ours.features_dim == sb3.features_dim == 8 and not list(ours.parameters())
+    x = {"a": th.rand(4, 3), "b": th.rand(4, 5)}
+    assert th.equal(ours(x), sb3(x))
+    space = maritime_env.parallel_env("sar").observation_space("uav_0")
+    extractor = MapExtractor(spaces.Dict({k: space[k] for k in ("obs", "map", "map_coarse")}))
+    assert isinstance(extractor.extractors["map"], GridCNN) and isinstance(extractor.extractors["map_coarse"], GridCNN)
+    assert extractor.features_dim == space["obs"].shape[0] + 2 * 64
+    with pytest.raises(ValueError, match="channels=\\(\\)"):
+        GridCNN(space["map"], channels=())
+
+
+def test_the_map_policy_trains_and_acts_on_local_keys_only():
+    venv = maritime_env.make_vec_env(2, seed=0, backend="batched", preset="easy", max_steps=20)
+    model = ERPPO("CentralizedCriticPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, seed=0, device="cpu")
+    assert model.policy.actor_keys == ("obs", "map", "map_coarse")
+    before = [p.detach().clone() for p in model.policy.pi_features_extractor.parameters()]
+    model.learn(96)
+    after = list(model.policy.pi_features_extractor.parameters())
+    assert any(not th.equal(a, b) for a, b in zip(after, before, strict=True))  # the map CNN learns
+    obs = venv.reset()
+    actions, _ = model.predict(obs, deterministic=True)
+    local, _ = model.predict({k: v for k, v in obs.items() if k != "state"}, deterministic=True)
+    np.testing.assert_array_equal(actions, local)
