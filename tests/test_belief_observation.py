@@ -75,7 +75,7 @@ def test_pos_reward_is_potential_based_shaping_plus_the_confirmation_terms():
     env.reset(seed=7)
     start = env.core.pos[0]
     total, rng = 0.0, np.random.default_rng(2)
-    for _, rewards, terms, truncs, _ in _play(env, 50, rng):
+    for _, rewards, terms, _truncs, _ in _play(env, 50, rng):
         total += rewards["uav_0"]
         assert len(set(rewards.values())) == 1  # a team reward
         ended = any(terms.values())
