@@ -151,7 +151,7 @@ class BeliefMap:
         self.config = config
         self.n_envs, self.cells = int(n_envs), int(cells)
         self.cell_size = config.area_size / self.cells
-        self.pod = SensorPOD(config) if pod is None else pod
+        self._pod_provider: PODProvider = SensorPOD(config) if pod is None else pod
         g = self.cells
         # one trash row and column (index g) take the updates of footprint cells outside the map
         self._mass = np.zeros((self.n_envs, g + 1, g + 1), dtype=np.float64)
@@ -201,6 +201,20 @@ class BeliefMap:
                                                            tangent="numpy")
         centres = (np.arange(g) + 0.5) * self.cell_size
         self._centres = centres
+
+    @property
+    def pod(self) -> PODProvider:
+        """The :class:`PODProvider` in use. Assigning another one (a wrapper or the run builder may) drops the POD
+        tables built from the old one."""
+        return self._pod_provider
+
+    @pod.setter
+    def pod(self, provider: PODProvider) -> None:
+        if not callable(provider):
+            raise ValueError(f"pod={provider!r}: allowed a PODProvider, a callable (altitude, weather, sun_elevation)")
+        self._pod_provider = provider
+        self._table_weather[:] = np.nan
+        self._table_sun[:] = np.nan
 
     # ---------------------------------------------------------------- views
     @property

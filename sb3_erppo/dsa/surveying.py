@@ -45,7 +45,9 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     overrides.setdefault("n_uavs", 1)
     base = maritime_env.make_config(preset, detector=detector, **overrides)
     reach = float(max(base.area_size, base.max_altitude))
-    return (base.replace(action_type="continuous", max_speed=reach, max_climb_speed=None, confirm_threshold=1.0),
+    # the survey records detections only: no belief map to keep (nor the reward that reads it)
+    return (base.replace(action_type="continuous", max_speed=reach, max_climb_speed=None, confirm_threshold=1.0,
+                         belief_map=False, reward="detections"),
             base.confirm_threshold)
 
 

@@ -13,9 +13,10 @@ into the output folder:
   named evaluation episodes (:mod:`sb3_erppo.evaluation`);
 - ``logs/``: the rl_zoo3 run folder (model, DSA learner, monitor files, config).
 
-It trains on ``--preset sar`` (the realistic search and rescue sortie) with the information reward by default;
-``--preset paper`` reproduces the paper's table. The default budget (``--timesteps 10000000`` at the YAML's 256
-oceans) is sized to finish within 10 minutes on a 2-core machine (4 min here: 56k agent-steps/s).
+It trains on ``--preset sar`` (the realistic search and rescue sortie) with the v1 env (the belief map in the
+observation, the actor's map CNN) and its POS reward by default; ``--preset paper`` reproduces the paper's table.
+The default budget (``--timesteps 10000000`` at the YAML's 256 oceans) takes about 10 minutes of training on a
+2-core machine (17-21k agent-steps/s, ``benchmarks/belief_throughput.py``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-ENV_ID = "MaritimeSearch-v0"
+ENV_ID = "MaritimeSearch-v1"
 
 
 def _annotated_best_frame(venv: Any, policy: Any, steps: int) -> np.ndarray | None:
@@ -86,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", default="results/demo")
     parser.add_argument("--preset", default="sar", help="maritime_env preset to train and evaluate on (default sar)")
-    parser.add_argument("--reward", default="information", help="the env's reward (default information)")
+    parser.add_argument("--reward", default="pos", help="the env's reward (default pos, the v1 default)")
     parser.add_argument("--timesteps", type=int, default=10_000_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=None,
@@ -104,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = build_parser().parse_args(argv)
     import torch as th
 
-    th.set_num_threads(1)  # small MLPs: one thread is faster than two fighting the simulator for 2 cores
+    th.set_num_threads(2)  # the map CNN: two threads train it faster than one (benchmarks/belief_throughput.py)
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
@@ -117,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
            f"retrain_freq={max(args.timesteps // 3, 1000)})")
     params = ([f"n_envs:{args.n_envs}"] if args.n_envs is not None else []) + [dsa]
     train(["--algo", "erppo", "--env", ENV_ID, "-n", str(args.timesteps), "--seed", str(args.seed), "-f", str(logs),
-           "--num-threads", "1", "--progress", "--env-kwargs", f"preset:'{args.preset}'", f"reward:'{args.reward}'",
+           "--num-threads", "2", "--progress", "--env-kwargs", f"preset:'{args.preset}'", f"reward:'{args.reward}'",
            "--eval-freq", "-1", "--verbose", "0", "-params", *params])
     run_dir = sorted((logs / "erppo").glob(f"{ENV_ID}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))[-1]
     print(f"[{time.time() - start:6.0f} s] trained: {run_dir}")
