@@ -1,4 +1,4 @@
-"""Maritime Search (``maritime_search_v0``): multi-UAV search for persons in the water and a ship.
+"""Maritime Search (``maritime_search_v1``): multi-UAV search for persons in the water and a ship.
 
 =================== ==========================================================================
 Import              ``import maritime_env; env = maritime_env.parallel_env()``
@@ -6,9 +6,10 @@ Actions             continuous ``Box(-1, 1, (3,))`` or discrete ``Discrete(7)``
 Parallel API        yes (``maritime_env.env()`` is the AEC version)
 Manual control      no
 Agents              ``agents = ["uav_0", …, "uav_{n_uavs-1}"]`` (5 in the paper preset)
-Observation shape   ``Dict(obs=Box(obs_dim,), state=Box(state_dim,))``; 59 and 41 with the paper preset;
-                    ``observation_format="flat"``: ``Box(obs_dim + state_dim,)`` (100)
-Observation values  [-1, 1]
+Observation shape   ``Dict(map=Box(4, L, L), map_coarse=Box(5, G, G), obs=Box(obs_dim,), state=Box(state_dim,))``;
+                    paper preset: L = 7, G = 8, 59 and 169; ``belief_map=False`` (v0): ``obs`` and ``state`` (41)
+                    only; ``observation_format="flat"``: one Box of all keys flattened
+Observation values  ``obs``, ``state`` in [-1, 1]; ``map``, ``map_coarse`` in [0, 1]
 Render modes        ``"human"`` (pygame window, optional extra), ``"rgb_array"``
 State shape         ``(state_dim,)`` (``state()``, identical to every agent's ``obs["state"]``)
 =================== ==========================================================================
@@ -40,16 +41,22 @@ next 5k             k detection slots sorted by confidence: is_person, is_ship, 
 last                sensed visibility, log scale: 0 ↔ 50 m, 1 ↔ 20 km
 ==================  ===========================================================================
 
-``state`` (``3U + 6O + 8`` elements): every UAV pose (as above, 3 each); every object (persons first, then ships):
-2x/A - 1, 2y/A - 1, is_person, is_ship, confirmed, team's best locational probability so far; weather: fog,
+``state`` (``3U + 6O + 8 + 2G²`` elements): every UAV pose (as above, 3 each); every object (persons first, then
+ships): 2x/A - 1, 2y/A - 1, is_person, is_ship, confirmed, team's best locational probability so far; weather: fog,
 rain (sliders), wave_length/20000, wave_amplitude/300; wind direction (cos, sin); sensed visibility;
-elapsed time step/max_steps.
+elapsed time step/max_steps; with the belief map, POC per block of the pooled map (scaled to the largest block),
+then the team's mean coverage per block (G² each, x-major).
 
-Flat observations (``observation_format="flat"``): each agent's observation is one float32
-``Box(-1, 1, (obs_dim + state_dim,))``, ``obs`` then ``state``: exactly
-``gymnasium.spaces.flatten(dict_space, {"obs": …, "state": …})`` of the Dict above, with
-``observation_space(agent) == gymnasium.spaces.flatten_space(dict_space)``, the same order at every step (undo it
-with ``gymnasium.spaces.unflatten``). Use it for wrappers that take Box observations only, such as SuperSuit's
+``map`` (4, L, L) and ``map_coarse`` (5, G, G), with the belief map (``belief_map=True``, the v1 default): the team's
+probability of containment of a person (:mod:`maritime_env.belief`) around the UAV (L = ``map_crop`` cells; channels
+POC scaled to the map's peak, own coverage, team coverage, teammates / (U - 1); outside the map POC 0, coverage 1)
+and over the whole map in G × G blocks (G = ``map_coarse``; channels POC per block scaled to the largest block, own
+and team coverage, teammates / (U - 1), the UAV's own block). Coverage is 1 - Π(1 - POD · overlap) of the looks.
+
+Flat observations (``observation_format="flat"``): each agent's observation is one float32 Box of every key
+flattened in the Dict space's (sorted) key order: exactly ``gymnasium.spaces.flatten(dict_space, observation)`` of
+the Dict above, with ``observation_space(agent) == gymnasium.spaces.flatten_space(dict_space)``, the same order at
+every step (undo it with ``gymnasium.spaces.unflatten``). Use it for wrappers that take Box observations only, such as SuperSuit's
 ``black_death_v3`` or ``pad_observations_v0``; the numbers are the Dict format's, and ``state()`` is the same Box
 either way. The SB3 VecEnvs (:func:`maritime_env.make_vec_env`) always use the Dict, which the centralized critic
 needs.
@@ -65,6 +72,11 @@ Positions are clipped to the area and the altitude to ``[min_altitude, max_altit
 
 Rewards
 -------
+- ``reward="pos"`` (default): a team reward, ``confirm_bonus`` per object confirmed for the first time, minus
+  ``false_confirm_penalty`` per detection at or above ``confirm_threshold`` that is clutter or of the wrong class,
+  plus ``pos_reward_scale · (shaping_gamma · POS' - POS)`` with POS the team's probability of success on its belief
+  map (POS' = 0 once the episode terminates): potential-based shaping, which leaves the optimal policy of the
+  bonus-and-penalty task unchanged when ``shaping_gamma`` is the learner's discount (Ng, Harada and Russell 1999).
 - ``reward="detections"`` (paper, supplement Eq. R_t): the number of ground-truth objects detected with the right
   class. ``team_reward=True`` (default): every UAV gets the number of *distinct* objects detected by the team this
   step (cooperative credit, no reward for piling onto the same target, predictable from the global state);
@@ -106,6 +118,8 @@ each optional; values outside their scales or the area raise ``ValueError``.
 
 Version history
 ---------------
+- v1: the team belief map in every env (``map``, ``map_coarse``, the pooled map in ``state``) and the ``"pos"``
+  reward as the default; the dynamics are v0's. ``parallel_env(**maritime_env.config.V0_OVERRIDES)`` is the v0 env.
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
   info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers); the info
