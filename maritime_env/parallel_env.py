@@ -56,10 +56,10 @@ and team coverage, teammates / (U - 1), the UAV's own block). Coverage is 1 - Π
 Flat observations (``observation_format="flat"``): each agent's observation is one float32 Box of every key
 flattened in the Dict space's (sorted) key order: exactly ``gymnasium.spaces.flatten(dict_space, observation)`` of
 the Dict above, with ``observation_space(agent) == gymnasium.spaces.flatten_space(dict_space)``, the same order at
-every step (undo it with ``gymnasium.spaces.unflatten``). Use it for wrappers that take Box observations only,
-such as SuperSuit's ``black_death_v3`` or ``pad_observations_v0``; the numbers are the Dict format's, and ``state()`` is the same Box
-either way. The SB3 VecEnvs (:func:`maritime_env.make_vec_env`) always use the Dict, which the centralized critic
-needs.
+every step (undo it with ``gymnasium.spaces.unflatten``). Use it for wrappers that take Box observations only, such
+as SuperSuit's ``black_death_v3`` or ``pad_observations_v0``; the numbers are the Dict format's, and ``state()`` is
+the same Box either way. The SB3 VecEnvs (:func:`maritime_env.make_vec_env`) always use the Dict, which the
+centralized critic needs.
 
 Actions
 -------
