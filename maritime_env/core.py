@@ -237,6 +237,8 @@ class SimulationCore:
             self._rings["map_coarse"] = BufferRing()
         self._map_version = 0  # bumped by every step and reset: the pooled map is computed once per version
         self._map_cache: tuple[int, Any] = (-1, None)
+        #: with the belief map: every UAV's ground position since the reset, (B, max_steps + 1, U, 2) float32
+        self.tracks = np.zeros((n_b, cfg.max_steps + 1, n_u, 2) if cfg.belief_map else (n_b, 0, n_u, 2), np.float32)
         #: the team's probability of success on its belief map after the last step (the "pos" reward's potential)
         self.pos = np.zeros(n_b)
         #: detections at or above confirm_threshold that were clutter or of the wrong class, in the last step (B,)
@@ -347,6 +349,8 @@ class SimulationCore:
 
     def _reset_map(self, idx: np.ndarray) -> None:
         """The belief map of new episodes: the prior around the datum, the first looks, one step of known drift."""
+        self.tracks[idx] = 0.0
+        self.tracks[idx, 0] = self.uav_positions[idx, :, :2]
         belief = self.belief
         belief.reset(idx, self.ship_initial_position[idx])
         belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections, env_indices=idx)
@@ -411,6 +415,7 @@ class SimulationCore:
         self._update_confirmation(slice(None))
         self.false_confirmations = self._count_false_confirmations()
         if self.belief is not None:
+            self.tracks[np.arange(self.n_envs), np.minimum(self.steps, cfg.max_steps)] = self.uav_positions[..., :2]
             self.belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections)
             self.belief.advect(self.weather, self.wind_direction)
         terminated = np.all(self.confirmed, axis=1)

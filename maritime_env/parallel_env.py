@@ -306,10 +306,15 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
                  for u, f in enumerate(frames)]
     height = cfg.frame_size[1]
     footprints = camera.footprint_size(core.uav_positions[b, :, 2], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
+    belief = {}
+    if core.belief is not None:  # the team's belief map under the UAVs, and their tracks
+        g = core.map_cells
+        belief = {"poc": core._pooled()["poc"][b, :g, :g], "poc_offset": core.belief.offset[b],
+                  "tracks": core.tracks[b, :int(core.steps[b]) + 1]}
     mission = rendering.render_mission_map(
         cfg.area_size, core.uav_positions[b], footprints, core.object_positions[b], core.object_classes,
         core.confirmed[b], detections, 2 * height * 2,
-        fov_deg=cfg.camera_fov_deg, image_size=cfg.frame_size, threshold=cfg.confirm_threshold,
+        fov_deg=cfg.camera_fov_deg, image_size=cfg.frame_size, threshold=cfg.confirm_threshold, **belief,
     )
     return rendering.compose_render(mission, annotated)
 

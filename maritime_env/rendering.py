@@ -890,6 +890,28 @@ def annotate_frame(
     return out
 
 
+def _draw_poc(img: np.ndarray, poc: np.ndarray, area_size: float, margin: int, scale: float,
+              offset: np.ndarray) -> None:
+    """Blend a heat map of the belief map (cells × cells, x first, cell ``area_size / cells`` wide, its frame at
+    ``offset`` metres) into the area's pixels of ``img``."""
+    cells = poc.shape[0]
+    if poc.ndim != 2 or poc.shape[1] != cells:
+        raise ValueError(f"poc has shape {poc.shape}: allowed a square (cells, cells) map")
+    peak = float(poc.max())
+    if not peak > 0:
+        return
+    size = img.shape[0]
+    ground = (np.arange(size) + 0.5 - margin) / scale  # pixel centres in metres (same along x and y)
+    index = np.floor((ground[None, :] - offset[:, None]) / (area_size / cells)).astype(np.int64)  # (2, size)
+    inside_area = (ground >= 0) & (ground <= area_size)
+    ok_x = (index[0] >= 0) & (index[0] < cells) & inside_area
+    ok_y = (index[1] >= 0) & (index[1] < cells) & inside_area
+    value = poc[np.clip(index[0], 0, cells - 1)[None, :], np.clip(index[1], 0, cells - 1)[:, None]] / peak
+    heat = cv2.applyColorMap(np.round(255 * np.sqrt(value)).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1]
+    mask = ok_y[:, None] & ok_x[None, :]
+    img[mask] = (0.55 * heat[mask] + 0.45 * img[mask]).astype(np.uint8)
+
+
 def render_mission_map(
     area_size: float,
     uav_positions: np.ndarray,
@@ -903,6 +925,9 @@ def render_mission_map(
     image_size: tuple[int, int] | None = None,
     threshold: float = 0.5,
     min_confidence: float = 0.0,
+    poc: np.ndarray | None = None,
+    poc_offset: np.ndarray | None = None,
+    tracks: np.ndarray | None = None,
 ) -> np.ndarray:
     """Top-down map of the square search area ``[0, area_size]^2``; returns RGB uint8 (size_px, size_px, 3).
 
@@ -924,6 +949,10 @@ def render_mission_map(
     :param image_size: camera image (width, height), to place detections on the map (optional).
     :param threshold: detections at or above are drawn green, below red.
     :param min_confidence: detections below this are not drawn.
+    :param poc: the team belief map (cells, cells), x first, drawn as a heat map under everything else (scaled to its
+        largest cell; dark where the team has looked and ruled the water out)
+    :param poc_offset: (2,) metres: where the map's frame is (it drifts with the water); None: (0, 0)
+    :param tracks: (T, U, 2) the UAVs' ground positions so far, drawn as lines in each UAV's colour
     """
     if not (area_size > 0 and math.isfinite(area_size)):
         raise ValueError(f"area_size={area_size!r} must be a positive finite number of metres")
@@ -951,6 +980,9 @@ def render_mission_map(
     img = np.empty((size_px, size_px, 3), dtype=np.uint8)
     img[:] = (12, 30, 52)
     cv2.rectangle(img, to_px(np.zeros(2)), to_px(np.full(2, area_size)), (28, 70, 104), -1)
+    if poc is not None:
+        _draw_poc(img, np.asarray(poc, dtype=np.float64), area_size, margin, scale,
+                  np.zeros(2) if poc_offset is None else np.asarray(poc_offset, dtype=np.float64).reshape(2))
     n_grid = 5
     for g in range(1, n_grid):
         p = round(margin + g * area_size / n_grid * scale)
@@ -969,6 +1001,13 @@ def render_mission_map(
     for i, (pose, fp) in enumerate(zip(uavs, feet, strict=False)):
         colour = uav_colours[i % len(uav_colours)]
         cv2.rectangle(img, to_px(pose[:2] - fp / 2.0), to_px(pose[:2] + fp / 2.0), colour, 1)
+
+    if tracks is not None:
+        path = np.asarray(tracks, dtype=np.float64).reshape(-1, len(uavs), 2)
+        for i in range(len(uavs)):
+            points = np.array([to_px(xy) for xy in path[:, i]], np.int32)
+            if len(points) > 1:
+                cv2.polylines(img, [points], False, uav_colours[i % len(uav_colours)], 1, cv2.LINE_AA)
 
     for pos, cls, done in zip(objs, classes, conf_mask, strict=False):
         centre = to_px(pos)

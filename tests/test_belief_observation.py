@@ -158,3 +158,20 @@ def test_the_map_policy_trains_and_acts_on_local_keys_only():
     actions, _ = model.predict(obs, deterministic=True)
     local, _ = model.predict({k: v for k, v in obs.items() if k != "state"}, deterministic=True)
     np.testing.assert_array_equal(actions, local)
+
+
+def test_the_mission_map_shows_the_belief_map_and_the_tracks():
+    env = maritime_env.parallel_env("easy", render_mode="rgb_array")
+    env.reset(seed=5)
+    for _ in range(12):
+        env.step({a: np.array([1.0, 0.0, 0.0], np.float32) for a in env.agents})
+    core = env.core
+    np.testing.assert_array_equal(core.tracks[0, 12], core.uav_positions[0, :, :2].astype(np.float32))
+    assert np.all(core.tracks[0, 13:] == 0)
+    picture = env.render()
+    plain = maritime_env.parallel_env("easy", render_mode="rgb_array", **V0_OVERRIDES)
+    plain.reset(seed=5)
+    for _ in range(12):
+        plain.step({a: np.array([1.0, 0.0, 0.0], np.float32) for a in plain.agents})
+    assert picture.shape == plain.render().shape
+    assert not np.array_equal(picture, plain.render())  # the heat map and the tracks are drawn on v1's mission map
