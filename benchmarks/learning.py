@@ -38,9 +38,11 @@ Profiles
 ``full``    ≥ 5 seeds, the ``paper`` preset, the YAMLs' own budgets (2e6 PPO-family, 1e6 off-policy steps). It does
             not finish on a laptop: it is resumable (finished runs are skipped) and runs on a cluster with
             ``--ray-address``.
+``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), continuous actions,
+            4M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
 
-Both profiles train and evaluate with ``reward="information"`` (paper Eq. (value), the team's gain in best
-locational probability). The paper's detection-count reward is kept for the references only
+``smoke``, ``quick`` and ``full`` train and evaluate with ``reward="information"`` (paper Eq. (value), the team's
+gain in best locational probability). The paper's detection-count reward is kept for the references only
 (``--profile ... --reward-check``): with termination once every object is confirmed, a per-step detection count
 pays for *not* finishing, so an oracle scores below random on it (measured, see ``references_detection_reward``
 in the aggregate), which would make the normalized return meaningless.
@@ -92,7 +94,7 @@ sys.path.insert(0, str(ROOT))
 
 RESULTS_ROOT = ROOT / "benchmarks" / "results" / "learning"
 HYPERPARAMS_DIR = ROOT / "sb3_erppo" / "hyperparams"
-ENV_IDS = {"continuous": "MaritimeSearch-v0", "discrete": "MaritimeSearchDiscrete-v0"}
+ENV_IDS = {"continuous": "MaritimeSearch-v1", "discrete": "MaritimeSearchDiscrete-v1"}
 
 CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {}},
@@ -182,6 +184,15 @@ PROFILES: dict[str, Profile] = {
                  "action_type": "continuous", "ocean": {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0),
                                                         "wave_amplitude_range": (40.0, 80.0)}},
         notes="paper preset, the YAMLs' budgets; resumable, needs a cluster or days",
+    ),
+    # the headline task: the realistic sortie, the v1 env (belief map, POS reward), continuous actions first (the
+    # issue "benchmark v2" orders the budget: sar continuous, then sar discrete, paper, the other baselines, storm)
+    "sar": Profile(
+        name="sar", seeds=(0, 1, 2, 3, 4), preset="sar", env_config={"reward": "pos"},
+        ppo_timesteps=4_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+        off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
+        eval_episodes=100, eval_envs=20, curve_points=8, curve_episodes=32, action_types=("continuous",),
+        notes="sar preset, v1 env and POS reward, 4M agent-steps per learner (about 5 min each on 2 cores)",
     ),
 }
 
