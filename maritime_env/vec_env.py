@@ -77,7 +77,7 @@ from maritime_env.parallel_env import MaritimeSearchParallelEnv, build_spaces, r
 from maritime_env.viewer import HumanViewer, import_pygame
 
 __all__ = ["BACKENDS", "INFO_MODES", "BatchedMaritimeVecEnv", "SuperSuitVecEnv", "frames_source", "make_vec_env",
-           "require_full_infos", "reset_infos_with_pose"]
+           "require_full_infos", "reset_infos_with_pose", "set_pod_provider"]
 
 BACKENDS = ("supersuit", "batched")
 INFO_MODES = ("full", "minimal")
@@ -122,6 +122,22 @@ def frames_source(venv: Any) -> Any:
             return env
         env = vars(env).get("venv")
     return None
+
+
+def set_pod_provider(venv: Any, pod: Any) -> int:
+    """Give every belief map of a maritime VecEnv (batched or SuperSuit, under any VecEnv wrappers) the POD provider
+    ``pod`` (:class:`maritime_env.belief.PODProvider`); returns how many oceans' maps it reached. The maps' POD tables are
+    rebuilt from it. Raises ``ValueError`` when the env keeps no belief map (``belief_map=False``)."""
+    env = venv
+    while env is not None and not hasattr(env, "core") and not hasattr(env, "_copies"):
+        env = getattr(env, "venv", None)
+    cores = [] if env is None else ([env.core] if hasattr(env, "core") else [c.core for c in env._copies()])
+    maps = [core.belief for core in cores if core.belief is not None]
+    if not maps:
+        raise ValueError("set_pod_provider: this VecEnv keeps no belief map (belief_map=False, or not a maritime env)")
+    for belief in maps:
+        belief.pod = pod
+    return sum(belief.n_envs for belief in maps)
 
 
 def reset_infos_with_pose(venv: Any) -> list[dict[str, Any]] | None:

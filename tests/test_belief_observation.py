@@ -175,3 +175,28 @@ def test_the_mission_map_shows_the_belief_map_and_the_tracks():
         plain.step({a: np.array([1.0, 0.0, 0.0], np.float32) for a in plain.agents})
     assert picture.shape == plain.render().shape
     assert not np.array_equal(picture, plain.render())  # the heat map and the tracks are drawn on v1's mission map
+
+
+def test_a_pod_provider_injected_into_the_vec_env_drives_the_map_and_the_reward():
+    from maritime_env.vec_env import set_pod_provider
+    from sb3_erppo.dsa import AmbiguityPOD, DSALearner, survey
+
+    blind = lambda altitude, weather, sun: np.zeros(np.asarray(altitude).size)  # noqa: E731 (a PODProvider)
+    for backend in ("batched", "supersuit"):
+        venv = maritime_env.make_vec_env(2, seed=3, backend=backend, preset="easy", confirm_bonus=0.0,
+                                         false_confirm_penalty=0.0)
+        assert set_pod_provider(venv, blind) == 2
+        venv.reset()
+        for _ in range(5):
+            _, rewards, _, _ = venv.step(np.zeros((venv.num_envs, 3), np.float32))
+            np.testing.assert_array_equal(rewards, 0.0)  # a blind sensor finds nothing: no POS to gain
+        venv.close()
+    with pytest.raises(ValueError, match="keeps no belief map"):
+        set_pod_provider(maritime_env.make_vec_env(1, seed=0, backend="batched", **V0_OVERRIDES), blind)
+    learner = DSALearner(seed=0)
+    learner.fit(survey(n_samples=600, preset="easy", seed=0), epochs=2)
+    pod = AmbiguityPOD(learner, make_config("easy"))
+    values = pod(np.array([20.0, 60.0, 110.0]), np.tile([0.0, 0.0, 1000.0, 10.0], (3, 1)), np.full(3, 45.0))
+    assert values.shape == (3,) and np.all((values >= 0) & (values <= 1))
+    with pytest.raises(ValueError, match="fitted"):
+        AmbiguityPOD(DSALearner(), make_config("easy"))

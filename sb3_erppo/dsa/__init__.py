@@ -31,6 +31,7 @@ from sb3_erppo.dsa.dataset import (
     roc_auc,
 )
 from sb3_erppo.dsa.learner import DSALearner
+from sb3_erppo.dsa.pod import AmbiguityPOD
 from sb3_erppo.dsa.surveying import SURVEY_MODES, SURVEY_SCENES, survey
 from sb3_erppo.dsa.wrappers import AMBIGUITY_KEY, AmbiguityObservation
 
@@ -48,6 +49,7 @@ __all__ = [
     "SURVEY_SCENES",
     "WEATHER_KEYS",
     "AmbiguityObservation",
+    "AmbiguityPOD",
     "DSACallback",
     "DSALearner",
     "DetectionDataset",
