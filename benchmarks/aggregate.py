@@ -231,6 +231,8 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
     out: dict[str, Any] = {"contestants": {}}
     score_sets = {}
     scores = ["normalized_return", "normalized_confirmed", "confirmed"]
+    if any(np.isfinite(r.get("pos_at_horizon", math.nan)) for r in ok):  # the task's own units, beside confirmations
+        scores.append("pos_at_horizon")
     if any(np.isfinite(r.get("normalized_return_reference", math.nan)) for r in ok):  # results with the datum rule
         scores.append("normalized_return_reference")
     for score in scores:
@@ -251,7 +253,8 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
         entry["wall_s_mean"] = float(np.mean([r["wall_s"] for r in mine]))
         out["contestants"][c] = entry
     out["probability_of_improvement"] = {
-        score: _probability_of_improvement(score_sets[score], REFERENCE) for score in ("normalized_return", "confirmed")}
+        score: _probability_of_improvement(score_sets[score], REFERENCE)
+        for score in ("normalized_return", "confirmed", "pos_at_horizon") if score in score_sets}
     out["failed"] = [{"contestant": r["contestant"], "seed": r["seed"], "error": r["error"]}
                      for r in rows if r["action_type"] == action_type and r["status"] != "ok"]
     return out

@@ -510,7 +510,9 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     """Train (or play) one contestant for one seed and write its folder. Never raises: failures go to error.txt."""
     import torch
 
-    torch.set_num_threads(1)
+    # one thread per task by default (Ray gives each task one CPU); --torch-threads 2 with --max-concurrent 1 lets a
+    # lone task use both cores of a 2-core machine (the map CNN trains faster on two)
+    torch.set_num_threads(int(task.get("torch_threads", 1)))
     # Ray starts its workers at niceness 15; on a shared machine that starves the runs and the measured wall times
     # say more about the neighbours than about the benchmark. Run at normal priority where allowed.
     try:
@@ -879,7 +881,8 @@ def fingerprint(task: dict[str, Any]) -> str:
 
     import maritime_env
 
-    spec = {k: v for k, v in task.items() if k not in ("dir", "dsa_learner", "load_from")}
+    # where the files go and how many threads a run uses are not what it measures
+    spec = {k: v for k, v in task.items() if k not in ("dir", "dsa_learner", "load_from", "torch_threads")}
     profile = PROFILES[task["profile"]]
     config = env_config(profile, task["action_type"], task.get("ocean"))
     if task.get("preset"):
@@ -907,6 +910,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", default="quick", choices=sorted(PROFILES))
     parser.add_argument("--ray-address", default=None, help="Ray cluster address (default: a local Ray)")
     parser.add_argument("--max-concurrent", type=int, default=2, help="local Ray CPUs (one per task)")
+    parser.add_argument("--torch-threads", type=int, default=1,
+                        help="torch threads per task (default 1; 2 with --max-concurrent 1 on a 2-core machine)")
     parser.add_argument("--only", default=None, help="comma-separated contestants")
     parser.add_argument("--seeds", default=None,
                         help="comma-separated subset of the profile's seeds (to split a profile across processes or "
@@ -973,8 +978,11 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 fit_dsa_learner(profile, dsa_path)
                 print(f"DSA learner fitted in {time.perf_counter() - t0:.0f} s -> {dsa_path}", flush=True)
+    if args.torch_threads < 1:
+        raise SystemExit(f"--torch-threads={args.torch_threads}: allowed an integer >= 1")
     for t in tasks + [t for c in chains for t in c]:
         t["dsa_learner"] = str(dsa_path)
+        t["torch_threads"] = args.torch_threads
 
     import ray
 

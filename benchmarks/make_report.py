@@ -220,6 +220,24 @@ def results_table(table: dict[str, Any]) -> list[str]:
     return lines
 
 
+def task_table(table: dict[str, Any]) -> list[str]:
+    """The task's own units: objects confirmed and POS at the horizon per episode (IQM over seeds of the seed means),
+    and ERPPO's probability of improvement on each (empty when the results have no POS)."""
+    poi = table["probability_of_improvement"]
+    if "pos_at_horizon" not in poi:
+        return []
+    lines = ["", "The task's own units, per episode: objects confirmed (the primary metric) and the probability of "
+             "success of the team's looks at the horizon (POS, scored on a belief map of the evaluation's own, the "
+             "same for every contestant), IQM over seeds [95 % CI], and P(erppo > X) on each:", "",
+             "| contestant | objects confirmed | P(erppo > X), confirmed | POS at the horizon | P(erppo > X), POS |",
+             "| --- | --- | --- | --- | --- |"]
+    for name, entry in table["contestants"].items():
+        pc, pp = poi["confirmed"].get(name), poi["pos_at_horizon"].get(name)
+        lines.append(f"| `{name}` | {_ci(entry['confirmed'])} | {_ci(pc, 'probability') if pc else '–'} | "
+                     f"{_ci(entry.get('pos_at_horizon'))} | {_ci(pp, 'probability') if pp else '–'} |")
+    return lines
+
+
 def _verdict(table: dict[str, Any]) -> str:
     """A sentence on ERPPO vs MAPPO computed from the numbers (overlapping CIs are called inconclusive)."""
     c = table["contestants"]
@@ -331,6 +349,7 @@ def results_block(agg: dict[str, Any], sessions_link: str = "[docs/benchmarks.md
     for action_type, table in agg["action_types"].items():
         lines += ["", f"**{action_type.capitalize()} actions**", ""]
         lines += results_table(table)
+        lines += task_table(table)
         verdict = _verdict(table)
         if verdict:
             lines += ["", verdict]
