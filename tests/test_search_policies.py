@@ -62,3 +62,26 @@ def test_oracle_needs_the_state_and_bad_input_fails():
         lawnmower_policy(venv, altitude=1e4)
     with pytest.raises(ValueError, match="object_class"):
         detection_profile(vec_env_config(venv), object_class=2)
+
+
+def _pos(name, preset, episodes, **overrides):
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, reference_policy
+
+    venv = maritime_env.make_vec_env(8, seed=0, backend="batched", preset=preset, **overrides)
+    played = evaluate_episodes(reference_policy(name, venv, seed=0), venv, episodes)
+    return float(np.mean([e["pos_at_horizon"] for e in played]))
+
+
+@pytest.mark.slow
+def test_the_greedy_planner_beats_the_sweep_on_a_datum_prior_and_matches_it_on_a_uniform_one():
+    """Search theory's sanity check (issue "search that learns"): with the persons concentrated around the datum the
+    greedy POS planner beats the parallel sweep on POS at the horizon; with a prior spread over the whole area
+    (``person_spread`` beyond the area's diagonal), where a sweep is near-optimal, it comes within 10 % of it."""
+    from sb3_erppo.evaluation import EpisodeList
+
+    episodes = EpisodeList(base_seed=90_000, n_episodes=16)
+    concentrated = {name: _pos(name, "sar", episodes) for name in ("greedy", "lawnmower")}
+    assert concentrated["greedy"] > concentrated["lawnmower"], concentrated
+    spread = {"person_spread": 3_000.0}
+    uniform = {name: _pos(name, "sar", episodes, **spread) for name in ("greedy", "lawnmower")}
+    assert uniform["greedy"] >= 0.9 * uniform["lawnmower"], uniform
