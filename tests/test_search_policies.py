@@ -65,7 +65,7 @@ def test_oracle_needs_the_state_and_bad_input_fails():
 
 
 def _pos(name, preset, episodes, **overrides):
-    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, reference_policy
+    from sb3_erppo.evaluation import evaluate_episodes, reference_policy
 
     venv = maritime_env.make_vec_env(8, seed=0, backend="batched", preset=preset, **overrides)
     played = evaluate_episodes(reference_policy(name, venv, seed=0), venv, episodes)
