@@ -282,6 +282,8 @@ class BeliefMap:
         # then depends on nothing before its reset
         self._last_weather[idx] = np.nan
         self._last_sun[idx] = np.nan
+        self._table_weather[idx] = np.nan
+        self._table_sun[idx] = np.nan
         if self.coverage:
             g = self.cells
             self._own_miss[:, idx, :g, :g] = 1.0
@@ -409,7 +411,9 @@ class BeliefMap:
             values = mass[cells]
             removed = values * q[u]
             mass[cells] = values - removed
-            gained += removed.sum(axis=1)
+            # a sequential sum: the window's width follows the highest UAV of the batch, and zeros added in order
+            # change nothing, so an env's gain does not depend on the other envs (a pairwise sum would regroup)
+            gained += np.cumsum(removed, axis=1)[:, -1] if removed.shape[1] else 0.0
             if self.coverage:
                 own = self._own_miss[u].reshape(-1)
                 seen = own[cells]

@@ -140,7 +140,9 @@ class MaritimeSearchConfig:
     """``reward="pos"``: penalty per false confirmation, a detection reported at or above ``confirm_threshold``
     that is clutter or of the wrong class."""
     pos_reward_scale: float = 1.0
-    """``reward="pos"``: weight of the POS shaping term; its episode sum is at most about 1 (a probability)."""
+    """``reward="pos"``: weight of the POS shaping term. Its discounted episode sum telescopes to
+    γ^T·POS_T − POS_0 (POS_T = 0 after a termination), at most 1 in size; undiscounted, each step also carries
+    −(1 − γ)·POS, so monitor returns drift below the confirmations' sum."""
     shaping_gamma: float = 0.99
     """``reward="pos"``: the discount of the potential-based shaping F = γ·Φ(s') − Φ(s), Φ = POS. It leaves the
     optimal policy of the bonus/penalty task unchanged (Ng, Harada and Russell 1999) when it equals the learner's
@@ -447,8 +449,13 @@ def _check_map(cfg: MaritimeSearchConfig) -> None:
             raise ValueError(f"map_crop={cfg.map_crop!r}: allowed an odd number of cells (the UAV's cell in the middle)")
         cells = cfg.map_shape[0]
         if cfg.map_crop > cells:
+            largest = cells if cells % 2 else cells - 1
             raise ValueError(f"map_crop={cfg.map_crop!r} is larger than the map ({cells} cells per side, map_cells="
-                             f"{cfg.map_cells!r}): allowed an odd number <= {cells}")
+                             f"{cfg.map_cells!r}): allowed an odd number <= {largest}")
+    if cfg.belief_map and cfg.map_cells is None and cfg.map_shape[0] > 1024:
+        raise ValueError(f"map_cells=None gives {cfg.map_shape[0]} cells per side for area_size={cfg.area_size!r} (cells "
+                         "about one camera footprint wide): allowed at most 1024; set map_cells (a multiple of "
+                         f"map_coarse={cfg.map_coarse!r}) or belief_map=False")
     if cfg.reward == "pos" and not cfg.belief_map:
         raise ValueError("reward='pos' needs the belief map (belief_map=True): POS is the map's probability of "
                          "success; with belief_map=False use reward='detections' or 'information'")

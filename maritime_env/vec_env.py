@@ -131,7 +131,10 @@ def set_pod_provider(venv: Any, pod: Any) -> int:
     env = venv
     while env is not None and not hasattr(env, "core") and not hasattr(env, "_copies"):
         env = getattr(env, "venv", None)
-    cores = [] if env is None else ([env.core] if hasattr(env, "core") else [c.core for c in env._copies()])
+    try:
+        cores = [] if env is None else ([env.core] if hasattr(env, "core") else [c.core for c in env._copies()])
+    except AttributeError as exc:  # SuperSuit copies in other processes
+        raise ValueError(f"set_pod_provider: {exc}") from None
     maps = [core.belief for core in cores if core.belief is not None]
     if not maps:
         raise ValueError("set_pod_provider: this VecEnv keeps no belief map (belief_map=False, or not a maritime env)")

@@ -118,6 +118,8 @@ def test_both_backends_give_the_same_maps():
     ({"belief_map": False}, r"reward='pos' needs the belief map"),
     ({"shaping_gamma": 0.0}, r"shaping_gamma=0.0: allowed \(0, 1\]"),
     ({"map_coarse": 0}, r"map_coarse=0: allowed an integer >= 1"),
+    ({"map_cells": 16, "map_crop": 17}, r"allowed an odd number <= 15"),
+    ({"area_size": 1e5}, r"map_cells=None gives 1544 cells per side .* set map_cells"),
 ])
 def test_bad_map_settings_name_the_key(overrides, message):
     with pytest.raises(ValueError, match=message):
@@ -200,3 +202,15 @@ def test_a_pod_provider_injected_into_the_vec_env_drives_the_map_and_the_reward(
     assert values.shape == (3,) and np.all((values >= 0) & (values <= 1))
     with pytest.raises(ValueError, match="fitted"):
         AmbiguityPOD(DSALearner(), make_config("easy"))
+
+
+def test_an_episode_replayed_from_its_seed_gives_the_same_map_and_rewards():
+    env = maritime_env.parallel_env("sar")
+    runs = []
+    for _ in range(2):  # the second reset finds the POD tables of the first episode's weather: they must not matter
+        env.reset(seed=5)
+        rewards = [r["uav_0"] for _, r, *_ in _play(env, 12, np.random.default_rng(1))]
+        runs.append((rewards, env.core.belief.found.copy(), env.core.belief.mass.copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    np.testing.assert_array_equal(runs[0][2], runs[1][2])

@@ -93,10 +93,10 @@ def feature_names_of(metadata: Mapping[str, Any], n_features: int) -> tuple[str,
 def camera_context(config: Any) -> dict[str, float]:
     """What the derived columns need of a simulator config (a ``MaritimeSearchConfig``): the camera and a person's
     size. JSON-serializable, so a learner keeps the context of its survey."""
-    length, width = config.person_size
+    length, breadth = config.person_size
     width = config.detection_image_size[0] if hasattr(config, "detection_image_size") else config.image_size[0]
     return {"camera_fov_deg": float(config.camera_fov_deg), "image_width": float(width),
-            "person_critical_size": float(np.sqrt(float(length) * float(width)))}
+            "person_critical_size": float(np.sqrt(float(length) * float(breadth)))}
 
 
 def env_config(venv: Any) -> Any:
