@@ -544,6 +544,8 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
         result["fingerprint"] = fingerprint(task)
         result["niceness"] = os.getpriority(os.PRIO_PROCESS, 0) if hasattr(os, "getpriority") else None
         result["git_commit"] = commit
+        result["host"] = socket.gethostname()
+        result["ray_node_id"] = _ray_node_id()
         write_json_atomic(out / "result.json", result)
         (out / "error.txt").unlink(missing_ok=True)
         return {"dir": _relative(out), "status": "ok", "wall_s": result["wall_s"]}
@@ -555,6 +557,16 @@ def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
     finally:  # the run is over: its result or its error says how it ended
         with contextlib.suppress(OSError):
             (out / PROGRESS_FILE).unlink(missing_ok=True)
+
+
+def _ray_node_id() -> str | None:
+    """The Ray node this process runs on (a worker of the benchmark's cluster), else None."""
+    try:
+        import ray
+
+        return ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
+    except Exception:  # Ray missing or not a worker: the run still counts
+        return None
 
 
 def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:

@@ -631,3 +631,32 @@ def test_a_dirty_tree_is_refused_unless_allowed(monkeypatch, capsys):
         learning.main(["--profile", "smoke", "--only", "random", "--no-retrain"])
     err = capsys.readouterr().err
     assert "0123abc-dirty" in err and "uncommitted changes" in err and "--allow-dirty" in err
+
+
+@pytest.mark.slow
+def test_runs_spread_over_a_two_node_ray_cluster_on_the_loopback(tmp_path, monkeypatch):
+    """``--ray-address`` against a real cluster: a head and a second node, each with 1 CPU of its own, both bound to
+    127.0.0.1 (Ray's ``cluster_utils.Cluster``, which runs ``ray start`` for each node). The driver's tasks run on
+    both nodes and write their results where the driver expects them."""
+    pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.1",
+                                                            "include_dashboard": False})
+    try:
+        cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+        cluster.wait_for_nodes()
+        assert learning.main(["--profile", "smoke", "--only", "random,lawnmower,datum,oracle", "--no-retrain",
+                              "--no-reward-check", "--allow-dirty", "--ray-address", cluster.address]) == 0
+    finally:
+        import ray
+
+        ray.shutdown()
+        cluster.shutdown()
+    results = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("smoke/*/*/seed_*/result.json"))]
+    planned = {d.parent.name for d in tmp_path.glob("smoke/*/*/seed_*")}
+    assert {"random", "lawnmower", "datum", "oracle"} <= planned
+    assert len(results) >= 4 and all(r["summary"]["episodes"] > 0 for r in results)
+    assert len({r["ray_node_id"] for r in results}) == 2, [r["ray_node_id"] for r in results]
