@@ -999,6 +999,13 @@ def main(argv: list[str] | None = None) -> int:
     import ray
 
     if args.ray_address:
+        host = args.ray_address.split("://")[-1].rsplit(":", 1)[0]
+        if host in ("127.0.0.1", "localhost", "::1"):
+            # a cluster bound to the loopback (nodes started with --node-ip-address=127.0.0.1): Ray would otherwise
+            # replace the loopback address with the machine's outward IP, where no node listens
+            from ray._private import ray_constants
+
+            ray_constants.ENABLE_RAY_CLUSTER = False
         ray.init(address=args.ray_address)
     else:
         ray.init(num_cpus=args.max_concurrent, include_dashboard=False, log_to_driver=False)
