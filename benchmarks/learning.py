@@ -1008,7 +1008,8 @@ def main(argv: list[str] | None = None) -> int:
             ray_constants.ENABLE_RAY_CLUSTER = False
         ray.init(address=args.ray_address)
     else:
-        ray.init(num_cpus=args.max_concurrent, include_dashboard=False, log_to_driver=False)
+        # address="local": always a fresh local instance, never a cluster some earlier process left registered
+        ray.init(address="local", num_cpus=args.max_concurrent, include_dashboard=False, log_to_driver=False)
     remote_run = ray.remote(num_cpus=1)(run_one)
 
     @ray.remote(num_cpus=1)
