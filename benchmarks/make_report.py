@@ -672,7 +672,9 @@ def pending_runs(profile: str) -> dict[tuple[str, str], list[int]]:
     tasks = tasks + [t for chain in chains for t in chain]
     pending: dict[tuple[str, str], list[int]] = {}
     for task in tasks:
-        if task.get("scenario") not in ("main", "retrain") or learning.is_done(task):
+        # a run finished with or without the references' detection-reward check (--no-reward-check) is finished
+        done = learning.is_done(task) or learning.is_done({**task, "reward_check": not task.get("reward_check")})
+        if task.get("scenario") not in ("main", "retrain") or done:
             continue
         if (Path(task["dir"]) / "error.txt").exists():
             continue  # failed runs are listed with their error
