@@ -141,7 +141,7 @@ def test_the_readme_gets_one_small_table_and_docs_benchmarks_the_full_report(tmp
 def test_generated_results_live_in_docs_benchmarks_alone():
     pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
     with_results = {p.name for p in pages if make_report.START.search(p.read_text())}
-    assert with_results == {"README.md", "benchmarks.md", "benchmarks_quick.md"}
+    assert with_results == {"README.md", "benchmarks.md", "benchmarks_quick.md", "benchmarks_sar.md"}
     with_performance = {p.name for p in pages if throughput_report.PERF_START.search(p.read_text())}
     assert with_performance == {"benchmarks.md"}
     erppo = (ROOT / "docs" / "erppo.md").read_text()

@@ -70,7 +70,7 @@ def test_cli_and_benchmark_build_the_same_run(tmp_path: Path, shared_learner: Pa
     monkeypatch.setattr(exp_manager.MaritimeExperimentManager, "save_trained_model", lambda self, model: None)
     dsa = {**learning.load_hyperparameters("erppo", "continuous")["dsa"], **PROFILE.dsa_overrides,
            "learner": str(shared_learner)}
-    main(["--algo", "erppo", "--env", "MaritimeSearch-v0", "-n", str(PROFILE.ppo_timesteps), "--seed", "0",
+    main(["--algo", "erppo", "--env", "MaritimeSearch-v1", "-n", str(PROFILE.ppo_timesteps), "--seed", "0",
           "-f", str(tmp_path / "logs"), "--eval-freq", "-1", "--verbose", "0",
           "--env-kwargs", f"preset:'{PROFILE.preset}'", "reward:'information'",
           "-params", f"n_envs:{PROFILE.n_envs}", f"dsa:{dsa!r}"])
@@ -95,8 +95,8 @@ def test_cli_and_benchmark_build_the_same_run(tmp_path: Path, shared_learner: Pa
     # the benchmark records the hyperparameters the CLI saved (the YAML entry with the same overrides)
     import yaml
 
-    run_dir = next((tmp_path / "logs" / "erppo").glob("MaritimeSearch-v0_*"))
-    saved = yaml.load((run_dir / "MaritimeSearch-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    run_dir = next((tmp_path / "logs" / "erppo").glob("MaritimeSearch-v1_*"))
+    saved = yaml.load((run_dir / "MaritimeSearch-v1" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     recorded = learning.effective_hyperparameters("erppo", "continuous", PROFILE)
     # (rl_zoo3 saves the YAML's n_timesteps in config.yml; the budget the run uses is -n, the spec's)
     assert {k: v for k, v in dict(saved).items() if k not in ("dsa", "n_timesteps")} == \
@@ -251,7 +251,7 @@ def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_pat
     def fake_train(argv: list[str]) -> None:
         seen["dsa"] = next(a for a in argv if a.startswith("dsa:"))
         seen["argv"] = argv
-        (tmp_path / "logs" / "erppo" / "MaritimeSearch-v0_1").mkdir(parents=True)
+        (tmp_path / "logs" / "erppo" / "MaritimeSearch-v1_1").mkdir(parents=True)
 
     def fake_build_env(*args: Any, seed: int, **kwargs: Any) -> Any:
         seen["eval_seed"] = seed
@@ -272,7 +272,7 @@ def test_the_demo_reads_its_dsa_settings_and_evaluates_on_the_eval_seeds(tmp_pat
     from sb3_erppo.evaluation import stream_seed
 
     assert seen["eval_seed"] == stream_seed(7, "eval", 0)
-    assert "preset:'sar'" in seen["argv"] and "reward:'information'" in seen["argv"]
+    assert "preset:'sar'" in seen["argv"] and "reward:'pos'" in seen["argv"] and "MaritimeSearch-v1" in seen["argv"]
 
 
 def test_the_eval_env_starts_from_the_training_statistics(shared_learner: Path) -> None:
