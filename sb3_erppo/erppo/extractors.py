@@ -26,8 +26,8 @@ class GridCNN(nn.Module):
     """A small CNN for a (C, H, W) float grid of a few cells per side: 3 × 3 convolutions at stride 2 with padding
     1 (overlapping windows that halve the grid), each with ReLU, then a linear layer to ``features_dim`` with ReLU.
 
-    The default, one convolution of 16 channels, is what a 2-core CPU trains at the packaged YAML's rate: a second
-    convolution costs several times more per sample on small grids (``benchmarks/belief_throughput.py`` times both).
+    The default, one convolution of 16 channels, keeps training on a 2-core CPU at the packaged YAML's rate; a
+    second convolution costs about 1.3 times as much per sample (``benchmarks/belief_throughput.py`` times both).
 
     :param space: the key's ``Box`` of shape (C, H, W)
     :param channels: output channels of each convolution (at least one)

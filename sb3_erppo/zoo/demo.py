@@ -16,7 +16,7 @@ into the output folder:
 It trains on ``--preset sar`` (the realistic search and rescue sortie) with the v1 env (the belief map in the
 observation, the actor's map CNN) and its POS reward by default; ``--preset paper`` reproduces the paper's table.
 The default budget (``--timesteps 10000000`` at the YAML's 256 oceans) takes about 10 minutes of training on a
-2-core machine (17-21k agent-steps/s, ``benchmarks/belief_throughput.py``).
+2-core machine (19-22k agent-steps/s, ``benchmarks/belief_throughput.py``).
 """
 
 from __future__ import annotations
