@@ -418,10 +418,10 @@ class SimulationCore:
             self.tracks[np.arange(self.n_envs), np.minimum(self.steps, cfg.max_steps)] = self.uav_positions[..., :2]
             self.belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections)
             self.belief.advect(self.weather, self.wind_direction)
+            found = self.belief.found.copy()  # the potential after this step's looks
         terminated = np.all(self.confirmed, axis=1)
         correct = self.correct
         if cfg.reward == "pos":
-            found = self.belief.found.copy()
             # potential-based shaping γΦ(s') − Φ(s), Φ = POS, with Φ = 0 once the episode terminates (Ng et al. 1999)
             shaping = cfg.shaping_gamma * np.where(terminated, 0.0, found) - self.pos
             newly = (self.confirmed & ~previous_confirmed).sum(axis=1)
@@ -442,7 +442,7 @@ class SimulationCore:
             rewards = np.repeat(gain[:, None], self.n_uavs, axis=1)
         self.rewards = rewards
         if self.belief is not None:
-            self.pos = self.belief.found.copy()
+            self.pos = found
         self._map_version += 1
         self.terminated = terminated
         self.truncated = (self.steps >= cfg.max_steps) & ~self.terminated
