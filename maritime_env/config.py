@@ -40,11 +40,12 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ACTION_TYPES", "DETECTORS", "PRESETS", "REWARDS", "V0_OVERRIDES", "WEATHER_SCALES", "MaritimeSearchConfig",
-           "make_config"]
+__all__ = ["ACTION_TYPES", "ALTITUDE_CONTROLS", "DETECTORS", "PRESETS", "REWARDS", "V0_OVERRIDES", "WEATHER_SCALES",
+           "MaritimeSearchConfig", "make_config"]
 
 #: Allowed values of the string-valued fields.
 ACTION_TYPES = ("continuous", "discrete")
+ALTITUDE_CONTROLS = ("target", "rate")
 #: The built-in detector names; :func:`maritime_env.detectors.register_detector` adds more (the config accepts any
 #: name in :func:`maritime_env.detectors.registered_detectors`).
 DETECTORS = ("analytic", "image", "onnx")
@@ -52,7 +53,7 @@ REWARDS = ("pos", "detections", "information")
 
 #: The overrides that give a config the v0 interface (``MaritimeSearch-v0``, ``maritime_search_v0``): no belief map in
 #: the observation, the paper's detection-count reward.
-V0_OVERRIDES: dict[str, Any] = {"belief_map": False, "reward": "detections"}
+V0_OVERRIDES: dict[str, Any] = {"belief_map": False, "reward": "detections", "altitude_control": "rate"}
 
 #: The scale of each weather/sea-state quantity (what a value *can* be, not what an episode draws).
 #: fog and rain are AirSim's 0-1 sliders; wave length and amplitude are the Unreal ocean's units (cm).
@@ -106,8 +107,15 @@ class MaritimeSearchConfig:
 
     # --- interface choices ---
     action_type: str = "continuous"
-    """``"continuous"``: Box(-1, 1, (3,)) velocity × (max_speed, max_speed, climb_speed); ``"discrete"``: Discrete(7)
-    hover/±x/±y (max_speed)/±z (climb_speed)."""
+    """``"continuous"``: Box(-1, 1, (3,)): a horizontal velocity × max_speed and the altitude command (see
+    ``altitude_control``); ``"discrete"``: Discrete(7) hover/±x/±y (max_speed)/±z (climb_speed)."""
+    altitude_control: str = "target"
+    """What the third continuous action component commands (discrete actions always climb or descend one
+    ``climb_speed`` step). ``"target"`` (v1 default): a target altitude, −1 … 1 ↦ ``min_altitude`` … ``max_altitude``,
+    flown to at up to ``climb_speed`` per step (a multirotor autopilot's altitude-hold / position mode).
+    ``"rate"`` (v0): a climb rate × ``climb_speed``, so holding an altitude takes an action of exactly 0.
+    ``benchmarks/altitude_control.py`` measures why target is the default: a learner's deterministic policy under
+    rate control drifts to the altitude floor, where the footprint is smallest."""
     detector: str = "analytic"
     """``"analytic"``: the vectorized physics detector; ``"image"``: render each camera frame and run the OpenCV
     detector on it (slow, for validation and figures); ``"onnx"``: render and run a YOLOv8 / YOLO-World ONNX file
@@ -280,7 +288,7 @@ class MaritimeSearchConfig:
                 f"min_altitude={self.min_altitude!r} must be below max_altitude={self.max_altitude!r}"
             )
         _check_detector(self)
-        for name, allowed in (("action_type", ACTION_TYPES), ("reward", REWARDS)):
+        for name, allowed in (("action_type", ACTION_TYPES), ("altitude_control", ALTITUDE_CONTROLS), ("reward", REWARDS)):
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is unknown: allowed {', '.join(map(repr, allowed))}")

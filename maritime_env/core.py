@@ -372,9 +372,12 @@ class SimulationCore:
             act = act.reshape(n_b, n_u, 3)
             if not np.all(np.isfinite(act)):
                 raise ValueError("actions contain NaN or inf: allowed finite values in [-1, 1] (larger are clipped)")
-            if cfg.max_climb_speed is None:
-                return np.clip(act, -1.0, 1.0) * cfg.max_speed
-            return np.clip(act, -1.0, 1.0) * np.asarray(cfg.speed_limits)
+            move = np.clip(act, -1.0, 1.0) * np.asarray(cfg.speed_limits)
+            if cfg.altitude_control == "target":  # −1 … 1 ↦ the altitude band, flown to at up to climb_speed
+                half_band = 0.5 * (cfg.max_altitude - cfg.min_altitude)
+                target = cfg.min_altitude + (np.clip(act[..., 2], -1.0, 1.0) + 1.0) * half_band
+                move[..., 2] = np.clip(target - self.uav_positions[..., 2], -cfg.climb_speed, cfg.climb_speed)
+            return move
         act = np.asarray(actions)
         if act.size != n_b * n_u:
             raise ValueError(f"actions have shape {act.shape}: allowed {(n_b, n_u)} integers in [0, 6]")

@@ -63,9 +63,11 @@ centralized critic needs.
 
 Actions
 -------
-- ``action_type="continuous"``: ``Box(-1, 1, (3,))``, a velocity (vx, vy, vz) × (``max_speed``, ``max_speed``,
-  ``climb_speed``) m/step (``config.speed_limits``; ``climb_speed`` is ``max_climb_speed``, else ``max_speed``);
-  finite values outside [-1, 1] are clipped, NaN/inf raise ``ValueError``.
+- ``action_type="continuous"``: ``Box(-1, 1, (3,))``: a horizontal velocity (vx, vy) × ``max_speed`` m/step and
+  an altitude command. With ``altitude_control="target"`` (v1 default) the third component is a target altitude,
+  −1 … 1 ↦ ``min_altitude`` … ``max_altitude``, flown to at up to ``climb_speed`` m/step; with ``"rate"`` (v0) it
+  is a climb rate × ``climb_speed`` (``climb_speed`` is ``max_climb_speed``, else ``max_speed``). Finite values
+  outside [-1, 1] are clipped, NaN/inf raise ``ValueError``.
 - ``action_type="discrete"``: ``Discrete(7)``: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y (each ``max_speed`` m), 5 climb,
   6 descend (each ``climb_speed`` m); other values raise ``ValueError``.
 Positions are clipped to the area and the altitude to ``[min_altitude, max_altitude]`` (walls are physics).

@@ -187,7 +187,8 @@ def test_old_names_of_the_former_modules() -> None:
     )
 
     assert MARITIME_ENV_IDS["MaritimeSearch-v1"] == {"action_type": "continuous"}
-    assert MARITIME_ENV_IDS["MaritimeSearch-v0"] == {"action_type": "continuous", "belief_map": False, "reward": "detections"}
+    assert MARITIME_ENV_IDS["MaritimeSearch-v0"] == {"action_type": "continuous", "belief_map": False, "reward": "detections",
+                                                 "altitude_control": "rate"}
     assert callable(sample_erppo_params) and Path(HYPERPARAMS_DIR, "erppo.yml").is_file()
     import sb3_erppo.zoo as zoo
 

@@ -36,20 +36,41 @@ def test_the_team_reaches_a_coverage_factor_of_about_one():
     assert 0.8 < coverage_factor < 1.25, coverage_factor
 
 
-@pytest.mark.parametrize("action_type, action, expected", [
-    ("continuous", [[[1.0, 0.0, 1.0]]], (20.0, 0.0, 10.0)),
-    ("continuous", [[[0.0, -1.0, -0.5]]], (0.0, -20.0, -5.0)),
-    ("discrete", [[5]], (0.0, 0.0, 10.0)),  # climb: the climb speed
-    ("discrete", [[1]], (20.0, 0.0, 0.0)),  # +x: the horizontal speed
+@pytest.mark.parametrize("action_type, altitude_control, action, expected", [
+    ("continuous", "rate", [[[1.0, 0.0, 1.0]]], (20.0, 0.0, 10.0)),
+    ("continuous", "rate", [[[0.0, -1.0, -0.5]]], (0.0, -20.0, -5.0)),
+    ("continuous", "target", [[[1.0, 0.0, 1.0]]], (20.0, 0.0, 10.0)),  # toward 120 m, at the climb speed
+    ("continuous", "target", [[[0.0, -1.0, -0.5]]], (0.0, -20.0, -10.0)),  # toward 37.5 m, at the climb speed
+    ("continuous", "target", [[[0.0, 0.0, 0.0]]], (0.0, 0.0, 5.0)),  # 65 m, the band's middle: reached in one step
+    ("discrete", "target", [[5]], (0.0, 0.0, 10.0)),  # climb: the climb speed (discrete ignores altitude_control)
+    ("discrete", "target", [[1]], (20.0, 0.0, 0.0)),  # +x: the horizontal speed
 ])
-def test_climb_speed_limits_the_vertical_move(action_type, action, expected):
-    cfg = SAR.replace(n_uavs=1, action_type=action_type, drift_diffusivity=0.0)
+def test_climb_speed_limits_the_vertical_move(action_type, altitude_control, action, expected):
+    cfg = SAR.replace(n_uavs=1, action_type=action_type, altitude_control=altitude_control, drift_diffusivity=0.0)
     core = SimulationCore(cfg, 1)
     core.reset(None, [0], [{"uav_positions": np.array([[1000.0, 1000.0, 60.0]])}])
     before = core.uav_positions.copy()
     core.step(np.array(action))
     moved = core.uav_positions[0, 0] - before[0, 0]
     assert np.allclose(moved, expected), (moved, expected)
+
+
+def test_a_target_altitude_is_flown_to_and_held_and_bad_modes_are_named():
+    cfg = SAR.replace(n_uavs=2, drift_diffusivity=0.0)
+    assert cfg.altitude_control == "target" and maritime_env.config.V0_OVERRIDES["altitude_control"] == "rate"
+    core = SimulationCore(cfg, 1)
+    core.reset(None, [0], [{"uav_positions": np.array([[500.0, 500.0, 60.0], [900.0, 900.0, 30.0]])}])
+    action = np.array([[[0.0, 0.0, 2.0 * (25.0 - 10.0) / 110.0 - 1.0], [0.0, 0.0, 5.0]]])  # 25 m; above the ceiling
+    heights = []
+    for _ in range(12):
+        core.step(action)
+        heights.append(core.uav_positions[0, :, 2].copy())
+    heights = np.array(heights)
+    assert np.all(np.abs(np.diff(heights, axis=0)) <= cfg.climb_speed + 1e-9)
+    np.testing.assert_allclose(heights[:, 0], [50.0, 40.0, 30.0] + [25.0] * 9, atol=1e-9)  # then it holds
+    np.testing.assert_allclose(heights[-1, 1], cfg.max_altitude)  # clipped to the ceiling, like any action
+    with pytest.raises(ValueError, match=r"altitude_control='climb'.*'target', 'rate'"):
+        make_config("sar", altitude_control="climb")
 
 
 def test_frames_render_at_the_display_size_and_detections_follow():

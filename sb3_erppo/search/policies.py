@@ -227,8 +227,13 @@ def _steer(cfg: MaritimeSearchConfig, pose: np.ndarray, target: np.ndarray) -> n
     error = target - pose
     if cfg.action_type == "continuous":
         if cfg.max_climb_speed is None:
-            return np.clip(error / cfg.max_speed, -1.0, 1.0).astype(np.float32)
-        return np.clip(error / np.asarray(cfg.speed_limits), -1.0, 1.0).astype(np.float32)
+            actions = np.clip(error / cfg.max_speed, -1.0, 1.0)
+        else:
+            actions = np.clip(error / np.asarray(cfg.speed_limits), -1.0, 1.0)
+        if cfg.altitude_control == "target":  # the target altitude itself, on the action's −1 … 1 scale
+            span = cfg.max_altitude - cfg.min_altitude
+            actions[:, 2] = np.clip(2.0 * (target[:, 2] - cfg.min_altitude) / span - 1.0, -1.0, 1.0)
+        return actions.astype(np.float32)
     # discrete: one axis per step, the one with the most steps left (the largest error in moves); hover when within
     # half a move everywhere
     moves = np.abs(error) if cfg.max_climb_speed is None else np.abs(error) / np.asarray(cfg.speed_limits) * cfg.max_speed
