@@ -127,6 +127,8 @@ def per_seed_table(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         summary = run["result"]["summary"]
         for metric in METRICS:
             row[metric] = summary.get(metric, math.nan)
+        # a learner's final evaluation with sampled actions, beside the scored deterministic one
+        row["confirmed_stochastic"] = (run["result"].get("summary_stochastic") or {}).get("confirmed", math.nan)
         rnd = refs.get((run["action_type"], "random", run["seed"]))
         orc = refs.get((run["action_type"], "oracle", run["seed"]))
         for name, metric in (("normalized_return", "return"), ("normalized_confirmed", "confirmed")):
@@ -244,9 +246,11 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
         entry: dict[str, Any] = {"n_runs": len(mine), "seeds": sorted(r["seed"] for r in mine)}
         for score in score_sets:
             entry[score] = iqm[score].get(c)
-        for metric in ("return", "time_to_confirm", "false_confirmations", "length"):
+        for metric in ("return", "time_to_confirm", "false_confirmations", "length", "confirmed_stochastic"):
             values = np.array([r[metric] for r in mine], dtype=np.float64)
             values = values[np.isfinite(values)]
+            if metric == "confirmed_stochastic" and not values.size:  # references, and results from before it
+                continue
             entry[metric] = {"mean": float(values.mean()) if values.size else math.nan,
                              "std": float(values.std(ddof=1)) if values.size > 1 else math.nan,
                              "n_runs": int(values.size)}

@@ -39,7 +39,7 @@ Profiles
             not finish on a laptop: it is resumable (finished runs are skipped) and runs on a cluster with
             ``--ray-address``.
 ``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), continuous actions,
-            4M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
+            5M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
 
 ``smoke``, ``quick`` and ``full`` train and evaluate with ``reward="information"`` (paper Eq. (value), the team's
 gain in best locational probability). The paper's detection-count reward is kept for the references only
@@ -189,10 +189,10 @@ PROFILES: dict[str, Profile] = {
     # issue "benchmark v2" orders the budget: sar continuous, then sar discrete, paper, the other baselines, storm)
     "sar": Profile(
         name="sar", seeds=(0, 1, 2, 3, 4), preset="sar", env_config={"reward": "pos"},
-        ppo_timesteps=4_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+        ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
-        eval_episodes=100, eval_envs=20, curve_points=8, curve_episodes=32, action_types=("continuous",),
-        notes="sar preset, v1 env and POS reward, 4M agent-steps per learner (about 5 min each on 2 cores)",
+        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous",),
+        notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (about 8 min each on 2 cores)",
     ),
 }
 
@@ -663,6 +663,9 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
         er_metrics = {"per_update": updates,
                       "mean": {k: float(np.nanmean([u[k] for u in updates if k in u]))
                                for k in {key for u in updates for key in u} if k != "timesteps"}}
+    # the policy as it acts in training (sampled actions, the model's seeded generator) on the same episodes: how
+    # much of the score the deterministic mean loses or gains (recorded beside it; the deterministic one is scored)
+    stochastic = summarize(evaluate_episodes(model_policy(model, deterministic=False), eval_env, episode_list))
     if task.get("save_model"):
         model.save(out / "model.zip")
     with open(out / "curve.csv", "w", newline="") as handle:
@@ -671,7 +674,7 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
             writer.writeheader()
             writer.writerows(rows)
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
-            "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes),
+            "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes), "summary_stochastic": stochastic,
             "load_from": _relative(task.get("load_from")), "ambiguity_on_evaluation": ambiguity_stats,
             "er_metrics": er_metrics}
 

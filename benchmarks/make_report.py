@@ -235,6 +235,13 @@ def task_table(table: dict[str, Any]) -> list[str]:
         pc, pp = poi["confirmed"].get(name), poi["pos_at_horizon"].get(name)
         lines.append(f"| `{name}` | {_ci(entry['confirmed'])} | {_ci(pc, 'probability') if pc else '–'} | "
                      f"{_ci(entry.get('pos_at_horizon'))} | {_ci(pp, 'probability') if pp else '–'} |")
+    sampled = [f"`{name}` {entry['confirmed_stochastic']['mean']:.2f}"
+               for name, entry in table["contestants"].items()
+               if (entry.get("confirmed_stochastic") or {}).get("n_runs")]
+    if sampled:
+        lines += ["", "The learners' final evaluation is deterministic (the policy's mean action). With sampled actions, as "
+                  "in training, on the same episodes, objects confirmed per episode (mean over seeds): "
+                  + ", ".join(sampled) + "."]
     return lines
 
 

@@ -94,13 +94,30 @@ def test_qmix_runs_or_says_why(tmp_path):
         assert json.loads((Path(task["dir"]) / "result.json").read_text())["timesteps"] >= 600
 
 
-def _fake_run(root, action_type, contestant, seed, ret, confirmed):
+def _fake_run(root, action_type, contestant, seed, ret, confirmed, sampled=None):
     folder = root / action_type / contestant / f"seed_{seed}"
     folder.mkdir(parents=True)
     summary = {"return": ret, "confirmed": confirmed, "confirmed_fraction": confirmed / 2, "time_to_confirm": 10.0,
                "false_confirmations": 0.0, "length": 50.0}
-    (folder / "result.json").write_text(json.dumps({"seed": seed, "summary": summary, "timesteps": 100, "wall_s": 1.0}))
+    result = {"seed": seed, "summary": summary, "timesteps": 100, "wall_s": 1.0}
+    if sampled is not None:
+        result["summary_stochastic"] = {**summary, "confirmed": sampled}
+    (folder / "result.json").write_text(json.dumps(result))
     (folder / "curve.csv").write_text(f"timesteps,return\n50,{ret / 2:f}\n100,{ret:f}\n")
+
+
+def test_the_sampled_action_evaluation_is_aggregated_beside_the_scored_one(tmp_path, monkeypatch):
+    monkeypatch.setattr(agg, "RESULTS_ROOT", tmp_path)
+    monkeypatch.setattr(agg, "REPS", 50)
+    root = tmp_path / "unit"
+    for seed in range(2):
+        _fake_run(root, "continuous", "random", seed, 0.1, 0.5)
+        _fake_run(root, "continuous", "oracle", seed, 1.0, 2.0)
+        _fake_run(root, "continuous", "erppo", seed, 0.5, 1.0, sampled=1.2 + seed)
+    table = agg.aggregate("unit")["action_types"]["continuous"]["contestants"]
+    assert table["erppo"]["confirmed_stochastic"]["mean"] == pytest.approx(1.7)
+    assert "confirmed_stochastic" not in table["random"]  # a reference has no sampled-action evaluation
+    assert table["erppo"]["confirmed"]["iqm"] == pytest.approx(1.0)  # the scored number stays the deterministic one
 
 
 def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
@@ -561,7 +578,8 @@ def test_every_evaluation_of_a_normalized_run_uses_the_training_statistics(tmp_p
     task = _task(tmp_path, "mappo", timesteps=256)
     outcome = learning.run_one(task)
     assert outcome["status"] == "ok", outcome
-    assert len(checks) == learning.PROFILES["smoke"].curve_points + 1 and all(checks), checks
+    # the curve points, then the final evaluation, deterministic and with sampled actions
+    assert len(checks) == learning.PROFILES["smoke"].curve_points + 2 and all(checks), checks
 
 
 def test_an_erppo_run_records_what_explains_it(tmp_path):

@@ -202,7 +202,9 @@ def test_env_episode_with_the_onnx_detector(model_path):
     _, infos = env.reset(seed=0, options=options)
     for step in range(3):
         if step:
-            _, _, _, _, infos = env.step({a: np.zeros(3, dtype=np.float32) for a in env.agents})  # hover
+            hold = 2.0 * (40.0 - cfg.min_altitude) / (cfg.max_altitude - cfg.min_altitude) - 1.0  # the 40 m they fly at
+            hover = np.array([0.0, 0.0, hold], dtype=np.float32)
+            _, _, _, _, infos = env.step({a: hover for a in env.agents})
         det = infos["uav_0"]["detections"]
         assert det.shape == (cfg.max_detections, 7)
         np.testing.assert_array_equal(det[:2, 0], [0, 1])
