@@ -442,6 +442,33 @@ def readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
     return "\n".join(lines)
 
 
+def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
+    """The README's block for a profile scored in the task's own units (objects confirmed, POS at the horizon): per
+    action type its :func:`task_table`, where the numbers come from, and a link to the profile's page."""
+    settings = agg.get("profile_settings", {})
+    sessions = agg.get("sessions", [])
+    profile = agg["profile"]
+    steps = settings.get("ppo_timesteps")
+    lines = [START_TEXT, ""]
+    lines += _wrap(
+        f"Profile **`{profile}`** of `benchmarks/learning.py`: preset `{settings.get('preset')}`, reward "
+        f"`{settings.get('env_config', {}).get('reward')}`, {len(settings.get('seeds', []))} seeds, "
+        f"{f'{steps:,}' if isinstance(steps, int) else '?'} agent-steps per PPO-family learner, each run scored on "
+        f"its seed's {settings.get('eval_episodes', '?')} named evaluation episodes, the references on the same ones; "
+        f"run in {len(sessions)} session(s) on {_machines(sessions) or '?'}.")
+    for action_type, table in agg["action_types"].items():
+        rows = task_table(table)
+        if not rows:
+            continue
+        lines += ["", f"{action_type.capitalize()} actions.", *rows]
+    if n_pending:
+        lines += ["", *_wrap(f"Not finished yet: {n_pending} run(s) of the profile's plan (listed in "
+                             f"[docs/benchmarks_{profile}.md](docs/benchmarks_{profile}.md)).")]
+    lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: "
+                         f"[docs/benchmarks_{profile}.md](docs/benchmarks_{profile}.md)."), "", END]
+    return "\n".join(lines)
+
+
 def replace_block(path: Path, block: str) -> bool:
     text = path.read_text()
     start = START.search(text)
@@ -708,6 +735,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--page-only", action="store_true",
                         help="write docs/benchmarks_<profile>.md only (a profile in progress), leave the README "
                              "and docs/benchmarks.md alone")
+    parser.add_argument("--readme-only", action="store_true",
+                        help="write the README's block only, in the task's units (objects confirmed, POS at the "
+                             "horizon), from this profile; leave the docs alone")
     args = parser.parse_args(argv)
     profile_dir = RESULTS_ROOT / args.profile
     agg_path = profile_dir / "aggregate" / "aggregate.json"
@@ -736,6 +766,11 @@ def main(argv: list[str] | None = None) -> int:
     # a profile still in progress says what is missing wherever its numbers are shown (the README counts the runs,
     # docs/benchmarks.md lists them)
     n_pending = sum(map(len, pending_runs(args.profile).values()))
+    if args.readme_only:
+        if not replace_block(Path(args.readme), task_readme_block(agg, n_pending=n_pending)):
+            raise SystemExit(f"{args.readme} has no results:start / results:end markers")
+        print(f"wrote the results block of {args.readme} from profile {args.profile}")
+        return 0
     if not replace_block(Path(args.readme), readme_block(agg, n_pending=n_pending)):
         raise SystemExit(f"{args.readme} has no results:start / results:end markers")
     docs.mkdir(parents=True, exist_ok=True)

@@ -94,11 +94,13 @@ def test_qmix_runs_or_says_why(tmp_path):
         assert json.loads((Path(task["dir"]) / "result.json").read_text())["timesteps"] >= 600
 
 
-def _fake_run(root, action_type, contestant, seed, ret, confirmed, sampled=None):
+def _fake_run(root, action_type, contestant, seed, ret, confirmed, sampled=None, pos=None):
     folder = root / action_type / contestant / f"seed_{seed}"
     folder.mkdir(parents=True)
     summary = {"return": ret, "confirmed": confirmed, "confirmed_fraction": confirmed / 2, "time_to_confirm": 10.0,
                "false_confirmations": 0.0, "length": 50.0}
+    if pos is not None:
+        summary["pos_at_horizon"] = pos
     result = {"seed": seed, "summary": summary, "timesteps": 100, "wall_s": 1.0}
     if sampled is not None:
         result["summary_stochastic"] = {**summary, "confirmed": sampled}
@@ -111,13 +113,25 @@ def test_the_sampled_action_evaluation_is_aggregated_beside_the_scored_one(tmp_p
     monkeypatch.setattr(agg, "REPS", 50)
     root = tmp_path / "unit"
     for seed in range(2):
-        _fake_run(root, "continuous", "random", seed, 0.1, 0.5)
-        _fake_run(root, "continuous", "oracle", seed, 1.0, 2.0)
-        _fake_run(root, "continuous", "erppo", seed, 0.5, 1.0, sampled=1.2 + seed)
-    table = agg.aggregate("unit")["action_types"]["continuous"]["contestants"]
+        _fake_run(root, "continuous", "random", seed, 0.1, 0.5, pos=0.05)
+        _fake_run(root, "continuous", "oracle", seed, 1.0, 2.0, pos=0.9)
+        _fake_run(root, "continuous", "lawnmower", seed, 0.6, 1.5, pos=0.5)
+        _fake_run(root, "continuous", "erppo", seed, 0.5, 1.0, sampled=1.2 + seed, pos=0.3)
+    result = agg.aggregate("unit")
+    table = result["action_types"]["continuous"]["contestants"]
     assert table["erppo"]["confirmed_stochastic"]["mean"] == pytest.approx(1.7)
     assert "confirmed_stochastic" not in table["random"]  # a reference has no sampled-action evaluation
     assert table["erppo"]["confirmed"]["iqm"] == pytest.approx(1.0)  # the scored number stays the deterministic one
+    # the README block in the task's units: one row per contestant, the sampled-action line, the profile's page
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- results:start (x) -->\nSTALE\n<!-- results:end -->\nafter\n")
+    monkeypatch.setattr(make_report, "RESULTS_ROOT", tmp_path)
+    assert make_report.main(["--profile", "unit", "--readme-only", "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert "STALE" not in text and text.startswith("intro\n<!-- results:start") and text.endswith("end -->\nafter\n")
+    (row,) = [line for line in text.splitlines() if line.startswith("| `lawnmower`")]
+    assert "1.50" in row and "0.50" in row  # objects confirmed and POS at the horizon
+    assert "`erppo` 1.70" in text and "docs/benchmarks_unit.md" in text
 
 
 def test_aggregate_normalizes_per_seed_and_reports(tmp_path, monkeypatch):
