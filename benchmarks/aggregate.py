@@ -593,7 +593,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         sessions = json.loads(runs_log.read_text())["sessions"]
         result["sessions"] = [{k: s[k] for k in ("wall_s", "max_concurrent", "finished_at", "ray_address")}
                               | {"n_outcomes": len(s["outcomes"]), "git_commit": s["machine"].get("git_commit"),
-                                 "state": s.get("state", "finished"),
+                                 "state": s.get("state", "finished"), "cost_estimate": s.get("cost_estimate"),
                                  "machine": {k: s["machine"].get(k) for k in ("cpu_count", "cpu_model", "platform")},
                                  "n_ok": sum(o["status"] == "ok" for o in s["outcomes"]),
                                  "n_failed": sum(o["status"] == "failed" for o in s["outcomes"])} for s in sessions]

@@ -890,6 +890,71 @@ def run_order(tasks: list[dict[str, Any]], chains: list[list[dict[str, Any]]]
     return ordered_chains, ordered
 
 
+#: the length of one working session the cost estimate counts in [s]
+SESSION_S = 180 * 60
+
+
+def _measured_speeds(preset: str) -> dict[str, list[tuple[int, float]]]:
+    """Per contestant, the (agent-steps, wall seconds) of every finished run in the results tree on ``preset``, in any
+    profile and at any commit (a stale result still measures how fast its kind of run goes)."""
+    speeds: dict[str, list[tuple[int, float]]] = {}
+    for path in RESULTS_ROOT.glob("*/*/*/seed_*/result.json"):
+        try:
+            result = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if (result.get("env_config") or {}).get("preset") != preset or not result.get("wall_s"):
+            continue
+        speeds.setdefault(result.get("contestant", path.parent.parent.name), []).append(
+            (int(result.get("timesteps") or 0), float(result["wall_s"])))
+    return speeds
+
+
+def estimate_cost(tasks: list[dict[str, Any]], profile: Profile, concurrent: int) -> dict[str, Any]:
+    """What the runs still to do will cost, from measured speeds (issue "benchmark v2", item 9): a learner's seconds
+    per agent-step (its wall time, evaluations included, over its agent-steps) and a reference's wall time, each the
+    median over the finished runs of the same contestant on the same preset (:func:`_measured_speeds`); a contestant
+    never run there borrows the median of its algorithm family (PPO family, off-policy), else it is counted as
+    unknown. Sessions are :data:`SESSION_S` long with ``concurrent`` runs at once."""
+    speeds = _measured_speeds(profile.preset)
+    family = {name: ("ppo" if CONTESTANTS[name]["algo"] in ("erppo", "mappo", "ppo") else CONTESTANTS[name]["algo"])
+              for name in CONTESTANTS}
+
+    def per_step(rows: list[tuple[int, float]]) -> float | None:
+        rates = [w / t for t, w in rows if t > 0]
+        return float(np.median(rates)) if rates else None
+
+    total, unknown, basis = 0.0, [], {}
+    for task in tasks:
+        name = task["contestant"]
+        rows = speeds.get(name, [])
+        if CONTESTANTS[name]["algo"] == "reference":
+            cost = float(np.median([w for _, w in rows])) if rows else None
+            basis[name] = f"{len(rows)} run(s)"
+        else:
+            rate, source = per_step(rows), f"{len(rows)} run(s)"
+            if rate is None:
+                kin = [r for other, f in family.items() if f == family[name] and other != name for r in speeds.get(other, [])]
+                rate, source = per_step(kin), f"{len(kin)} run(s) of its family"
+            timesteps = int(task.get("timesteps") or (profile.off_policy_timesteps if CONTESTANTS[name]["algo"] in OFF_POLICY
+                                                      else profile.ppo_timesteps))
+            cost = None if rate is None else rate * timesteps
+            basis[name] = source
+        if cost is None:
+            unknown.append(task["dir"])
+        else:
+            total += cost
+    wall = total / max(concurrent, 1)
+    return {"runs": len(tasks), "run_seconds": total, "concurrent": concurrent, "wall_s": wall,
+            "sessions": wall / SESSION_S, "session_s": SESSION_S, "unknown_runs": len(unknown), "basis": basis}
+
+
+def describe_cost(cost: dict[str, Any]) -> str:
+    unknown = f", {cost['unknown_runs']} of unknown cost (never run on this preset)" if cost["unknown_runs"] else ""
+    return (f"estimated cost of the {cost['runs']} run(s) to do: {cost['wall_s'] / 60:.0f} min with {cost['concurrent']} "
+            f"at once, {cost['sessions']:.2f} session(s) of {cost['session_s'] // 60} min{unknown} (from measured speeds)")
+
+
 def fingerprint(task: dict[str, Any]) -> str:
     """What a run's result depends on: the task and its profile's settings (not where the files go)."""
     import hashlib
@@ -962,16 +1027,19 @@ def main(argv: list[str] | None = None) -> int:
     if seeds is not None:
         tasks = [t for t in tasks if t["seed"] in seeds]
         chains = [c for c in chains if c[0]["seed"] in seeds]
-    if args.list:
-        for t in tasks + [t for c in chains for t in c]:
-            state, detail = run_state(t)
-            print(f"{state:7s} {detail + ' ' if detail else ''}{t['dir']}")
-        return 0
 
     def pending(t: dict[str, Any]) -> bool:
         if is_done(t):
             return False
         return args.retry_failed or not (Path(t["dir"]) / "error.txt").exists()
+
+    if args.list:
+        for t in tasks + [t for c in chains for t in c]:
+            state, detail = run_state(t)
+            print(f"{state:7s} {detail + ' ' if detail else ''}{t['dir']}")
+        print(describe_cost(estimate_cost([t for t in tasks + [t for c in chains for t in c] if pending(t)], profile,
+                                          args.max_concurrent)))
+        return 0
 
     from benchmarks._machine import machine_info, utc_now
 
@@ -1031,6 +1099,8 @@ def main(argv: list[str] | None = None) -> int:
     todo_chains, todo = run_order([t for t in tasks if pending(t)], [c for c in chains if any(pending(t) for t in c)])
     print(f"profile {profile.name}: {len(todo)} runs + {len(todo_chains)} retraining chains to do "
           f"({sum(not pending(t) for t in tasks)} done or failed before)", flush=True)
+    cost = estimate_cost(todo + [t for c in todo_chains for t in c if pending(t)], profile, args.max_concurrent)
+    print(describe_cost(cost), flush=True)
     refs = [run_chain.remote(c) for c in todo_chains] + [remote_run.remote(t) for t in todo]
     outcomes: list[dict[str, Any]] = []
     # this session's entry in runs.json is written now and after every finished run, so a session that is killed
@@ -1040,7 +1110,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{uuid.uuid4().hex[:8]}", "state": "running",
                "machine": machine_at_start, "wall_s": 0.0, "max_concurrent": args.max_concurrent,
                "ray_address": args.ray_address, "outcomes": outcomes, "finished_at": None,
-               "git_commit": commit, "allow_dirty": bool(args.allow_dirty)}
+               "git_commit": commit, "allow_dirty": bool(args.allow_dirty), "cost_estimate": cost}
     log = profile_dir / "runs.json"
 
     def save_session() -> None:

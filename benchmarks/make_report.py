@@ -317,14 +317,20 @@ def session_lines(sessions: list[dict[str, Any]]) -> list[str]:
              "session still running or stopped before its end counts up to its last finished run; sessions of a profile "
              "split with `--seeds` may overlap in time, so their wall times add up to more than the time that passed. "
              "A session *not finished* is still running or was stopped before the end of its plan.", "",
-             "| # | finished at (UTC) | state | machine | commit | Ray tasks at once | wall time (min) | runs finished "
-             "| failed |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "*Estimated* is what the session estimated, before it started, for the runs it had to do "
+             "(`benchmarks/learning.py`'s `estimate_cost`, from the measured speeds of earlier runs; `--list` prints "
+             "it without running anything).", "",
+             "| # | finished at (UTC) | state | machine | commit | Ray tasks at once | estimated (min) | wall time (min) "
+             "| runs finished | failed |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for i, x in enumerate(sessions):
         n_ok = x.get("n_ok")
+        cost = x.get("cost_estimate")
+        estimated = "–" if not cost else _f(cost["wall_s"] / 60, 1) + (
+            f" (+{cost['unknown_runs']} unknown)" if cost.get("unknown_runs") else "")
         lines.append(f"| {i + 1} | {x.get('finished_at') or '–'} | "
                      f"{'finished' if x.get('state', 'finished') == 'finished' else 'not finished'} | "
                      f"{_machine_name(x)} | `{short_commit(x.get('git_commit'))}` | "
-                     f"{x.get('max_concurrent', '?')} | {_f(x['wall_s'] / 60, 1)} | "
+                     f"{x.get('max_concurrent', '?')} | {estimated} | {_f(x['wall_s'] / 60, 1)} | "
                      f"{'?' if n_ok is None else n_ok} | {x.get('n_failed', 0)} |")
     return [*lines, ""]
 
@@ -695,36 +701,49 @@ def with_pending(block: str, profile: str) -> tuple[str, bool]:
     return (block.replace("\n" + END, "\n" + pending[1] + "\n\n" + END) if pending else block), bool(pending)
 
 
-def pending_runs(profile: str) -> dict[tuple[str, str], list[int]]:
-    """The seeds of the profile's plan that have no finished result and no error yet (main runs and retraining),
-    per (contestant, action type); a retraining run's contestant is suffixed " retraining"."""
+def pending_tasks(profile: str) -> list[dict[str, Any]]:
+    """The tasks of the profile's plan that have no finished result and no error yet (main runs and retraining)."""
     from benchmarks import learning
 
     if profile not in learning.PROFILES:
-        return {}
+        return []
     tasks, chains = learning.plan(learning.PROFILES[profile], None, reward_check=True)
-    tasks = tasks + [t for chain in chains for t in chain]
-    pending: dict[tuple[str, str], list[int]] = {}
-    for task in tasks:
+    out = []
+    for task in tasks + [t for chain in chains for t in chain]:
         # a run finished with or without the references' detection-reward check (--no-reward-check) is finished
         done = learning.is_done(task) or learning.is_done({**task, "reward_check": not task.get("reward_check")})
         if task.get("scenario") not in ("main", "retrain") or done:
             continue
         if (Path(task["dir"]) / "error.txt").exists():
             continue  # failed runs are listed with their error
+        out.append(task)
+    return out
+
+
+def pending_runs(profile: str) -> dict[tuple[str, str], list[int]]:
+    """The seeds of :func:`pending_tasks` per (contestant, action type); a retraining run's contestant is suffixed
+    " retraining"."""
+    pending: dict[tuple[str, str], list[int]] = {}
+    for task in pending_tasks(profile):
         label = task["contestant"] + (" retraining" if task["scenario"] == "retrain" else "")
         pending.setdefault((label, task["action_type"]), []).append(task["seed"])
     return pending
 
 
 def pending_lines(profile: str) -> list[str]:
-    """What the profile's plan holds that has no finished result yet (main runs and retraining), per contestant."""
+    """What the profile's plan holds that has no finished result yet (main runs and retraining), per contestant, and
+    what it is estimated to cost from measured speeds, one run at a time."""
+    from benchmarks import learning
+
+    tasks = pending_tasks(profile)
     pending = pending_runs(profile)
     if not pending:
         return []
     parts = [f"`{c}` ({a}; seeds {', '.join(map(str, sorted(seeds)))})" for (c, a), seeds in sorted(pending.items())]
+    cost = learning.describe_cost(learning.estimate_cost(tasks, learning.PROFILES[profile], 1))
     return ["", f"Not finished yet ({sum(map(len, pending.values()))} runs): " + "; ".join(parts)
-            + f". Resume with `python benchmarks/learning.py --profile {profile}` (finished runs are skipped)."]
+            + f". Resume with `python benchmarks/learning.py --profile {profile}` (finished runs are skipped); "
+            + cost[0].upper() + cost[1:] + "."]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -451,13 +451,15 @@ def test_claims_table_verdicts_follow_the_cis():
 def test_session_table_lists_every_session_and_the_summary_gives_the_range():
     machine = {"cpu_count": 2, "cpu_model": "CPU A"}
     sessions = [{"wall_s": 600.0, "max_concurrent": 1, "finished_at": "2026-01-01T00:00:00Z", "state": "finished",
-                 "git_commit": "a" * 40, "machine": machine, "n_ok": 3, "n_failed": 1},
+                 "git_commit": "a" * 40, "machine": machine, "n_ok": 3, "n_failed": 1,
+                 "cost_estimate": {"wall_s": 540.0, "unknown_runs": 2}},
                 {"wall_s": 120.0, "max_concurrent": 2, "finished_at": None, "state": "running",
                  "git_commit": "b" * 12 + "-dirty", "machine": {"cpu_count": 2, "cpu_model": "CPU B"}, "n_ok": 1,
                  "n_failed": 0}]
     rows = [line for line in make_report.session_lines(sessions) if line.startswith("| ") and line[2].isdigit()]
-    assert rows == ["| 1 | 2026-01-01T00:00:00Z | finished | 2 × CPU A | `aaaaaaaaaaaa` | 1 | 10.0 | 3 | 1 |",
-                    "| 2 | – | not finished | 2 × CPU B | `bbbbbbbbbbbb-dirty` | 2 | 2.0 | 1 | 0 |"]
+    assert rows == ["| 1 | 2026-01-01T00:00:00Z | finished | 2 × CPU A | `aaaaaaaaaaaa` | 1 | 9.0 (+2 unknown) | 10.0 | 3 "
+                    "| 1 |",
+                    "| 2 | – | not finished | 2 × CPU B | `bbbbbbbbbbbb-dirty` | 2 | – | 2.0 | 1 | 0 |"]
     assert make_report._concurrency(sessions) == "1–2"
     assert make_report._concurrency(sessions[:1]) == "1"
     assert make_report.session_lines([]) == []
@@ -692,3 +694,31 @@ def test_runs_spread_over_a_two_node_ray_cluster_on_the_loopback(tmp_path, monke
     assert {"random", "lawnmower", "datum", "oracle"} <= planned
     assert len(results) >= 4 and all(r["summary"]["episodes"] > 0 for r in results)
     assert len({r["ray_node_id"] for r in results}) == 2, [r["ray_node_id"] for r in results]
+
+
+def test_the_cost_estimate_comes_from_measured_speeds(tmp_path, monkeypatch):
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+
+    def finished(profile, contestant, seed, timesteps, wall_s, preset="sar"):
+        folder = tmp_path / profile / "continuous" / contestant / f"seed_{seed}"
+        folder.mkdir(parents=True)
+        (folder / "result.json").write_text(json.dumps({"contestant": contestant, "timesteps": timesteps,
+                                                        "wall_s": wall_s, "env_config": {"preset": preset}}))
+
+    finished("old", "erppo", 0, 1000, 10.0)  # 0.01 s per agent-step
+    finished("old", "erppo", 1, 1000, 30.0)
+    finished("old", "erppo", 2, 1000, 20.0)  # median 0.02
+    finished("old", "mappo", 0, 1000, 5.0, preset="paper")  # another preset: not a measure of sar
+    finished("old", "greedy", 0, 0, 40.0)
+    profile = learning.PROFILES["sar"]
+    tasks = [{"contestant": "erppo", "dir": "a", "timesteps": 5000}, {"contestant": "mappo", "dir": "b"},
+             {"contestant": "greedy", "dir": "c"}, {"contestant": "sac", "dir": "d"}]
+    cost = learning.estimate_cost(tasks, profile, concurrent=2)
+    # erppo 0.02 × 5000; mappo borrows its family's (erppo's) speed at the profile's budget; greedy its wall time; sac
+    # (off-policy, never run on sar) is unknown
+    expected = 0.02 * 5000 + 0.02 * profile.ppo_timesteps + 40.0
+    assert cost["run_seconds"] == pytest.approx(expected) and cost["wall_s"] == pytest.approx(expected / 2)
+    assert cost["unknown_runs"] == 1 and cost["sessions"] == pytest.approx(expected / 2 / learning.SESSION_S)
+    assert "of its family" in cost["basis"]["mappo"]
+    text = learning.describe_cost(cost)
+    assert f"{expected / 2 / 60:.0f} min with 2 at once" in text and "1 of unknown cost" in text
