@@ -60,7 +60,11 @@ point the pretrained policy's zero-shot score); its pretraining run is the conte
 Run: ``python benchmarks/learning.py --profile quick`` (local Ray, 2 tasks at once);
 ``--ray-address auto`` for a cluster; ``--only erppo,mappo`` to restrict; ``--seeds 3,4`` to split a profile
 between processes or machines that share the results folder (a run another process finished meanwhile is skipped
-when its turn comes); ``--list`` to print the runs and their state.
+when its turn comes); ``--list`` to print the runs, their state and the estimated cost of those still to do.
+
+Before it starts, a session prints what its runs will cost (:func:`estimate_cost`: each contestant's measured seconds
+per agent-step, or a reference's wall time, over the finished runs on the same preset, in sessions of 180 min) and
+records the estimate in ``runs.json``; the profile's page shows it beside each session's real wall time.
 
 While a learner trains, its folder holds ``progress.json`` (timesteps done of the budget, elapsed time, a linear
 ETA of the training, host, pid, UTC time of the update), rewritten atomically every 30 s by a heartbeat thread and
