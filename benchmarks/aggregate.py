@@ -70,6 +70,30 @@ def _load_runs(profile_dir: Path) -> list[dict[str, Any]]:
     return runs
 
 
+def mark_stale(runs: list[dict[str, Any]], profile: str) -> list[dict[str, Any]]:
+    """The runs, each finished one whose result was made with other settings than the profile's plan holds now (its
+    fingerprint differs: another simulator version, budget or protocol) marked ``"stale"`` with the reason, so that
+    no aggregate mixes it with current results. Profiles outside :data:`PROFILES` are taken as they are."""
+    from benchmarks import learning
+
+    if profile not in PROFILES:
+        return runs
+    tasks, chains = learning.plan(PROFILES[profile], None, reward_check=True)
+    by_dir = {_rel(Path(t["dir"])): t for t in tasks + [t for chain in chains for t in chain]}
+    out = []
+    for run in runs:
+        task = by_dir.get(run["dir"])
+        if run["status"] == "ok" and task is not None:
+            other = {**task, "reward_check": not task.get("reward_check")}  # finished with or without the check
+            current = {learning.fingerprint(task), learning.fingerprint(other)}
+            if run["result"].get("fingerprint") not in current:
+                run = {k: v for k, v in run.items() if k not in ("result", "curve")} | {
+                    "status": "stale", "error": f"stale: made with other settings (fingerprint "
+                                                f"{run['result'].get('fingerprint')}); rerun it"}
+        out.append(run)
+    return out
+
+
 def _rel(path: Path) -> str:
     try:
         return str(path.relative_to(ROOT))
@@ -260,7 +284,10 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
         score: _probability_of_improvement(score_sets[score], REFERENCE)
         for score in ("normalized_return", "confirmed", "pos_at_horizon") if score in score_sets}
     out["failed"] = [{"contestant": r["contestant"], "seed": r["seed"], "error": r["error"]}
-                     for r in rows if r["action_type"] == action_type and r["status"] != "ok"]
+                     for r in rows if r["action_type"] == action_type and r["status"] == "failed"]
+    # results of other settings (mark_stale): left out of every number above; the plan lists them as still to do
+    out["stale"] = [{"contestant": r["contestant"], "seed": r["seed"]}
+                    for r in rows if r["action_type"] == action_type and r["status"] == "stale"]
     return out
 
 
@@ -521,9 +548,10 @@ def aggregate(profile: str) -> dict[str, Any]:
         raise SystemExit(f"no results for profile {profile!r} in {profile_dir}")
     out_dir = profile_dir / "aggregate"
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = _load_runs(profile_dir)
+    runs = mark_stale(_load_runs(profile_dir), profile)
     rows = per_seed_table(runs)
-    fields = ["action_type", "contestant", "seed", "status", *METRICS, "normalized_return", "normalized_confirmed",
+    fields = ["action_type", "contestant", "seed", "status", *METRICS, "confirmed_stochastic", "normalized_return",
+              "normalized_confirmed",
               "normalized_return_reference", "normalization_reference", "timesteps", "wall_s", "git_commit", "error", "dir"]
     with open(out_dir / "per_seed.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=fields, extrasaction="ignore")

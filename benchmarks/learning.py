@@ -902,7 +902,7 @@ def _measured_speeds(preset: str) -> dict[str, list[tuple[int, float]]]:
     """Per contestant, the (agent-steps, wall seconds) of every finished run in the results tree on ``preset``, in any
     profile and at any commit (a stale result still measures how fast its kind of run goes)."""
     speeds: dict[str, list[tuple[int, float]]] = {}
-    for path in RESULTS_ROOT.glob("*/*/*/seed_*/result.json"):
+    for path in RESULTS_ROOT.rglob("seed_*/result.json"):  # main runs, references_<preset>/ and retrain/ alike
         try:
             result = json.loads(path.read_text())
         except (OSError, ValueError):
@@ -919,10 +919,13 @@ def estimate_cost(tasks: list[dict[str, Any]], profile: Profile, concurrent: int
     per agent-step (its wall time, evaluations included, over its agent-steps) and a reference's wall time, each the
     median over the finished runs of the same contestant on the same preset (:func:`_measured_speeds`); a contestant
     never run there borrows the median of its algorithm family (PPO family, off-policy), else it is counted as
-    unknown. Sessions are :data:`SESSION_S` long with ``concurrent`` runs at once."""
-    speeds = _measured_speeds(profile.preset)
-    family = {name: ("ppo" if CONTESTANTS[name]["algo"] in ("erppo", "mappo", "ppo") else CONTESTANTS[name]["algo"])
-              for name in CONTESTANTS}
+    unknown. Sessions are :data:`SESSION_S` long with ``concurrent`` runs at once. A rough estimate: the medians mix
+    profiles and action types on the preset, a run's fixed costs (DSA survey, evaluations) are scaled with its
+    agent-steps, and retraining chains are counted as independent runs."""
+    by_preset: dict[str, dict[str, list[tuple[int, float]]]] = {}
+    off_policy = (*OFF_POLICY, "qmix")
+    family = {name: "ppo" if CONTESTANTS[name]["algo"] in ("erppo", "mappo", "ppo") else
+              "off" if CONTESTANTS[name]["algo"] in off_policy else CONTESTANTS[name]["algo"] for name in CONTESTANTS}
 
     def per_step(rows: list[tuple[int, float]]) -> float | None:
         rates = [w / t for t, w in rows if t > 0]
@@ -931,6 +934,10 @@ def estimate_cost(tasks: list[dict[str, Any]], profile: Profile, concurrent: int
     total, unknown, basis = 0.0, [], {}
     for task in tasks:
         name = task["contestant"]
+        preset = task.get("preset") or profile.preset  # the references of another preset run on theirs
+        if preset not in by_preset:
+            by_preset[preset] = _measured_speeds(preset)
+        speeds = by_preset[preset]
         rows = speeds.get(name, [])
         if CONTESTANTS[name]["algo"] == "reference":
             cost = float(np.median([w for _, w in rows])) if rows else None
@@ -940,7 +947,8 @@ def estimate_cost(tasks: list[dict[str, Any]], profile: Profile, concurrent: int
             if rate is None:
                 kin = [r for other, f in family.items() if f == family[name] and other != name for r in speeds.get(other, [])]
                 rate, source = per_step(kin), f"{len(kin)} run(s) of its family"
-            timesteps = int(task.get("timesteps") or (profile.off_policy_timesteps if CONTESTANTS[name]["algo"] in OFF_POLICY
+            # the budget the run will train for (as run_one and _run_qmix set it)
+            timesteps = int(task.get("timesteps") or (profile.off_policy_timesteps if CONTESTANTS[name]["algo"] in off_policy
                                                       else profile.ppo_timesteps))
             cost = None if rate is None else rate * timesteps
             basis[name] = source
@@ -1041,8 +1049,9 @@ def main(argv: list[str] | None = None) -> int:
         for t in tasks + [t for c in chains for t in c]:
             state, detail = run_state(t)
             print(f"{state:7s} {detail + ' ' if detail else ''}{t['dir']}")
+        # the estimate goes to stderr: stdout stays one run per line, for scripts
         print(describe_cost(estimate_cost([t for t in tasks + [t for c in chains for t in c] if pending(t)], profile,
-                                          args.max_concurrent)))
+                                          args.max_concurrent)), file=sys.stderr)
         return 0
 
     from benchmarks._machine import machine_info, utc_now

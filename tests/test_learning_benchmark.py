@@ -710,15 +710,33 @@ def test_the_cost_estimate_comes_from_measured_speeds(tmp_path, monkeypatch):
     finished("old", "erppo", 2, 1000, 20.0)  # median 0.02
     finished("old", "mappo", 0, 1000, 5.0, preset="paper")  # another preset: not a measure of sar
     finished("old", "greedy", 0, 0, 40.0)
+    finished("old/references_paper", "greedy", 0, 0, 7.0, preset="paper")  # a reference of another preset
+    finished("old", "ddqn", 0, 1000, 3.0)  # off-policy: sac borrows it
     profile = learning.PROFILES["sar"]
     tasks = [{"contestant": "erppo", "dir": "a", "timesteps": 5000}, {"contestant": "mappo", "dir": "b"},
-             {"contestant": "greedy", "dir": "c"}, {"contestant": "sac", "dir": "d"}]
+             {"contestant": "greedy", "dir": "c"}, {"contestant": "greedy", "dir": "e", "preset": "paper"},
+             {"contestant": "sac", "dir": "d"}, {"contestant": "ippo", "dir": "f", "preset": "storm"}]
     cost = learning.estimate_cost(tasks, profile, concurrent=2)
-    # erppo 0.02 × 5000; mappo borrows its family's (erppo's) speed at the profile's budget; greedy its wall time; sac
-    # (off-policy, never run on sar) is unknown
-    expected = 0.02 * 5000 + 0.02 * profile.ppo_timesteps + 40.0
+    # erppo 0.02 × 5000; mappo borrows its family's (erppo's) speed at the profile's budget; greedy its wall time on
+    # each preset; sac the off-policy family's at the off-policy budget; ippo on storm (never run there) is unknown
+    expected = 0.02 * 5000 + 0.02 * profile.ppo_timesteps + 40.0 + 7.0 + 0.003 * profile.off_policy_timesteps
     assert cost["run_seconds"] == pytest.approx(expected) and cost["wall_s"] == pytest.approx(expected / 2)
     assert cost["unknown_runs"] == 1 and cost["sessions"] == pytest.approx(expected / 2 / learning.SESSION_S)
-    assert "of its family" in cost["basis"]["mappo"]
+    assert "of its family" in cost["basis"]["mappo"] and "of its family" in cost["basis"]["sac"]
     text = learning.describe_cost(cost)
     assert f"{expected / 2 / 60:.0f} min with 2 at once" in text and "1 of unknown cost" in text
+
+
+def test_results_of_other_settings_are_left_out_of_the_aggregate(tmp_path, monkeypatch):
+    profile = learning.PROFILES["smoke"]
+    tasks, _ = learning.plan(profile, {"random", "lawnmower"}, reward_check=True)
+    monkeypatch.setattr(agg, "_rel", lambda path: str(path))
+    runs = []
+    for i, task in enumerate(tasks[:2]):
+        fingerprint = learning.fingerprint(task) if i == 0 else "0123456789abcdef"  # the second: other settings
+        runs.append({"action_type": task["action_type"], "contestant": task["contestant"], "seed": task["seed"],
+                     "dir": str(Path(task["dir"])), "status": "ok", "result": {"fingerprint": fingerprint}, "curve": []})
+    marked = agg.mark_stale(runs, "smoke")
+    assert [r["status"] for r in marked] == ["ok", "stale"]
+    assert "0123456789abcdef" in marked[1]["error"] and "result" not in marked[1]
+    assert agg.mark_stale(runs, "not-a-profile") == runs  # a folder of no known profile is taken as it is

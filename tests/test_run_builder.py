@@ -315,6 +315,16 @@ def test_the_survey_uses_the_dsa_blocks_detector() -> None:
     assert spec.survey_config() == {"preset": "easy", "detector_weights": "model.onnx"}
 
 
+def test_the_survey_sets_the_action_path_itself() -> None:
+    """A run flown with the v0 climb-rate control or other speeds still surveys: the survey teleports its cameras."""
+    kwargs = {"preset": "easy", "altitude_control": "rate", "max_speed": 12.0, "max_climb_speed": 4.0}
+    spec = RunSpec.from_config("erppo", "MaritimeSearch-v1", env_kwargs=kwargs, n_timesteps=10)
+    assert spec.survey_config() == {"preset": "easy"}
+    from sb3_erppo.dsa import survey
+
+    assert len(survey(n_samples=64, seed=0, n_envs=4, **spec.survey_config())) == 64
+
+
 def test_the_dsa_learner_follows_the_runs_device() -> None:
     """``--device auto`` (SB3's meaning) puts the DSA learner where the model goes: the CPU on a machine without CUDA."""
     import torch
