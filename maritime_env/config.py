@@ -40,12 +40,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ACTION_TYPES", "ALTITUDE_CONTROLS", "DETECTORS", "PRESETS", "REWARDS", "V0_OVERRIDES", "WEATHER_SCALES",
-           "MaritimeSearchConfig", "make_config"]
+__all__ = ["ACTION_TYPES", "ALTITUDE_CONTROLS", "DETECTORS", "HORIZONTAL_CONTROLS", "PRESETS", "REWARDS",
+           "V0_OVERRIDES", "WEATHER_SCALES", "MaritimeSearchConfig", "make_config"]
 
 #: Allowed values of the string-valued fields.
 ACTION_TYPES = ("continuous", "discrete")
 ALTITUDE_CONTROLS = ("target", "rate")
+HORIZONTAL_CONTROLS = ("velocity", "waypoint")
 #: The built-in detector names; :func:`maritime_env.detectors.register_detector` adds more (the config accepts any
 #: name in :func:`maritime_env.detectors.registered_detectors`).
 DETECTORS = ("analytic", "image", "onnx")
@@ -115,7 +116,17 @@ class MaritimeSearchConfig:
     flown to at up to ``climb_speed`` per step (a multirotor autopilot's altitude-hold / position mode).
     ``"rate"`` (v0): a climb rate × ``climb_speed``, so holding an altitude takes an action of exactly 0.
     ``benchmarks/altitude_control.py`` measures why target is the default: a learner's deterministic policy under
-    rate control drifts to the altitude floor, where the footprint is smallest."""
+    rate control drifts to a wall of the altitude band (the floor or the ceiling), since it must command exactly 0 to
+    hold an altitude."""
+    horizontal_control: str = "velocity"
+    """What the first two continuous action components command (discrete actions always move one ``max_speed`` step).
+    ``"velocity"``: a horizontal velocity, (vx, vy) × ``max_speed`` per step. ``"waypoint"``: a waypoint relative to
+    the UAV, (vx, vy) × ``waypoint_range``, flown to at up to ``max_speed`` per axis and step (a multirotor
+    autopilot's go-to-position mode); re-issued every step, so a policy steers by pointing at a cell of its map crop,
+    and a small mean action still flies at full speed."""
+    waypoint_range: float | None = None
+    """How far [m] a full waypoint action points (``horizontal_control="waypoint"``). None: half the belief map
+    crop's width (``map_crop`` / 2 cells), so every waypoint is a place the UAV's ``map`` observation shows."""
     detector: str = "analytic"
     """``"analytic"``: the vectorized physics detector; ``"image"``: render each camera frame and run the OpenCV
     detector on it (slow, for validation and figures); ``"onnx"``: render and run a YOLOv8 / YOLO-World ONNX file
@@ -288,7 +299,8 @@ class MaritimeSearchConfig:
                 f"min_altitude={self.min_altitude!r} must be below max_altitude={self.max_altitude!r}"
             )
         _check_detector(self)
-        for name, allowed in (("action_type", ACTION_TYPES), ("altitude_control", ALTITUDE_CONTROLS), ("reward", REWARDS)):
+        for name, allowed in (("action_type", ACTION_TYPES), ("altitude_control", ALTITUDE_CONTROLS),
+                              ("horizontal_control", HORIZONTAL_CONTROLS), ("reward", REWARDS)):
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"{name}={value!r} is unknown: allowed {', '.join(map(repr, allowed))}")
@@ -337,8 +349,7 @@ class MaritimeSearchConfig:
             if abs(aspect / sensor - 1.0) > 0.01:
                 raise ValueError(f"render_size={size!r} has aspect ratio {aspect:.3f}, image_size={self.image_size!r} "
                                  f"{sensor:.3f}: allowed the same aspect ratio (within 1 %)")
-        if self.max_climb_speed is not None:
-            _check_positive(self, "max_climb_speed")
+        _check_optional_positive(self, ("max_climb_speed", "waypoint_range"))
         _check_map(self)
 
     # ------------------------------------------------------------------ derived sizes
@@ -359,6 +370,14 @@ class MaritimeSearchConfig:
     def climb_speed(self) -> float:
         """The vertical speed limit in force [m/step]: ``max_climb_speed``, else ``max_speed``."""
         return float(self.max_speed if self.max_climb_speed is None else self.max_climb_speed)
+
+    @property
+    def waypoint_reach(self) -> float:
+        """The offset [m] of a full waypoint action in force: ``waypoint_range``, else half the map crop's width."""
+        if self.waypoint_range is not None:
+            return float(self.waypoint_range)
+        cells, _, crop = self.map_shape
+        return 0.5 * crop * self.area_size / cells
 
     @property
     def speed_limits(self) -> tuple[float, float, float]:
@@ -423,6 +442,13 @@ def _check_detector(cfg: MaritimeSearchConfig) -> None:
                          f"(e.g. 'onnx'); detector={cfg.detector!r} takes neither: leave them None")
     if cfg.detector == "onnx" and weights is None:
         raise ValueError("detector_weights=None: detector='onnx' needs the path of a YOLOv8 / YOLO-World ONNX file")
+
+
+def _check_optional_positive(cfg: MaritimeSearchConfig, names: tuple[str, ...]) -> None:
+    """Fields that are None (derived: ``climb_speed``, ``waypoint_reach``) or a positive number."""
+    for name in names:
+        if getattr(cfg, name) is not None:
+            _check_positive(cfg, name)
 
 
 def default_map_cells(config: MaritimeSearchConfig) -> int:

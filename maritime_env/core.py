@@ -373,6 +373,9 @@ class SimulationCore:
             if not np.all(np.isfinite(act)):
                 raise ValueError("actions contain NaN or inf: allowed finite values in [-1, 1] (larger are clipped)")
             move = np.clip(act, -1.0, 1.0) * np.asarray(cfg.speed_limits)
+            if cfg.horizontal_control == "waypoint":  # a waypoint (vx, vy) × reach away, flown to at up to max_speed
+                offset = np.clip(act[..., :2], -1.0, 1.0) * cfg.waypoint_reach
+                move[..., :2] = np.clip(offset, -cfg.max_speed, cfg.max_speed)
             if cfg.altitude_control == "target":  # −1 … 1 ↦ the altitude band, flown to at up to climb_speed
                 half_band = 0.5 * (cfg.max_altitude - cfg.min_altitude)
                 target = cfg.min_altitude + (np.clip(act[..., 2], -1.0, 1.0) + 1.0) * half_band

@@ -63,11 +63,13 @@ centralized critic needs.
 
 Actions
 -------
-- ``action_type="continuous"``: ``Box(-1, 1, (3,))``: a horizontal velocity (vx, vy) × ``max_speed`` m/step and
-  an altitude command. With ``altitude_control="target"`` (v1 default) the third component is a target altitude,
-  −1 … 1 ↦ ``min_altitude`` … ``max_altitude``, flown to at up to ``climb_speed`` m/step; with ``"rate"`` (v0) it
-  is a climb rate × ``climb_speed`` (``climb_speed`` is ``max_climb_speed``, else ``max_speed``). Finite values
-  outside [-1, 1] are clipped, NaN/inf raise ``ValueError``.
+- ``action_type="continuous"``: ``Box(-1, 1, (3,))``: a horizontal command and an altitude command. With
+  ``horizontal_control="velocity"`` (default) (vx, vy) is a velocity × ``max_speed`` m/step; with ``"waypoint"`` it is
+  a waypoint (vx, vy) × ``waypoint_range`` m from the UAV, flown to at up to ``max_speed`` m/step per axis. With
+  ``altitude_control="target"`` (v1 default) the third component is a target altitude, −1 … 1 ↦ ``min_altitude``
+  … ``max_altitude``, flown to at up to ``climb_speed`` m/step; with ``"rate"`` (v0) it is a climb rate ×
+  ``climb_speed`` (``climb_speed`` is ``max_climb_speed``, else ``max_speed``). Finite values outside [-1, 1] are
+  clipped, NaN/inf raise ``ValueError``.
 - ``action_type="discrete"``: ``Discrete(7)``: 0 hover, 1 +x, 2 -x, 3 +y, 4 -y (each ``max_speed`` m), 5 climb,
   6 descend (each ``climb_speed`` m); other values raise ``ValueError``.
 Positions are clipped to the area and the altitude to ``[min_altitude, max_altitude]`` (walls are physics).
@@ -121,7 +123,9 @@ each optional; values outside their scales or the area raise ``ValueError``.
 Version history
 ---------------
 - v1: the team belief map in every env (``map``, ``map_coarse``, the pooled map in ``state``) and the ``"pos"``
-  reward as the default; the dynamics are v0's. ``parallel_env(**maritime_env.config.V0_OVERRIDES)`` is the v0 env.
+  reward as the default, and the continuous action's third component a target altitude (``altitude_control="target"``;
+  v0's climb rate is ``"rate"``); ``horizontal_control="waypoint"`` is an option. The physics is v0's.
+  ``parallel_env(**maritime_env.config.V0_OVERRIDES)`` is the v0 env, trajectories included.
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
   info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers); the info

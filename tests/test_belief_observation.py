@@ -59,10 +59,13 @@ def test_a_look_lowers_poc_and_raises_coverage_where_the_uav_looks():
     # teammate over the same cell adds its look to the team's
     assert 0.0 < first[1, r, r] < first[2, r, r]
     assert first[3, r, r] == pytest.approx(1.0 / (env.config.n_uavs - 1))  # one teammate in the cell
-    hover = {a: np.zeros(3, np.float32) for a in env.agents}
+    cfg = env.config
+    hold_30 = 2.0 * (30.0 - cfg.min_altitude) / (cfg.max_altitude - cfg.min_altitude) - 1.0  # target altitude 30 m
+    hover = {a: np.array([0.0, 0.0, hold_30], np.float32) for a in env.agents}
     before = core.belief.mass[0].sum()
     for obs, *_ in _play(env, 3, None, hover):
         datum_uav = obs["uav_0"]
+    np.testing.assert_allclose(core.uav_positions[0, :2], uavs[:2], atol=1e-4)  # both held their pose
     assert core.belief.mass[0].sum() < before  # looking without finding takes probability away
     assert datum_uav["map"][1, r, r] > first[1, r, r]  # looking again covers more
     assert datum_uav["map"][0, r, r] < first[0, r, r] or first[0, r, r] == 0.0  # and leaves less to find there

@@ -58,7 +58,7 @@ def test_readme_quickstart_runs(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                             timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert result.stdout.strip().splitlines()[-1] == "(20, 3)"  # 4 oceans × 5 UAVs, 3 velocity components
+    assert result.stdout.strip().splitlines()[-1] == "(20, 3)"  # 4 oceans × 5 UAVs, 3 action components
     assert (tmp_path / "erppo_maritime.zip").exists()
 
 

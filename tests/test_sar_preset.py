@@ -73,6 +73,32 @@ def test_a_target_altitude_is_flown_to_and_held_and_bad_modes_are_named():
         make_config("sar", altitude_control="climb")
 
 
+def test_a_waypoint_is_flown_to_at_full_speed_and_bad_settings_are_named():
+    cfg = SAR.replace(n_uavs=1, horizontal_control="waypoint", drift_diffusivity=0.0)
+    reach = cfg.waypoint_reach
+    cells, _, crop = cfg.map_shape
+    assert reach == pytest.approx(0.5 * crop * cfg.area_size / cells) and reach > cfg.max_speed
+    core = SimulationCore(cfg, 1)
+    core.reset(None, [0], [{"uav_positions": np.array([[1000.0, 1000.0, 60.0]])}])
+    # a waypoint 0.1 x reach east and 0.02 x reach north: full speed east at first, north only what is left
+    action = np.array([[[0.1, 0.02, 2.0 * (60.0 - 10.0) / 110.0 - 1.0]]])
+    core.step(action)
+    np.testing.assert_allclose(core.uav_positions[0, 0], [1000.0 + cfg.max_speed, 1000.0 + 0.02 * reach, 60.0])
+    # re-issued from the new place it points further on: the waypoint moves with the UAV, as a steering command
+    core.step(action)
+    np.testing.assert_allclose(core.uav_positions[0, 0, :2], [1000.0 + 2 * cfg.max_speed, 1000.0 + 0.04 * reach])
+    # the velocity interface moves a tenth of max_speed for the same action
+    slow = SimulationCore(cfg.replace(horizontal_control="velocity"), 1)
+    slow.reset(None, [0], [{"uav_positions": np.array([[1000.0, 1000.0, 60.0]])}])
+    slow.step(action)
+    np.testing.assert_allclose(slow.uav_positions[0, 0, :2], [1000.0 + 0.1 * cfg.max_speed, 1000.0 + 0.02 * cfg.max_speed])
+    assert cfg.replace(waypoint_range=50.0).waypoint_reach == 50.0
+    with pytest.raises(ValueError, match=r"horizontal_control='goal'.*'velocity', 'waypoint'"):
+        make_config("sar", horizontal_control="goal")
+    with pytest.raises(ValueError, match=r"waypoint_range=-1.0"):
+        make_config("sar", waypoint_range=-1.0)
+
+
 def test_frames_render_at_the_display_size_and_detections_follow():
     env = maritime_env.parallel_env("sar", render_mode="rgb_array", n_uavs=2)
     env.reset(seed=1)

@@ -85,3 +85,21 @@ def test_the_greedy_planner_beats_the_sweep_on_a_datum_prior_and_matches_it_on_a
     spread = {"person_spread": 3_000.0}
     uniform = {name: _pos(name, "sar", episodes, **spread) for name in ("greedy", "lawnmower")}
     assert uniform["greedy"] >= 0.9 * uniform["lawnmower"], uniform
+
+
+@pytest.mark.parametrize("name", ["lawnmower", "greedy", "datum"])
+def test_a_reference_flies_the_same_episodes_under_every_action_interface(name):
+    """The references steer through ``_steer``: under waypoint or rate control they fly what they fly under the
+    default velocity and target-altitude control, so their scores do not depend on the interface a learner uses."""
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes, reference_policy
+
+    episodes = EpisodeList.for_seed(0, 4)
+    played = {}
+    for controls in ({}, {"horizontal_control": "waypoint"}, {"altitude_control": "rate"}):
+        venv = maritime_env.make_vec_env(4, seed=0, backend="batched", preset="easy", **controls)
+        played[str(controls)] = evaluate_episodes(reference_policy(name, venv, seed=0), venv, episodes)
+    first, *others = played.values()
+    for other in others:  # the same flights, up to the float32 rounding of the action
+        assert [e["initial_state"] for e in other] == [e["initial_state"] for e in first]
+        assert [e["confirmed"] for e in other] == [e["confirmed"] for e in first]
+        np.testing.assert_allclose([e["pos_at_horizon"] for e in other], [e["pos_at_horizon"] for e in first], rtol=1e-6)

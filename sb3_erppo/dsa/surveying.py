@@ -37,7 +37,8 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     except ImportError as exc:  # pragma: no cover - maritime_env ships with this package
         raise RuntimeError(f"survey needs the maritime_env simulator: {exc}") from exc
     overrides = dict(config)
-    for key in ("action_type", "max_speed", "max_climb_speed", "altitude_control"):
+    for key in ("action_type", "max_speed", "max_climb_speed", "altitude_control", "horizontal_control",
+                "waypoint_range"):
         if key in overrides:
             raise ValueError(f"survey sets {key!r} itself (it teleports the camera with continuous actions); remove it")
     # one camera per simulated env unless asked otherwise: UAVs do not interact in the physics, and each episode
@@ -46,7 +47,8 @@ def _survey_config(preset: Any, detector: str, config: Mapping[str, Any]) -> Any
     base = maritime_env.make_config(preset, detector=detector, **overrides)
     reach = float(max(base.area_size, base.max_altitude))
     # the survey records detections only: no belief map to keep (nor the reward that reads it)
-    return (base.replace(action_type="continuous", altitude_control="rate", max_speed=reach, max_climb_speed=None,
+    return (base.replace(action_type="continuous", altitude_control="rate", horizontal_control="velocity",
+                         max_speed=reach, max_climb_speed=None, waypoint_range=None,
                          confirm_threshold=1.0,
                          belief_map=False, reward="detections"),
             base.confirm_threshold)

@@ -230,6 +230,8 @@ def _steer(cfg: MaritimeSearchConfig, pose: np.ndarray, target: np.ndarray) -> n
             actions = np.clip(error / cfg.max_speed, -1.0, 1.0)
         else:
             actions = np.clip(error / np.asarray(cfg.speed_limits), -1.0, 1.0)
+        if cfg.horizontal_control == "waypoint":  # the waypoint itself (the target, or as far toward it as reaches)
+            actions[:, :2] = np.clip(error[:, :2] / cfg.waypoint_reach, -1.0, 1.0)
         if cfg.altitude_control == "target":  # the target altitude itself, on the action's −1 … 1 scale
             span = cfg.max_altitude - cfg.min_altitude
             actions[:, 2] = np.clip(2.0 * (target[:, 2] - cfg.min_altitude) / span - 1.0, -1.0, 1.0)

@@ -561,12 +561,13 @@ class RunSpec:
         return self.n_envs * self.n_uavs
 
     def survey_config(self) -> dict[str, Any]:
-        """The simulator overrides the DSA survey uses: it places the cameras itself (no action type, altitude control,
-        speeds or backend),
+        """The simulator overrides the DSA survey uses: it places the cameras itself (no action type, altitude or
+        horizontal control, speeds or backend),
         and its detector is the ``dsa:`` block's (the env's ``detector_weights``/``detector_classes`` go along only
         when that detector reads weights, e.g. ``"onnx"``)."""
         # the survey sets the action path itself (it teleports the camera): no action type, altitude control or speeds
-        dropped = {"backend", "infos", "action_type", "altitude_control", "max_speed", "max_climb_speed", "detector"}
+        dropped = {"backend", "infos", "action_type", "altitude_control", "horizontal_control", "waypoint_range",
+                   "max_speed", "max_climb_speed", "detector"}
         if self.dsa is None or self.dsa.detector in ("analytic", "image"):
             dropped |= {"detector_weights", "detector_classes"}
         return {k: v for k, v in self.env_kwargs.items() if k not in dropped}
