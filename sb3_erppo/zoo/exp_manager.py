@@ -191,6 +191,9 @@ class MaritimeExperimentManager(ExperimentManager):
             self.dsa_learner.save(os.path.join(self.save_path, "dsa_learner.pt"))
             # dsa_learner.pt and dsa_buffer.npz are then rewritten next to the model after each retraining
             callbacks.append(spec.dsa.make_callback(self.dsa_learner, self.save_path, self.seed, self.verbose))
+        kickstart = spec.kickstart_callback(self.verbose)
+        if kickstart is not None:
+            callbacks.insert(0, kickstart)
         return spec.model_kwargs(), None, callbacks, None
 
     # --- environments and callbacks --------------------------------------------------------------------------

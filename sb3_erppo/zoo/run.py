@@ -92,6 +92,7 @@ ZOO_KEYS = frozenset(
         "monitor_kwargs",
         "env_kwargs",
         "dsa",
+        "kickstart",
     }
 )
 
@@ -314,6 +315,15 @@ def validate_hyperparameters(cls: type, hyperparams: Mapping[str, Any], source: 
             raise ValueError(f"{source}: hyperparameter {key!r}={value!r} has the wrong type; it must be {problem}")
     if hyperparams.get("dsa") is not None:
         DSASettings.from_mapping(hyperparams["dsa"], source)
+    if hyperparams.get("kickstart") is not None:
+        from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+        from sb3_erppo.kickstart import kickstart_settings
+
+        if not issubclass(cls, OnPolicyAlgorithm):
+            raise ValueError(f"{source}: a 'kickstart' block needs an on-policy algorithm (erppo, mappo, ppo), not "
+                             f"{cls.__name__}")
+        kickstart_settings(hyperparams["kickstart"], source)
 
 
 def check_term_off(algo: str, hyperparams: dict[str, Any], source: str) -> None:
@@ -572,6 +582,15 @@ class RunSpec:
             dropped |= {"detector_weights", "detector_classes"}
         return {k: v for k, v in self.env_kwargs.items() if k not in dropped}
 
+    def kickstart_callback(self, verbose: int = 0) -> BaseCallback | None:
+        """The :class:`~sb3_erppo.kickstart.KickstartCallback` of the YAML ``kickstart:`` block (None without one)."""
+        settings = self.hyperparams.get("kickstart")
+        if settings is None:
+            return None
+        from sb3_erppo.kickstart import KickstartCallback, kickstart_settings
+
+        return KickstartCallback(**kickstart_settings(settings, self.source), verbose=verbose)
+
     def model_kwargs(self) -> dict[str, Any]:
         """The algorithm's constructor arguments (without ``env``, ``seed``, ``verbose``, ``device``): schedules,
         ``policy_kwargs`` and a dotted ``policy`` converted as rl_zoo3 converts them."""
@@ -728,4 +747,7 @@ def build_run(
     if learner is not None:
         assert spec.dsa is not None  # make_vec_env raised otherwise
         callbacks.append(spec.dsa.make_callback(learner, save_path, spec.seed, verbose))
+    kickstart = spec.kickstart_callback(verbose)
+    if kickstart is not None:
+        callbacks.insert(0, kickstart)  # before the first rollout, ahead of every other callback
     return Run(spec=spec, env=env, model=model, dsa_learner=learner, callbacks=callbacks)

@@ -1,0 +1,244 @@
+"""Kickstarting: an on-policy learner starts from a non-privileged reference policy, then learns on its own.
+
+Before the first rollout, :class:`KickstartCallback` imitates a teacher on the training VecEnv itself, with DAgger's
+mixing (Ross, Gordon and Bagnell 2011): in round r of R, each ocean is flown by the teacher with probability
+β_r = 1 − r / (R − 1) and by the learner otherwise (its sampled actions), and every visited state is labelled with
+the teacher's action. After each round the policy is fitted on the rounds so far (at most ``buffer_size``
+agent-steps, the newest kept):
+
+- the actor by behaviour cloning, the negative log-likelihood of the teacher's action under the policy's own
+  distribution (a Gaussian's mean and log-std, or a categorical's logits);
+- the critic (the centralized one of :class:`~sb3_erppo.erppo.policies.CentralizedCriticPolicy` too) on the
+  discounted returns of the flown rounds, bootstrapped with its own value at each round's end, so the first PPO
+  advantages are not those of a random value function.
+
+Then the algorithm's own updates start from the kickstarted policy. The teacher's agent-steps count: they are added
+to ``num_timesteps``, so a run with ``learn(total_timesteps)`` spends the same number of simulator steps whether it
+kickstarts or not, and the kickstart is part of its budget.
+
+The teacher is a name of :func:`sb3_erppo.evaluation.reference_policy` that knows no more than the agents
+(``"greedy"``, ``"lawnmower"``, ``"datum"``; the oracle reads the true positions and is refused), or a callable
+``teacher(venv) -> policy``. Kickstarting teaches where to start, not what is best: a learner that only imitates
+scores what its teacher scores (or less: it sees the agents' observations, the teacher the team's whole map).
+
+    from sb3_erppo import ERPPO
+    from sb3_erppo.kickstart import KickstartCallback
+
+    model = ERPPO("CentralizedCriticPolicy", venv, ...)
+    model.learn(10_000_000, callback=KickstartCallback("greedy", steps=1_000_000))
+
+In the packaged workflow, a YAML ``kickstart:`` block gives the callback's arguments (``python -m sb3_erppo.train``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import obs_as_tensor
+
+__all__ = ["KICKSTART_TEACHERS", "KickstartCallback", "kickstart_settings"]
+
+#: the reference policies a run may kickstart from: those that know no more than the agents
+KICKSTART_TEACHERS = ("greedy", "lawnmower", "datum")
+
+#: the keyword arguments of :class:`KickstartCallback` a YAML ``kickstart:`` block may give, with their types
+_SETTINGS: dict[str, type | tuple[type, ...]] = {
+    "teacher": str, "steps": (int, float), "rounds": int, "epochs": int, "batch_size": int, "buffer_size": (int, float),
+    "vf_coef": (int, float), "learning_rate": (int, float, type(None)),
+}
+
+
+def kickstart_settings(mapping: Mapping[str, Any], source: str = "kickstart") -> dict[str, Any]:
+    """The :class:`KickstartCallback` arguments of a YAML ``kickstart:`` mapping; an unknown key or a value of the
+    wrong type raises, naming it. (Values are checked again by the callback.)"""
+    if not isinstance(mapping, Mapping):
+        raise ValueError(f"{source}: 'kickstart' must be a mapping with keys {sorted(_SETTINGS)}, got {mapping!r}")
+    unknown = sorted(set(mapping) - set(_SETTINGS))
+    if unknown:
+        raise ValueError(f"{source}: unknown key(s) {unknown} in 'kickstart'; allowed keys are {sorted(_SETTINGS)}")
+    out = {}
+    for key, value in mapping.items():
+        if isinstance(value, bool) or not isinstance(value, _SETTINGS[key]):
+            raise ValueError(f"{source}: kickstart.{key}={value!r} has the wrong type")
+        out[key] = value
+    if "teacher" not in out:
+        raise ValueError(f"{source}: 'kickstart' needs a 'teacher': one of {list(KICKSTART_TEACHERS)}")
+    KickstartCallback(**out)  # validates the values
+    return out
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 1:
+        raise ValueError(f"{name}={value!r}: allowed an integer >= 1")
+    return int(value)
+
+
+class KickstartCallback(BaseCallback):
+    """Imitate ``teacher`` with DAgger before the first rollout (module docstring), then let the algorithm learn.
+
+    :param teacher: a name in :data:`KICKSTART_TEACHERS`, or a callable ``teacher(venv)`` returning a policy
+        ``policy(obs) -> actions`` for the VecEnv's batched observations
+    :param steps: agent-steps of the kickstart, all rounds together (counted in ``num_timesteps``)
+    :param rounds: DAgger rounds (β falls from 1, the teacher alone, to 0, the learner alone, over them)
+    :param epochs: passes over the aggregated data after each round
+    :param batch_size: minibatch size of the fit
+    :param buffer_size: the most agent-steps kept for the fit (the newest)
+    :param vf_coef: weight of the critic's squared error beside the actor's negative log-likelihood
+    :param learning_rate: the fit's Adam step size (None: the model's learning rate at the start)
+    :param verbose: 1 prints each round's losses
+    """
+
+    def __init__(self, teacher: str | Callable[[Any], Callable[[Any], np.ndarray]], steps: int | float = 1_000_000,
+                 rounds: int = 4, epochs: int = 2, batch_size: int = 2048, buffer_size: int | float = 1_000_000,
+                 vf_coef: float = 0.5, learning_rate: float | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if isinstance(teacher, str):
+            if teacher not in KICKSTART_TEACHERS:
+                privileged = " (the oracle reads the true positions)" if teacher == "oracle" else ""
+                raise ValueError(f"teacher={teacher!r}{privileged}: allowed {list(KICKSTART_TEACHERS)} or a callable "
+                                 "teacher(venv) -> policy")
+        elif not callable(teacher):
+            raise ValueError(f"teacher={teacher!r}: allowed {list(KICKSTART_TEACHERS)} or a callable")
+        self.teacher = teacher
+        self.steps = _positive_int("steps", steps)
+        self.rounds = _positive_int("rounds", rounds)
+        self.epochs = _positive_int("epochs", epochs)
+        self.batch_size = _positive_int("batch_size", batch_size)
+        self.buffer_size = _positive_int("buffer_size", buffer_size)
+        if isinstance(vf_coef, bool) or not isinstance(vf_coef, (int, float)) or not np.isfinite(vf_coef) or vf_coef < 0:
+            raise ValueError(f"vf_coef={vf_coef!r}: allowed a finite number >= 0")
+        self.vf_coef = float(vf_coef)
+        if learning_rate is not None and (isinstance(learning_rate, bool) or not np.isfinite(learning_rate)
+                                          or learning_rate <= 0):
+            raise ValueError(f"learning_rate={learning_rate!r}: allowed None or a number > 0")
+        self.learning_rate = learning_rate
+        #: per round: β, agent-steps, the fit's last actor NLL and critic MSE, the share of teacher-flown steps, the
+        #: mean absolute gap between the learner's deterministic and the teacher's actions (continuous), or the
+        #: share of equal actions (discrete), on the round's states before the fit
+        self.history: list[dict[str, float]] = []
+        self.done = False
+
+    # ------------------------------------------------------------------ SB3 hooks
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_start(self) -> None:
+        if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do
+            self.done = True
+            return
+        self._kickstart()
+        self.done = True
+
+    # ------------------------------------------------------------------ the kickstart
+    def _teacher_policy(self, venv: Any) -> Callable[[Any], np.ndarray]:
+        if callable(self.teacher):
+            return self.teacher(venv)
+        from sb3_erppo.evaluation import reference_policy
+
+        return reference_policy(self.teacher, venv, seed=int(self.model.seed or 0))
+
+    def _kickstart(self) -> None:  # noqa: C901  (one loop: rounds, steps, fit)
+        from sb3_erppo.search.policies import vec_env_config
+
+        model, venv = self.model, self.model.get_env()
+        policy = model.policy
+        n_envs = venv.num_envs
+        n_uavs = vec_env_config(venv).n_uavs
+        n_copies = n_envs // n_uavs
+        teacher = self._teacher_policy(venv)
+        rng = np.random.default_rng(int(model.seed or 0) + 7919)
+        per_round = max(1, self.steps // (self.rounds * n_envs))  # env steps per round
+        discrete = not hasattr(model.action_space, "low")
+        gamma = float(model.gamma)
+        lr = self.learning_rate if self.learning_rate is not None else float(model.lr_schedule(1.0))
+        optimizer = th.optim.Adam(policy.parameters(), lr=lr)
+        obs = model._last_obs
+        last_done = np.asarray(model._last_episode_starts, dtype=bool)
+        data: list[dict[str, Any]] = []
+        for r in range(self.rounds):
+            beta = 1.0 - r / (self.rounds - 1) if self.rounds > 1 else 1.0
+            by_teacher = np.repeat(rng.random(n_copies) < beta, n_uavs)
+            rows: dict[str, list[Any]] = {"obs": [], "action": [], "reward": [], "done": []}
+            gap = []
+            for _ in range(per_round):
+                label = np.asarray(teacher(obs))
+                with th.no_grad():
+                    own, _ = policy.predict(obs, deterministic=False)
+                    mean, _ = policy.predict(obs, deterministic=True)
+                gap.append(np.mean(mean == label) if discrete else np.mean(np.abs(mean - label)))
+                flown = np.where(by_teacher if discrete else by_teacher[:, None], label, own)
+                rows["obs"].append({k: np.array(v) for k, v in obs.items()})
+                rows["action"].append(label)
+                obs, reward, done, _ = venv.step(flown)
+                last_done = np.asarray(done, dtype=bool)
+                rows["reward"].append(np.asarray(reward, dtype=np.float32))
+                rows["done"].append(np.asarray(done, dtype=bool))
+                # an ocean whose episode ended is flown by a new draw of the mix
+                ended = np.asarray(done).reshape(n_copies, n_uavs).all(axis=1)
+                if ended.any():
+                    by_teacher.reshape(n_copies, n_uavs)[ended] = (rng.random(int(ended.sum())) < beta)[:, None]
+            data.append(self._returns(rows, obs, gamma))
+            while sum(len(d["action"]) for d in data) > self.buffer_size and len(data) > 1:
+                data.pop(0)
+            nll, mse = self._fit(data, optimizer)
+            entry = {"round": r, "beta": beta, "agent_steps": per_round * n_envs, "actor_nll": nll, "critic_mse": mse,
+                     "teacher_share": float(np.mean(by_teacher)),
+                     ("agreement" if discrete else "action_gap"): float(np.mean(gap))}
+            self.history.append(entry)
+            for key, value in entry.items():
+                self.logger.record(f"kickstart/{key}", value)
+            if self.verbose:
+                print(f"kickstart round {r + 1}/{self.rounds}: " + ", ".join(f"{k} {v:.4g}" for k, v in entry.items()))
+        model.num_timesteps += self.rounds * per_round * n_envs
+        model._last_obs = obs
+        model._last_episode_starts = last_done
+        self.logger.record("kickstart/agent_steps", self.rounds * per_round * n_envs)
+
+    def _returns(self, rows: dict[str, list[Any]], last_obs: Any, gamma: float) -> dict[str, Any]:
+        """The round's flat samples with their discounted returns, bootstrapped by the critic at the round's end."""
+        policy = self.model.policy
+        with th.no_grad():
+            bootstrap = policy.predict_values(obs_as_tensor(last_obs, policy.device)).cpu().numpy().reshape(-1)
+        rewards, dones = np.stack(rows["reward"]), np.stack(rows["done"])
+        returns = np.empty_like(rewards)
+        running = bootstrap.astype(np.float32)
+        for t in range(len(rewards) - 1, -1, -1):
+            running = rewards[t] + gamma * running * (1.0 - dones[t])
+            returns[t] = running
+        keys = rows["obs"][0].keys()
+        return {"obs": {k: np.concatenate([o[k] for o in rows["obs"]]) for k in keys},
+                "action": np.concatenate(rows["action"]), "return": returns.reshape(-1)}
+
+    def _fit(self, data: list[dict[str, Any]], optimizer: th.optim.Optimizer) -> tuple[float, float]:
+        policy = self.model.policy
+        discrete = not hasattr(self.model.action_space, "low")
+        obs = {k: np.concatenate([d["obs"][k] for d in data]) for k in data[0]["obs"]}
+        actions = np.concatenate([d["action"] for d in data])
+        returns = np.concatenate([d["return"] for d in data])
+        n = len(actions)
+        gen = np.random.default_rng(len(self.history))
+        policy.set_training_mode(True)
+        nll = mse = float("nan")
+        for _ in range(self.epochs):
+            order = gen.permutation(n)
+            for start in range(0, n, self.batch_size):
+                idx = order[start:start + self.batch_size]
+                batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
+                act = th.as_tensor(actions[idx], device=policy.device)
+                act = act.long() if discrete else act.float()
+                values, log_prob, _ = policy.evaluate_actions(batch, act)
+                target = th.as_tensor(returns[idx], device=policy.device)
+                actor = -log_prob.mean()
+                critic = th.nn.functional.mse_loss(values.flatten(), target)
+                loss = actor + self.vf_coef * critic
+                optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(policy.parameters(), self.model.max_grad_norm)
+                optimizer.step()
+                nll, mse = actor.item(), critic.item()
+        policy.set_training_mode(False)
+        return nll, mse

@@ -1,0 +1,95 @@
+"""Kickstarting from a reference policy (sb3_erppo.kickstart)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_erppo.kickstart import KickstartCallback, kickstart_settings
+from sb3_erppo.zoo.run import RunSpec, build_run
+
+
+def _run(env_id="MaritimeSearch-v1", kickstart=None, n_timesteps=4000, algo="mappo"):
+    overrides = {"dsa": None, "n_steps": 8, "batch_size": 48}
+    if kickstart is not None:
+        overrides["kickstart"] = kickstart
+    spec = RunSpec.from_config(algo, env_id, overrides=overrides, env_kwargs={"preset": "easy"}, seed=0,
+                               n_timesteps=n_timesteps).replace(n_envs=4)
+    th.set_num_threads(1)
+    return build_run(spec, device="cpu", monitor=False)
+
+
+def _gap(run, teacher_name="lawnmower", steps=40):
+    """Mean |deterministic action − teacher action| on states the teacher flies (fresh env copies)."""
+    from sb3_erppo.evaluation import reference_policy
+
+    venv = run.make_eval_env(4)
+    teacher = reference_policy(teacher_name, venv, seed=0)
+    obs, gaps = venv.reset(), []
+    for _ in range(steps):
+        label = teacher(obs)
+        mine, _ = run.model.predict(obs, deterministic=True)
+        gaps.append(np.mean(np.abs(mine - label)))
+        obs, *_ = venv.step(label)
+    return float(np.mean(gaps))
+
+
+def test_the_kickstarted_policy_imitates_its_teacher_and_the_teacher_steps_count():
+    kick = {"teacher": "lawnmower", "steps": 6000, "rounds": 3, "epochs": 20, "batch_size": 256}
+    run = _run(kickstart=kick, n_timesteps=6000)
+    before = _gap(run)
+    run.model.learn(6000, callback=run.callbacks)
+    callback = run.callbacks[0]
+    assert isinstance(callback, KickstartCallback) and callback.done
+    # the kickstart's 3 rounds of 166 steps of 12 agents count; one rollout of 8 steps then reaches the budget
+    kicked = sum(h["agent_steps"] for h in callback.history)
+    assert kicked == 3 * (6000 // (3 * 12)) * 12 and run.model.num_timesteps == kicked + 8 * 12
+    assert [h["beta"] for h in callback.history] == [1.0, 0.5, 0.0]
+    assert callback.history[0]["teacher_share"] == 1.0 and callback.history[-1]["teacher_share"] == 0.0
+    after = _gap(run)
+    assert after < 0.7 * before, (before, after)  # it flies much closer to the sweep than the untrained policy
+    # the critic was fitted on the rounds' returns
+    assert callback.history[-1]["critic_mse"] < callback.history[0]["critic_mse"]
+
+
+def test_learning_goes_on_after_the_kickstart_and_a_second_learn_does_not_repeat_it():
+    run = _run(kickstart={"teacher": "datum", "steps": 1200, "rounds": 2}, n_timesteps=3000)
+    run.model.learn(3000, callback=run.callbacks)
+    assert run.model.num_timesteps >= 3000 and len(run.callbacks[0].history) == 2
+    run.model.learn(500, callback=run.callbacks, reset_num_timesteps=False)
+    assert len(run.callbacks[0].history) == 2
+
+
+def test_a_discrete_learner_kickstarts_by_cross_entropy():
+    run = _run("MaritimeSearchDiscrete-v1", kickstart={"teacher": "lawnmower", "steps": 3000, "rounds": 2,
+                                                         "epochs": 10, "batch_size": 256}, n_timesteps=3000)
+    run.model.learn(3000, callback=run.callbacks)
+    history = run.callbacks[0].history
+    assert "agreement" in history[0] and history[-1]["actor_nll"] < history[0]["actor_nll"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"teacher": "oracle"}, "teacher='oracle' (the oracle reads the true positions): allowed"),
+    ({"teacher": "sweep"}, "teacher='sweep': allowed"),
+    ({"teacher": "greedy", "steps": 0}, "steps=0: allowed an integer >= 1"),
+    ({"teacher": "greedy", "rounds": 1.5}, "rounds=1.5"),
+    ({"teacher": "greedy", "vf_coef": -1.0}, "vf_coef=-1.0"),
+    ({"teacher": "greedy", "learning_rate": 0.0}, "learning_rate=0.0"),
+])
+def test_bad_kickstart_settings_are_named(kwargs, message):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        KickstartCallback(**kwargs)
+
+
+def test_the_yaml_block_is_checked_and_needs_an_on_policy_learner():
+    assert kickstart_settings({"teacher": "greedy", "steps": 1e6}) == {"teacher": "greedy", "steps": 1e6}
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['step'\] in 'kickstart'"):
+        kickstart_settings({"teacher": "greedy", "step": 10})
+    with pytest.raises(ValueError, match="needs a 'teacher'"):
+        kickstart_settings({"steps": 10})
+    with pytest.raises(ValueError, match="kickstart.steps='many' has the wrong type"):
+        kickstart_settings({"teacher": "greedy", "steps": "many"})
+    with pytest.raises(ValueError, match="a 'kickstart' block needs an on-policy algorithm"):
+        RunSpec.from_config("sac", "MaritimeSearch-v1", overrides={"kickstart": {"teacher": "greedy"}},
+                            env_kwargs={"preset": "easy"}, n_timesteps=10)
