@@ -141,7 +141,7 @@ class KickstartCallback(BaseCallback):
 
         return reference_policy(self.teacher, venv, seed=int(self.model.seed or 0))
 
-    def _kickstart(self) -> None:  # noqa: C901  (one loop: rounds, steps, fit)
+    def _kickstart(self) -> None:
         from sb3_erppo.search.policies import vec_env_config
 
         model, venv = self.model, self.model.get_env()

@@ -88,7 +88,7 @@ def test_the_yaml_block_is_checked_and_needs_an_on_policy_learner():
         kickstart_settings({"teacher": "greedy", "step": 10})
     with pytest.raises(ValueError, match="needs a 'teacher'"):
         kickstart_settings({"steps": 10})
-    with pytest.raises(ValueError, match="kickstart.steps='many' has the wrong type"):
+    with pytest.raises(ValueError, match=r"kickstart\.steps='many' has the wrong type"):
         kickstart_settings({"teacher": "greedy", "steps": "many"})
     with pytest.raises(ValueError, match="a 'kickstart' block needs an on-policy algorithm"):
         RunSpec.from_config("sac", "MaritimeSearch-v1", overrides={"kickstart": {"teacher": "greedy"}},
