@@ -48,7 +48,8 @@ KICKSTART_TEACHERS = ("greedy", "lawnmower", "datum")
 #: the keyword arguments of :class:`KickstartCallback` a YAML ``kickstart:`` block may give, with their types
 _SETTINGS: dict[str, type | tuple[type, ...]] = {
     "teacher": str, "steps": (int, float), "rounds": int, "epochs": int, "batch_size": int, "buffer_size": (int, float),
-    "vf_coef": (int, float), "learning_rate": (int, float, type(None)),
+    "vf_coef": (int, float), "learning_rate": (int, float, type(None)), "anchor_steps": (int, float),
+    "anchor_batches": int,
 }
 
 
@@ -89,12 +90,17 @@ class KickstartCallback(BaseCallback):
     :param buffer_size: the most agent-steps kept for the fit (the newest)
     :param vf_coef: weight of the critic's squared error beside the actor's negative log-likelihood
     :param learning_rate: the fit's Adam step size (None: the model's learning rate at the start)
+    :param anchor_steps: after the kickstart, keep imitating the stored teacher labels for this many agent-steps of
+        learning: after each rollout, ``anchor_batches`` behaviour-cloning minibatches, with a step size that falls
+        linearly from the fit's to 0 over them (0: no anchor; the algorithm's own updates alone)
+    :param anchor_batches: behaviour-cloning minibatches after each rollout while the anchor holds
     :param verbose: 1 prints each round's losses
     """
 
     def __init__(self, teacher: str | Callable[[Any], Callable[[Any], np.ndarray]], steps: int | float = 1_000_000,
                  rounds: int = 4, epochs: int = 2, batch_size: int = 2048, buffer_size: int | float = 1_000_000,
-                 vf_coef: float = 0.5, learning_rate: float | None = None, verbose: int = 0) -> None:
+                 vf_coef: float = 0.5, learning_rate: float | None = None, anchor_steps: int | float = 0,
+                 anchor_batches: int = 16, verbose: int = 0) -> None:
         super().__init__(verbose)
         if isinstance(teacher, str):
             if teacher not in KICKSTART_TEACHERS:
@@ -116,6 +122,17 @@ class KickstartCallback(BaseCallback):
                                           or learning_rate <= 0):
             raise ValueError(f"learning_rate={learning_rate!r}: allowed None or a number > 0")
         self.learning_rate = learning_rate
+        if isinstance(anchor_steps, bool) or not isinstance(anchor_steps, (int, float)) or anchor_steps < 0 \
+                or anchor_steps != int(anchor_steps):
+            raise ValueError(f"anchor_steps={anchor_steps!r}: allowed an integer >= 0 (agent-steps)")
+        self.anchor_steps = int(anchor_steps)
+        self.anchor_batches = _positive_int("anchor_batches", anchor_batches)
+        self._data: dict[str, Any] | None = None
+        self._anchor_optimizer: th.optim.Optimizer | None = None
+        self._anchor_start = 0
+        self._anchor_lr = 0.0
+        #: per rollout while the anchor holds: the step size used and the minibatches' mean actor NLL
+        self.anchor_history: list[dict[str, float]] = []
         #: per round: β, agent-steps, the fit's last actor NLL and critic MSE, the share of teacher-flown steps, the
         #: mean absolute gap between the learner's deterministic and the teacher's actions (continuous), or the
         #: share of equal actions (discrete), on the round's states before the fit
@@ -125,6 +142,23 @@ class KickstartCallback(BaseCallback):
     # ------------------------------------------------------------------ SB3 hooks
     def _on_step(self) -> bool:
         return True
+
+    def _on_rollout_end(self) -> None:
+        """The anchor: behaviour-cloning minibatches on the kickstart's labels, at a falling step size."""
+        if self._data is None or self._anchor_optimizer is None:
+            return
+        left = 1.0 - (self.model.num_timesteps - self._anchor_start) / self.anchor_steps
+        if left <= 0.0:
+            self._data, self._anchor_optimizer = None, None  # the anchor is over: free the labels
+            return
+        lr = self._anchor_lr * left
+        for group in self._anchor_optimizer.param_groups:
+            group["lr"] = lr
+        nll, _ = self._fit(self._data, self._anchor_optimizer, batches=self.anchor_batches, critic=False)
+        entry = {"timesteps": float(self.model.num_timesteps), "learning_rate": lr, "actor_nll": nll}
+        self.anchor_history.append(entry)
+        self.logger.record("kickstart/anchor_lr", lr)
+        self.logger.record("kickstart/anchor_nll", nll)
 
     def _on_training_start(self) -> None:
         if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do
@@ -184,7 +218,7 @@ class KickstartCallback(BaseCallback):
             data.append(self._returns(rows, obs, gamma))
             while sum(len(d["action"]) for d in data) > self.buffer_size and len(data) > 1:
                 data.pop(0)
-            nll, mse = self._fit(data, optimizer)
+            nll, mse = self._fit(self._flatten(data), optimizer)
             entry = {"round": r, "beta": beta, "agent_steps": per_round * n_envs, "actor_nll": nll, "critic_mse": mse,
                      "teacher_share": float(np.mean(by_teacher)),
                      ("agreement" if discrete else "action_gap"): float(np.mean(gap))}
@@ -194,6 +228,9 @@ class KickstartCallback(BaseCallback):
             if self.verbose:
                 print(f"kickstart round {r + 1}/{self.rounds}: " + ", ".join(f"{k} {v:.4g}" for k, v in entry.items()))
         model.num_timesteps += self.rounds * per_round * n_envs
+        if self.anchor_steps > 0:
+            self._data, self._anchor_optimizer = self._flatten(data), th.optim.Adam(policy.parameters(), lr=lr)
+            self._anchor_start, self._anchor_lr = model.num_timesteps, lr
         model._last_obs = obs
         model._last_episode_starts = last_done
         self.logger.record("kickstart/agent_steps", self.rounds * per_round * n_envs)
@@ -213,32 +250,44 @@ class KickstartCallback(BaseCallback):
         return {"obs": {k: np.concatenate([o[k] for o in rows["obs"]]) for k in keys},
                 "action": np.concatenate(rows["action"]), "return": returns.reshape(-1)}
 
-    def _fit(self, data: list[dict[str, Any]], optimizer: th.optim.Optimizer) -> tuple[float, float]:
+    @staticmethod
+    def _flatten(data: list[dict[str, Any]]) -> dict[str, Any]:
+        return {"obs": {k: np.concatenate([d["obs"][k] for d in data]) for k in data[0]["obs"]},
+                "action": np.concatenate([d["action"] for d in data]),
+                "return": np.concatenate([d["return"] for d in data])}
+
+    def _fit(self, flat: dict[str, Any], optimizer: th.optim.Optimizer, batches: int | None = None,
+             critic: bool = True) -> tuple[float, float]:
+        """``epochs`` passes over the samples (or ``batches`` random minibatches of them): the actor's NLL of the
+        teacher's actions, plus ``vf_coef`` × the critic's squared error when ``critic``. Returns the last
+        minibatch's NLL and squared error."""
         policy = self.model.policy
         discrete = not hasattr(self.model.action_space, "low")
-        obs = {k: np.concatenate([d["obs"][k] for d in data]) for k in data[0]["obs"]}
-        actions = np.concatenate([d["action"] for d in data])
-        returns = np.concatenate([d["return"] for d in data])
+        obs, actions, returns = flat["obs"], flat["action"], flat["return"]
         n = len(actions)
-        gen = np.random.default_rng(len(self.history))
+        gen = np.random.default_rng(len(self.history) + len(self.anchor_history))
+        if batches is None:
+            chunks = [order[i:i + self.batch_size] for order in (gen.permutation(n) for _ in range(self.epochs))
+                      for i in range(0, n, self.batch_size)]
+        else:
+            chunks = [gen.integers(0, n, size=min(self.batch_size, n)) for _ in range(batches)]
         policy.set_training_mode(True)
         nll = mse = float("nan")
-        for _ in range(self.epochs):
-            order = gen.permutation(n)
-            for start in range(0, n, self.batch_size):
-                idx = order[start:start + self.batch_size]
-                batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
-                act = th.as_tensor(actions[idx], device=policy.device)
-                act = act.long() if discrete else act.float()
-                values, log_prob, _ = policy.evaluate_actions(batch, act)
-                target = th.as_tensor(returns[idx], device=policy.device)
-                actor = -log_prob.mean()
-                critic = th.nn.functional.mse_loss(values.flatten(), target)
-                loss = actor + self.vf_coef * critic
-                optimizer.zero_grad()
-                loss.backward()
-                th.nn.utils.clip_grad_norm_(policy.parameters(), self.model.max_grad_norm)
-                optimizer.step()
-                nll, mse = actor.item(), critic.item()
+        for idx in chunks:
+            batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
+            act = th.as_tensor(actions[idx], device=policy.device)
+            act = act.long() if discrete else act.float()
+            values, log_prob, _ = policy.evaluate_actions(batch, act)
+            actor = -log_prob.mean()
+            loss = actor
+            if critic:
+                error = th.nn.functional.mse_loss(values.flatten(), th.as_tensor(returns[idx], device=policy.device))
+                loss = loss + self.vf_coef * error
+                mse = error.item()
+            optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(policy.parameters(), self.model.max_grad_norm)
+            optimizer.step()
+            nll = actor.item()
         policy.set_training_mode(False)
         return nll, mse

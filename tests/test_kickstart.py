@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch as th
@@ -93,3 +95,16 @@ def test_the_yaml_block_is_checked_and_needs_an_on_policy_learner():
     with pytest.raises(ValueError, match="a 'kickstart' block needs an on-policy algorithm"):
         RunSpec.from_config("sac", "MaritimeSearch-v1", overrides={"kickstart": {"teacher": "greedy"}},
                             env_kwargs={"preset": "easy"}, n_timesteps=10)
+
+
+def test_the_anchor_keeps_imitating_at_a_falling_step_size_then_frees_the_labels():
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "anchor_steps": 960, "anchor_batches": 2}
+    run = _run(kickstart=kick, n_timesteps=1200 + 1500)
+    run.model.learn(2700, callback=run.callbacks)
+    callback = run.callbacks[0]
+    rates = [h["learning_rate"] for h in callback.anchor_history]
+    # one rollout of 96 agent-steps each: the anchor holds for 960 of them, at a step size falling to 0
+    assert 8 <= len(rates) <= 10 and all(a > b for a, b in itertools.pairwise(rates))
+    assert rates[0] < float(run.model.lr_schedule(1.0)) and callback._data is None  # below the fit's, then freed
+    with pytest.raises(ValueError, match="anchor_steps=-1"):
+        KickstartCallback("greedy", anchor_steps=-1)
