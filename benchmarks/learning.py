@@ -126,6 +126,11 @@ PROTOCOL = 2
 #: the references that know no more than the agents (the oracle reads the true positions)
 NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum", "greedy")
 PPO_FAMILY = ("erppo", "ppo")
+#: simulator config fields added after results existed, with the value that reproduces the earlier flights: a
+#: fingerprint leaves a field out at that value
+NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_range": None}
+#: profile fields that say what the profile plans, not how a run runs: a fingerprint leaves them out
+PLAN_ONLY_FIELDS = ("seeds", "action_types", "reference_presets", "notes")
 OFF_POLICY = ("sac", "ddqn")
 
 
@@ -195,8 +200,9 @@ PROFILES: dict[str, Profile] = {
         name="sar", seeds=(0, 1, 2, 3, 4), preset="sar", env_config={"reward": "pos"},
         ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
-        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous",),
-        notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (about 8 min each on 2 cores)",
+        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
+        notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
+              "from the greedy planner, the packaged YAML's)",
     ),
 }
 
@@ -481,7 +487,8 @@ class CurveCallback:
 
             def _on_step(self) -> bool:
                 if self.num_timesteps >= self.next_eval:
-                    self.next_eval += every
+                    while self.next_eval <= self.num_timesteps:  # one point, also after a jump (a kickstart's steps)
+                        self.next_eval += every
                     sync_envs_normalization(self.training_env, eval_env)  # the statistics so far, as EvalCallback
                     summary = summarize(evaluate_episodes(model_policy(self.model), eval_env, episodes))
                     rows.append({"timesteps": self.num_timesteps, "wall_s": time.perf_counter() - start, **summary})
@@ -680,7 +687,18 @@ def _run(task: dict[str, Any], out: Path, start: float) -> dict[str, Any]:
     return {**base, "kind": "learner", "timesteps": int(model.num_timesteps), "train_s": train_s,
             "hyperparameters": hp, "episodes": episodes, "summary": summarize(episodes), "summary_stochastic": stochastic,
             "load_from": _relative(task.get("load_from")), "ambiguity_on_evaluation": ambiguity_stats,
-            "er_metrics": er_metrics}
+            "er_metrics": er_metrics, "kickstart": _kickstart_record(run.callbacks)}
+
+
+def _kickstart_record(callbacks: list[Any]) -> dict[str, Any] | None:
+    """What a run's kickstart did (sb3_erppo.kickstart): its settings, its rounds and its anchor; None without one."""
+    from sb3_erppo.kickstart import KickstartCallback
+
+    kick = next((c for c in callbacks if isinstance(c, KickstartCallback)), None)
+    if kick is None:
+        return None
+    teacher = kick.teacher if isinstance(kick.teacher, str) else getattr(kick.teacher, "__name__", repr(kick.teacher))
+    return {"teacher": teacher, "steps": kick.steps, "rounds": kick.history, "anchor": kick.anchor_history}
 
 
 def _run_qmix(task: dict[str, Any], profile: Profile, config: dict[str, Any], seed: int, start: float, out: Path
@@ -981,7 +999,12 @@ def fingerprint(task: dict[str, Any]) -> str:
         config["preset"] = task["preset"]
     kwargs = {k: v for k, v in config.items() if k not in ("preset", "backend", "infos")}
     simulator = maritime_env.make_config(config.get("preset", "paper"), **kwargs).to_dict()  # the preset as it is now
-    payload = json.dumps({"task": spec, "profile": vars(profile), "protocol": PROTOCOL, "simulator": simulator},
+    # a config field added later is left out at the value that flies as before it existed, so adding one with such a
+    # default redoes nothing
+    simulator = {k: v for k, v in simulator.items() if not (k in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[k])}
+    # the profile's settings a run depends on (not which other seeds, action types or presets the profile has)
+    settings = {k: v for k, v in vars(profile).items() if k not in PLAN_ONLY_FIELDS}
+    payload = json.dumps({"task": spec, "profile": settings, "protocol": PROTOCOL, "simulator": simulator},
                          sort_keys=True, default=_json_default)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
@@ -997,6 +1020,29 @@ def is_done(task: dict[str, Any]) -> bool:
         return False
 
 
+def _select(parser: argparse.ArgumentParser, args: argparse.Namespace, profile: Profile, tasks: list[dict[str, Any]],
+            chains: list[list[dict[str, Any]]]) -> tuple[list[dict[str, Any]], list[list[dict[str, Any]]]]:
+    """The tasks and chains of ``--seeds`` and ``--action-types`` (a subset of the profile's; others are named)."""
+    if args.seeds is not None:
+        try:
+            seeds = {int(x) for x in args.seeds.split(",")}
+        except ValueError:
+            parser.error(f"--seeds {args.seeds!r}: expected comma-separated integers from {list(profile.seeds)}")
+        if not seeds <= set(profile.seeds):
+            parser.error(f"--seeds {sorted(seeds - set(profile.seeds))} not in profile {profile.name!r}: "
+                         f"allowed {list(profile.seeds)}")
+        tasks = [t for t in tasks if t["seed"] in seeds]
+        chains = [c for c in chains if c[0]["seed"] in seeds]
+    if args.action_types is not None:
+        action_types = set(args.action_types.split(","))
+        if not action_types <= set(profile.action_types):
+            parser.error(f"--action-types {sorted(action_types - set(profile.action_types))} not in profile "
+                         f"{profile.name!r}: allowed {list(profile.action_types)}")
+        tasks = [t for t in tasks if t["action_type"] in action_types]
+        chains = [c for c in chains if c[0]["action_type"] in action_types]
+    return tasks, chains
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--profile", default="quick", choices=sorted(PROFILES))
@@ -1008,6 +1054,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", default=None,
                         help="comma-separated subset of the profile's seeds (to split a profile across processes or "
                              "machines; the runs' fingerprints do not change)")
+    parser.add_argument("--action-types", default=None,
+                        help="comma-separated subset of the profile's action types (continuous, discrete)")
     parser.add_argument("--no-retrain", action="store_true", help="skip the retraining scenario")
     parser.add_argument("--no-reward-check", action="store_true",
                         help="skip the references' second evaluation with the paper's detection reward")
@@ -1026,19 +1074,7 @@ def main(argv: list[str] | None = None) -> int:
     unknown = (only or set()) - set(CONTESTANTS)
     if unknown:
         parser.error(f"unknown contestant(s) {sorted(unknown)}: allowed {sorted(CONTESTANTS)}")
-    seeds = None
-    if args.seeds is not None:
-        try:
-            seeds = {int(x) for x in args.seeds.split(",")}
-        except ValueError:
-            parser.error(f"--seeds {args.seeds!r}: expected comma-separated integers from {list(profile.seeds)}")
-        if not seeds <= set(profile.seeds):
-            parser.error(f"--seeds {sorted(seeds - set(profile.seeds))} not in profile {profile.name!r}: "
-                         f"allowed {list(profile.seeds)}")
-    tasks, chains = plan(profile, only, not args.no_reward_check)
-    if seeds is not None:
-        tasks = [t for t in tasks if t["seed"] in seeds]
-        chains = [c for c in chains if c[0]["seed"] in seeds]
+    tasks, chains = _select(parser, args, profile, *plan(profile, only, not args.no_reward_check))
 
     def pending(t: dict[str, Any]) -> bool:
         if is_done(t):

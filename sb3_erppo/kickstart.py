@@ -83,7 +83,8 @@ class KickstartCallback(BaseCallback):
 
     :param teacher: a name in :data:`KICKSTART_TEACHERS`, or a callable ``teacher(venv)`` returning a policy
         ``policy(obs) -> actions`` for the VecEnv's batched observations
-    :param steps: agent-steps of the kickstart, all rounds together (counted in ``num_timesteps``)
+    :param steps: agent-steps of the kickstart, all rounds together (counted in ``num_timesteps``; at most the
+        ``learn`` call's ``total_timesteps``)
     :param rounds: DAgger rounds (β falls from 1, the teacher alone, to 0, the learner alone, over them)
     :param epochs: passes over the aggregated data after each round
     :param batch_size: minibatch size of the fit
@@ -164,7 +165,10 @@ class KickstartCallback(BaseCallback):
         if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do
             self.done = True
             return
-        self._kickstart()
+        # never more than the learn call's budget: a short run (a smoke test) kickstarts for what it has
+        total = self.locals.get("total_timesteps") if isinstance(self.locals, dict) else None
+        budget = self.steps if total is None else min(self.steps, int(total) - self.model.num_timesteps)
+        self._kickstart(max(budget, 1))
         self.done = True
 
     # ------------------------------------------------------------------ the kickstart
@@ -175,7 +179,7 @@ class KickstartCallback(BaseCallback):
 
         return reference_policy(self.teacher, venv, seed=int(self.model.seed or 0))
 
-    def _kickstart(self) -> None:
+    def _kickstart(self, steps: int) -> None:
         from sb3_erppo.search.policies import vec_env_config
 
         model, venv = self.model, self.model.get_env()
@@ -185,7 +189,7 @@ class KickstartCallback(BaseCallback):
         n_copies = n_envs // n_uavs
         teacher = self._teacher_policy(venv)
         rng = np.random.default_rng(int(model.seed or 0) + 7919)
-        per_round = max(1, self.steps // (self.rounds * n_envs))  # env steps per round
+        per_round = max(1, steps // (self.rounds * n_envs))  # env steps per round
         discrete = not hasattr(model.action_space, "low")
         gamma = float(model.gamma)
         lr = self.learning_rate if self.learning_rate is not None else float(model.lr_schedule(1.0))

@@ -108,3 +108,9 @@ def test_the_anchor_keeps_imitating_at_a_falling_step_size_then_frees_the_labels
     assert rates[0] < float(run.model.lr_schedule(1.0)) and callback._data is None  # below the fit's, then freed
     with pytest.raises(ValueError, match="anchor_steps=-1"):
         KickstartCallback("greedy", anchor_steps=-1)
+
+
+def test_a_budget_smaller_than_the_kickstart_caps_it():
+    run = _run(kickstart={"teacher": "datum", "steps": 1_000_000, "rounds": 2}, n_timesteps=480)
+    run.model.learn(480, callback=run.callbacks)
+    assert sum(h["agent_steps"] for h in run.callbacks[0].history) == 480 and run.model.num_timesteps == 480

@@ -740,3 +740,12 @@ def test_results_of_other_settings_are_left_out_of_the_aggregate(tmp_path, monke
     assert [r["status"] for r in marked] == ["ok", "stale"]
     assert "0123456789abcdef" in marked[1]["error"] and "result" not in marked[1]
     assert agg.mark_stale(runs, "not-a-profile") == runs  # a folder of no known profile is taken as it is
+
+
+def test_action_types_option_splits_a_profile_and_rejects_others(capsys):
+    assert learning.main(["--profile", "sar", "--only", "greedy", "--action-types", "discrete", "--list"]) == 0
+    listed = [line.split()[-1] for line in capsys.readouterr().out.splitlines()]
+    assert len(listed) == 5 and all("/discrete/greedy/" in d for d in listed)
+    with pytest.raises(SystemExit):
+        learning.main(["--profile", "sar", "--action-types", "hover", "--list"])
+    assert "--action-types ['hover'] not in profile 'sar': allowed ['continuous', 'discrete']" in capsys.readouterr().err

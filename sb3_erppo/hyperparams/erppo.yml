@@ -41,6 +41,17 @@ MaritimeSearch-v0: &maritime
 MaritimeSearchDiscrete-v0: &maritime_discrete
   <<: *maritime
 
-# v1 (the belief map in the observation, the POS reward): the same settings.
+# v1 (the belief map in the observation, the POS reward): the same settings; discrete actions kickstart from the
+# greedy POS planner (sb3_erppo.kickstart: 1M agent-steps of DAgger imitation, part of the budget), then learn at a
+# 5x smaller step size, so the updates refine the imitated search instead of unlearning it (docs/erppo.md,
+# "Kickstarting"; the sar learning benchmark compares it with the references on the same episodes).
 MaritimeSearch-v1: *maritime
-MaritimeSearchDiscrete-v1: *maritime_discrete
+MaritimeSearchDiscrete-v1:
+  <<: *maritime_discrete
+  learning_rate: !!float 1e-4
+  kickstart:
+    teacher: greedy
+    steps: 1000000
+    rounds: 4
+    epochs: 2
+    learning_rate: !!float 5e-4
