@@ -454,6 +454,7 @@ def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
     settings = agg.get("profile_settings", {})
     sessions = agg.get("sessions", [])
     profile = agg["profile"]
+    page = "docs/benchmarks.md" if profile == "full" else f"docs/benchmarks_{profile}.md"  # full's page is the main one
     steps = settings.get("ppo_timesteps")
     lines = [START_TEXT, ""]
     lines += _wrap(
@@ -468,10 +469,8 @@ def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
             continue
         lines += ["", f"{action_type.capitalize()} actions.", *rows]
     if n_pending:
-        lines += ["", *_wrap(f"Not finished yet: {n_pending} run(s) of the profile's plan (listed in "
-                             f"[docs/benchmarks_{profile}.md](docs/benchmarks_{profile}.md)).")]
-    lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: "
-                         f"[docs/benchmarks_{profile}.md](docs/benchmarks_{profile}.md)."), "", END]
+        lines += ["", *_wrap(f"Not finished yet: {n_pending} run(s) of the profile's plan (listed in [{page}]({page})).")]
+    lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: [{page}]({page})."), "", END]
     return "\n".join(lines)
 
 

@@ -188,6 +188,13 @@ class KickstartCallback(BaseCallback):
         n_uavs = vec_env_config(venv).n_uavs
         n_copies = n_envs // n_uavs
         teacher = self._teacher_policy(venv)
+        from stable_baselines3.common.vec_env import unwrap_vec_normalize
+
+        normalizer = unwrap_vec_normalize(venv)  # the teacher reads the simulator's own observations
+
+        def raw(observation: Any) -> Any:
+            return observation if normalizer is None else normalizer.get_original_obs()
+
         rng = np.random.default_rng(int(model.seed or 0) + 7919)
         per_round = max(1, steps // (self.rounds * n_envs))  # env steps per round
         discrete = not hasattr(model.action_space, "low")
@@ -203,7 +210,7 @@ class KickstartCallback(BaseCallback):
             rows: dict[str, list[Any]] = {"obs": [], "action": [], "reward": [], "done": []}
             gap = []
             for _ in range(per_round):
-                label = np.asarray(teacher(obs))
+                label = np.asarray(teacher(raw(obs)))
                 with th.no_grad():
                     own, _ = policy.predict(obs, deterministic=False)
                     mean, _ = policy.predict(obs, deterministic=True)

@@ -114,3 +114,26 @@ def test_a_budget_smaller_than_the_kickstart_caps_it():
     run = _run(kickstart={"teacher": "datum", "steps": 1_000_000, "rounds": 2}, n_timesteps=480)
     run.model.learn(480, callback=run.callbacks)
     assert sum(h["agent_steps"] for h in run.callbacks[0].history) == 480 and run.model.num_timesteps == 480
+
+
+def test_under_vecnormalize_the_teacher_reads_the_simulators_observations():
+    seen = []
+
+    def teacher(venv):
+        from sb3_erppo.evaluation import reference_policy
+
+        datum = reference_policy("datum", venv)
+
+        def act(obs):
+            seen.append(float(np.max(np.abs(obs["obs"]))))
+            return datum(obs)
+        return act
+
+    spec = RunSpec.from_config("mappo", "MaritimeSearch-v1", overrides={"dsa": None, "n_steps": 8, "batch_size": 48,
+                                                                       "normalize": True},
+                               env_kwargs={"preset": "easy"}, seed=0, n_timesteps=480).replace(n_envs=4)
+    run = build_run(spec, device="cpu", monitor=False)
+    callback = KickstartCallback(teacher, steps=480, rounds=2)
+    run.model.learn(480, callback=[callback])
+    # the simulator's observations are in [-1, 1]; normalized ones are not (at the start they are about ±10)
+    assert len(seen) == 2 * (480 // (2 * 12)) and max(seen) <= 1.0 + 1e-6
