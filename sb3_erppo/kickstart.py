@@ -49,7 +49,7 @@ KICKSTART_TEACHERS = ("greedy", "lawnmower", "datum")
 _SETTINGS: dict[str, type | tuple[type, ...]] = {
     "teacher": str, "steps": (int, float), "rounds": int, "epochs": int, "batch_size": int, "buffer_size": (int, float),
     "vf_coef": (int, float), "learning_rate": (int, float, type(None)), "anchor_steps": (int, float),
-    "anchor_batches": int,
+    "anchor_batches": int, "max_share": (int, float),
 }
 
 
@@ -83,8 +83,8 @@ class KickstartCallback(BaseCallback):
 
     :param teacher: a name in :data:`KICKSTART_TEACHERS`, or a callable ``teacher(venv)`` returning a policy
         ``policy(obs) -> actions`` for the VecEnv's batched observations
-    :param steps: agent-steps of the kickstart, all rounds together (counted in ``num_timesteps``; at most the
-        ``learn`` call's ``total_timesteps``)
+    :param steps: agent-steps of the kickstart, all rounds together (counted in ``num_timesteps``; at most
+        ``max_share`` of the ``learn`` call's ``total_timesteps``)
     :param rounds: DAgger rounds (β falls from 1, the teacher alone, to 0, the learner alone, over them)
     :param epochs: passes over the aggregated data after each round
     :param batch_size: minibatch size of the fit
@@ -92,16 +92,18 @@ class KickstartCallback(BaseCallback):
     :param vf_coef: weight of the critic's squared error beside the actor's negative log-likelihood
     :param learning_rate: the fit's Adam step size (None: the model's learning rate at the start)
     :param anchor_steps: after the kickstart, keep imitating the stored teacher labels for this many agent-steps of
-        learning: after each rollout, ``anchor_batches`` behaviour-cloning minibatches, with a step size that falls
+        learning: after each update, ``anchor_batches`` behaviour-cloning minibatches, with a step size that falls
         linearly from the fit's to 0 over them (0: no anchor; the algorithm's own updates alone)
-    :param anchor_batches: behaviour-cloning minibatches after each rollout while the anchor holds
+    :param anchor_batches: behaviour-cloning minibatches before each rollout while the anchor holds
+    :param max_share: the largest share of the ``learn`` call's budget the kickstart may take (in (0, 1])
+    :param dsa_callback: the run's :class:`~sb3_erppo.dsa.DSACallback`, if any: it records the kickstart's steps too
     :param verbose: 1 prints each round's losses
     """
 
     def __init__(self, teacher: str | Callable[[Any], Callable[[Any], np.ndarray]], steps: int | float = 1_000_000,
                  rounds: int = 4, epochs: int = 2, batch_size: int = 2048, buffer_size: int | float = 1_000_000,
                  vf_coef: float = 0.5, learning_rate: float | None = None, anchor_steps: int | float = 0,
-                 anchor_batches: int = 16, verbose: int = 0) -> None:
+                 anchor_batches: int = 16, max_share: float = 0.5, dsa_callback: Any = None, verbose: int = 0) -> None:
         super().__init__(verbose)
         if isinstance(teacher, str):
             if teacher not in KICKSTART_TEACHERS:
@@ -128,13 +130,20 @@ class KickstartCallback(BaseCallback):
             raise ValueError(f"anchor_steps={anchor_steps!r}: allowed an integer >= 0 (agent-steps)")
         self.anchor_steps = int(anchor_steps)
         self.anchor_batches = _positive_int("anchor_batches", anchor_batches)
+        if isinstance(max_share, bool) or not isinstance(max_share, (int, float)) or not 0.0 < max_share <= 1.0:
+            raise ValueError(f"max_share={max_share!r}: allowed a number in (0, 1]")
+        self.max_share = float(max_share)
         self._data: dict[str, Any] | None = None
         self._anchor_optimizer: th.optim.Optimizer | None = None
         self._anchor_start = 0
         self._anchor_lr = 0.0
+        self._anchor_skip = True
+        #: a :class:`~sb3_erppo.dsa.DSACallback` of the same run (the run builder sets it): the kickstart's steps
+        #: feed its records as a rollout's do
+        self.dsa_callback: Any = dsa_callback
         #: per rollout while the anchor holds: the step size used and the minibatches' mean actor NLL
         self.anchor_history: list[dict[str, float]] = []
-        #: per round: β, agent-steps, the fit's last actor NLL and critic MSE, the share of teacher-flown steps, the
+        #: per round: β, agent-steps, the fit's last actor NLL and critic loss, the share of teacher-flown steps, the
         #: mean absolute gap between the learner's deterministic and the teacher's actions (continuous), or the
         #: share of equal actions (discrete), on the round's states before the fit
         self.history: list[dict[str, float]] = []
@@ -144,9 +153,14 @@ class KickstartCallback(BaseCallback):
     def _on_step(self) -> bool:
         return True
 
-    def _on_rollout_end(self) -> None:
-        """The anchor: behaviour-cloning minibatches on the kickstart's labels, at a falling step size."""
+    def _on_rollout_start(self) -> None:
+        """The anchor: behaviour-cloning minibatches on the kickstart's labels, at a falling step size. They run
+        before a rollout, after the algorithm's update, so each rollout's log-probabilities and PPO's ratios are
+        those of one set of weights."""
         if self._data is None or self._anchor_optimizer is None:
+            return
+        if self._anchor_skip:  # the first rollout follows the kickstart itself: no update to anchor yet
+            self._anchor_skip = False
             return
         left = 1.0 - (self.model.num_timesteps - self._anchor_start) / self.anchor_steps
         if left <= 0.0:
@@ -165,9 +179,10 @@ class KickstartCallback(BaseCallback):
         if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do
             self.done = True
             return
-        # never more than the learn call's budget: a short run (a smoke test) kickstarts for what it has
+        # never more than max_share of the learn call's budget: the algorithm always learns on its own too
         total = self.locals.get("total_timesteps") if isinstance(self.locals, dict) else None
-        budget = self.steps if total is None else min(self.steps, int(total) - self.model.num_timesteps)
+        left = None if total is None else int(total) - self.model.num_timesteps
+        budget = self.steps if left is None else min(self.steps, int(self.max_share * left))
         self._kickstart(max(budget, 1))
         self.done = True
 
@@ -208,7 +223,8 @@ class KickstartCallback(BaseCallback):
             beta = 1.0 - r / (self.rounds - 1) if self.rounds > 1 else 1.0
             by_teacher = np.repeat(rng.random(n_copies) < beta, n_uavs)
             rows: dict[str, list[Any]] = {"obs": [], "action": [], "reward": [], "done": []}
-            gap = []
+            gap: list[float] = []
+            shares: list[float] = []
             for _ in range(per_round):
                 label = np.asarray(teacher(raw(obs)))
                 with th.no_grad():
@@ -218,9 +234,13 @@ class KickstartCallback(BaseCallback):
                 flown = np.where(by_teacher if discrete else by_teacher[:, None], label, own)
                 rows["obs"].append({k: np.array(v) for k, v in obs.items()})
                 rows["action"].append(label)
-                obs, reward, done, _ = venv.step(flown)
+                shares.append(float(np.mean(by_teacher)))
+                obs, reward, done, infos = venv.step(flown)
                 last_done = np.asarray(done, dtype=bool)
-                rows["reward"].append(np.asarray(reward, dtype=np.float32))
+                reward = self._bootstrap_truncated(np.array(reward, dtype=np.float32), last_done, infos, gamma)
+                if self.dsa_callback is not None:  # the DSA learner's records, as in a rollout
+                    self.dsa_callback.record(infos)
+                rows["reward"].append(reward)
                 rows["done"].append(np.asarray(done, dtype=bool))
                 # an ocean whose episode ended is flown by a new draw of the mix
                 ended = np.asarray(done).reshape(n_copies, n_uavs).all(axis=1)
@@ -229,9 +249,12 @@ class KickstartCallback(BaseCallback):
             data.append(self._returns(rows, obs, gamma))
             while sum(len(d["action"]) for d in data) > self.buffer_size and len(data) > 1:
                 data.pop(0)
+            normalizer_v = getattr(policy, "value_normalizer", None)
+            if normalizer_v is not None:  # as ERPPO's train() does with each rollout's returns
+                normalizer_v.update(th.as_tensor(data[-1]["return"], device=policy.device))
             nll, mse = self._fit(self._flatten(data), optimizer)
-            entry = {"round": r, "beta": beta, "agent_steps": per_round * n_envs, "actor_nll": nll, "critic_mse": mse,
-                     "teacher_share": float(np.mean(by_teacher)),
+            entry = {"round": r, "beta": beta, "agent_steps": per_round * n_envs, "actor_nll": nll, "critic_loss": mse,
+                     "teacher_share": float(np.mean(shares)),
                      ("agreement" if discrete else "action_gap"): float(np.mean(gap))}
             self.history.append(entry)
             for key, value in entry.items():
@@ -245,6 +268,20 @@ class KickstartCallback(BaseCallback):
         model._last_obs = obs
         model._last_episode_starts = last_done
         self.logger.record("kickstart/agent_steps", self.rounds * per_round * n_envs)
+
+    def _bootstrap_truncated(self, reward: np.ndarray, done: np.ndarray, infos: Any, gamma: float) -> np.ndarray:
+        """SB3's time-limit bootstrap (``collect_rollouts``): a sub-env cut by the horizon gets γ·V(its last
+        observation) added to its reward, so the critic's targets here are those PPO then regresses on."""
+        cut = [i for i in np.flatnonzero(done) if infos[i].get("TimeLimit.truncated", False)
+               and infos[i].get("terminal_observation") is not None]
+        if not cut:
+            return reward
+        policy = self.model.policy
+        last = {k: np.stack([infos[i]["terminal_observation"][k] for i in cut]) for k in self.model._last_obs}
+        with th.no_grad():
+            values = policy.predict_values(obs_as_tensor(last, policy.device)).cpu().numpy().reshape(-1)
+        reward[cut] += gamma * values
+        return reward
 
     def _returns(self, rows: dict[str, list[Any]], last_obs: Any, gamma: float) -> dict[str, Any]:
         """The round's flat samples with their discounted returns, bootstrapped by the critic at the round's end."""
@@ -260,6 +297,14 @@ class KickstartCallback(BaseCallback):
         keys = rows["obs"][0].keys()
         return {"obs": {k: np.concatenate([o[k] for o in rows["obs"]]) for k in keys},
                 "action": np.concatenate(rows["action"]), "return": returns.reshape(-1)}
+
+    def _value_error(self, returns: th.Tensor, values: th.Tensor) -> th.Tensor:
+        """The critic's loss as the algorithm computes it (ERPPO's ``_value_loss``: MAPPO's value normalizer and
+        Huber loss where configured), else the squared error."""
+        value_loss = getattr(self.model, "_value_loss", None)
+        if value_loss is not None:
+            return value_loss(returns, values, getattr(self.model.policy, "value_normalizer", None))
+        return th.nn.functional.mse_loss(values, returns)
 
     @staticmethod
     def _flatten(data: list[dict[str, Any]]) -> dict[str, Any]:
@@ -292,7 +337,8 @@ class KickstartCallback(BaseCallback):
             actor = -log_prob.mean()
             loss = actor
             if critic:
-                error = th.nn.functional.mse_loss(values.flatten(), th.as_tensor(returns[idx], device=policy.device))
+                target = th.as_tensor(returns[idx], device=policy.device)
+                error = self._value_error(target, values.flatten())
                 loss = loss + self.vf_coef * error
                 mse = error.item()
             optimizer.zero_grad()

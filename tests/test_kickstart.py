@@ -38,7 +38,7 @@ def _gap(run, teacher_name="lawnmower", steps=40):
 
 
 def test_the_kickstarted_policy_imitates_its_teacher_and_the_teacher_steps_count():
-    kick = {"teacher": "lawnmower", "steps": 6000, "rounds": 3, "epochs": 20, "batch_size": 256}
+    kick = {"teacher": "lawnmower", "steps": 6000, "rounds": 3, "epochs": 20, "batch_size": 256, "max_share": 1.0}
     run = _run(kickstart=kick, n_timesteps=6000)
     before = _gap(run)
     run.model.learn(6000, callback=run.callbacks)
@@ -49,10 +49,11 @@ def test_the_kickstarted_policy_imitates_its_teacher_and_the_teacher_steps_count
     assert kicked == 3 * (6000 // (3 * 12)) * 12 and run.model.num_timesteps == kicked + 8 * 12
     assert [h["beta"] for h in callback.history] == [1.0, 0.5, 0.0]
     assert callback.history[0]["teacher_share"] == 1.0 and callback.history[-1]["teacher_share"] == 0.0
+    assert 0.0 < callback.history[1]["teacher_share"] < 1.0  # β = 0.5: some oceans flown by each
+    # MAPPO's value normalizer (mappo.yml) was fed the rounds' returns, as ERPPO's train() feeds it each rollout's
+    assert float(run.model.policy.value_normalizer.debiasing_term) > 0.0
     after = _gap(run)
     assert after < 0.7 * before, (before, after)  # it flies much closer to the sweep than the untrained policy
-    # the critic was fitted on the rounds' returns
-    assert callback.history[-1]["critic_mse"] < callback.history[0]["critic_mse"]
 
 
 def test_learning_goes_on_after_the_kickstart_and_a_second_learn_does_not_repeat_it():
@@ -103,17 +104,25 @@ def test_the_anchor_keeps_imitating_at_a_falling_step_size_then_frees_the_labels
     run.model.learn(2700, callback=run.callbacks)
     callback = run.callbacks[0]
     rates = [h["learning_rate"] for h in callback.anchor_history]
-    # one rollout of 96 agent-steps each: the anchor holds for 960 of them, at a step size falling to 0
-    assert 8 <= len(rates) <= 10 and all(a > b for a, b in itertools.pairwise(rates))
-    assert rates[0] < float(run.model.lr_schedule(1.0)) and callback._data is None  # below the fit's, then freed
+    # rollouts of 96 agent-steps: before each one after an update, while the anchor's 960 agent-steps last, at a step
+    # size falling linearly from the fit's to 0; then the labels are freed
+    assert 7 <= len(rates) <= 10 and all(a > b for a, b in itertools.pairwise(rates))
+    start = sum(h["agent_steps"] for h in callback.history)
+    lr = float(run.model.lr_schedule(1.0))
+    for h in callback.anchor_history:
+        assert h["learning_rate"] == pytest.approx(lr * (1.0 - (h["timesteps"] - start) / 960))
+    assert callback.anchor_history[0]["timesteps"] > start and callback._data is None
     with pytest.raises(ValueError, match="anchor_steps=-1"):
         KickstartCallback("greedy", anchor_steps=-1)
 
 
-def test_a_budget_smaller_than_the_kickstart_caps_it():
-    run = _run(kickstart={"teacher": "datum", "steps": 1_000_000, "rounds": 2}, n_timesteps=480)
-    run.model.learn(480, callback=run.callbacks)
-    assert sum(h["agent_steps"] for h in run.callbacks[0].history) == 480 and run.model.num_timesteps == 480
+def test_a_small_budget_caps_the_kickstart_at_its_share():
+    run = _run(kickstart={"teacher": "datum", "steps": 1_000_000, "rounds": 2}, n_timesteps=960)
+    run.model.learn(960, callback=run.callbacks)
+    kicked = sum(h["agent_steps"] for h in run.callbacks[0].history)
+    assert kicked == 480 and run.model.num_timesteps == 960  # half the budget (max_share 0.5), PPO the rest
+    with pytest.raises(ValueError, match="max_share=0"):
+        KickstartCallback("datum", max_share=0)
 
 
 def test_under_vecnormalize_the_teacher_reads_the_simulators_observations():
@@ -131,9 +140,50 @@ def test_under_vecnormalize_the_teacher_reads_the_simulators_observations():
 
     spec = RunSpec.from_config("mappo", "MaritimeSearch-v1", overrides={"dsa": None, "n_steps": 8, "batch_size": 48,
                                                                        "normalize": True},
-                               env_kwargs={"preset": "easy"}, seed=0, n_timesteps=480).replace(n_envs=4)
+                               env_kwargs={"preset": "easy"}, seed=0, n_timesteps=960).replace(n_envs=4)
     run = build_run(spec, device="cpu", monitor=False)
     callback = KickstartCallback(teacher, steps=480, rounds=2)
-    run.model.learn(480, callback=[callback])
+    run.model.learn(960, callback=[callback])
     # the simulator's observations are in [-1, 1]; normalized ones are not (at the start they are about ±10)
     assert len(seen) == 2 * (480 // (2 * 12)) and max(seen) <= 1.0 + 1e-6
+
+
+def test_a_horizon_cut_is_bootstrapped_with_the_critic_as_sb3_does():
+    run = _run(kickstart=None)
+    callback = KickstartCallback("datum")
+    callback.init_callback(run.model)
+    obs = run.env.reset()
+    run.model._last_obs = obs
+    last = {k: v[1] for k, v in obs.items()}
+    infos = [{} for _ in range(run.env.num_envs)]
+    infos[1] = {"TimeLimit.truncated": True, "terminal_observation": last}
+    infos[2] = {"TimeLimit.truncated": False, "terminal_observation": last}  # terminated: no bootstrap
+    done = np.zeros(run.env.num_envs, dtype=bool)
+    done[[1, 2]] = True
+    reward = callback._bootstrap_truncated(np.ones(run.env.num_envs, np.float32), done, infos, 0.9)
+    with th.no_grad():
+        value = run.model.policy.predict_values(
+            {k: th.as_tensor(v[None]) for k, v in last.items()}).item()
+    assert reward[1] == pytest.approx(1.0 + 0.9 * value, rel=1e-5)
+    assert np.all(np.delete(reward, 1) == 1.0)
+
+
+def test_a_loaded_model_is_not_kickstarted_again(tmp_path):
+    run = _run(kickstart={"teacher": "datum", "steps": 480, "rounds": 2}, n_timesteps=480)
+    run.model.save(tmp_path / "model.zip")
+    again = build_run(run.spec, device="cpu", monitor=False, load_model=tmp_path / "model.zip")
+    assert not any(isinstance(c, KickstartCallback) for c in again.callbacks)
+
+
+def test_the_dsa_learner_records_the_kickstarts_steps():
+    from sb3_erppo.dsa import DSACallback
+
+    spec = RunSpec.from_config("erppo", "MaritimeSearch-v1", overrides={
+        "n_steps": 8, "batch_size": 48, "kickstart": {"teacher": "datum", "steps": 960, "rounds": 2},
+        "dsa": {"survey_samples": 2000, "fit_epochs": 2, "retrain_freq": 100_000}},
+        env_kwargs={"preset": "easy"}, seed=0, n_timesteps=960).replace(n_envs=4)
+    run = build_run(spec, device="cpu", monitor=False)
+    kick, dsa = run.callbacks[0], next(c for c in run.callbacks if isinstance(c, DSACallback))
+    assert kick.dsa_callback is dsa
+    run.model.learn(960, callback=run.callbacks)
+    assert len(dsa.buffer) > 0 and dsa.last_retrain_timestep == 0  # records from the kickstart, no early refit

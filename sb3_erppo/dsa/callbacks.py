@@ -295,14 +295,18 @@ class DSACallback(BaseCallback):
         if config is not None:
             self.set_env_config(config)
 
-    def _on_step(self) -> bool:
+    def record(self, infos: Any = None) -> None:
+        """Add the records of the env step just taken: the simulator's frame arrays where it has them, else the step
+        ``infos`` (what ``_on_step`` does each rollout step; :class:`~sb3_erppo.kickstart.KickstartCallback` calls it
+        for its own steps)."""
         frames = None if getattr(self, "_frames", None) is None else self._frames.step_frames
         if frames is not None:
             self.add_frames(frames)
-        else:
-            infos = self.locals.get("infos")
-            if infos:
-                self.add_infos(list(infos))
+        elif infos:
+            self.add_infos(list(infos))
+
+    def _on_step(self) -> bool:
+        self.record(self.locals.get("infos"))
         self.logger.record("dsa/records", len(self.buffer))
         if len(self.buffer):
             self.logger.record("dsa/ambiguous_fraction", self.buffer.ambiguous_fraction)

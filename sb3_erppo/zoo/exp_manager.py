@@ -166,6 +166,10 @@ class MaritimeExperimentManager(ExperimentManager):
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[no-untyped-def]
         if not self._maritime:
             hyperparams.pop("dsa", None)
+            if hyperparams.get("kickstart") is not None:
+                raise ValueError(f"{self.env_name.gym_id}: a 'kickstart' block needs a maritime env (its teachers are the "
+                                 "maritime search references)")
+            hyperparams.pop("kickstart", None)
             return super()._preprocess_hyperparams(hyperparams)
         from rl_zoo3.utils import get_callback_list
 
@@ -191,8 +195,12 @@ class MaritimeExperimentManager(ExperimentManager):
             self.dsa_learner.save(os.path.join(self.save_path, "dsa_learner.pt"))
             # dsa_learner.pt and dsa_buffer.npz are then rewritten next to the model after each retraining
             callbacks.append(spec.dsa.make_callback(self.dsa_learner, self.save_path, self.seed, self.verbose))
-        kickstart = spec.kickstart_callback(self.verbose)
+        # a trained agent (-i) has learned already: no kickstart overwrites it
+        kickstart = None if self.trained_agent else spec.kickstart_callback(self.verbose)
         if kickstart is not None:
+            from sb3_erppo.dsa import DSACallback
+
+            kickstart.dsa_callback = next((c for c in callbacks if isinstance(c, DSACallback)), None)
             callbacks.insert(0, kickstart)
         return spec.model_kwargs(), None, callbacks, None
 

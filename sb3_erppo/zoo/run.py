@@ -747,7 +747,9 @@ def build_run(
     if learner is not None:
         assert spec.dsa is not None  # make_vec_env raised otherwise
         callbacks.append(spec.dsa.make_callback(learner, save_path, spec.seed, verbose))
-    kickstart = spec.kickstart_callback(verbose)
+    # a loaded model has learned already: no kickstart overwrites it
+    kickstart = spec.kickstart_callback(verbose) if load_model is None else None
     if kickstart is not None:
+        kickstart.dsa_callback = next((c for c in callbacks if isinstance(c, DSACallback)), None)  # records its steps
         callbacks.insert(0, kickstart)  # before the first rollout, ahead of every other callback
     return Run(spec=spec, env=env, model=model, dsa_learner=learner, callbacks=callbacks)
