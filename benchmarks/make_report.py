@@ -449,25 +449,45 @@ def readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
 
 
 def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
-    """The README's block for a profile scored in the task's own units (objects confirmed, POS at the horizon): per
-    action type its :func:`task_table`, where the numbers come from, and a link to the profile's page."""
+    """The README's block for a profile scored in the task's own units: one table, a row per contestant and per
+    action type its objects confirmed and POS at the horizon (IQM over seeds [95 % CI]); under it, per action type,
+    ERPPO's probability of improvement on objects confirmed over every other contestant, and the learners' score with
+    sampled actions; then where the numbers come from and a link to the profile's page."""
     settings = agg.get("profile_settings", {})
     sessions = agg.get("sessions", [])
     profile = agg["profile"]
     page = "docs/benchmarks.md" if profile == "full" else f"docs/benchmarks_{profile}.md"  # full's page is the main one
     steps = settings.get("ppo_timesteps")
+    tables = {a: t for a, t in agg["action_types"].items() if "pos_at_horizon" in t["probability_of_improvement"]}
     lines = [START_TEXT, ""]
     lines += _wrap(
         f"Profile **`{profile}`** of `benchmarks/learning.py`: preset `{settings.get('preset')}`, reward "
         f"`{settings.get('env_config', {}).get('reward')}`, {len(settings.get('seeds', []))} seeds, "
         f"{f'{steps:,}' if isinstance(steps, int) else '?'} agent-steps per PPO-family learner, each run scored on "
         f"its seed's {settings.get('eval_episodes', '?')} named evaluation episodes, the references on the same ones; "
-        f"run in {len(sessions)} session(s) on {_machines(sessions) or '?'}.")
-    for action_type, table in agg["action_types"].items():
-        rows = task_table(table)
-        if not rows:
-            continue
-        lines += ["", f"{action_type.capitalize()} actions.", *rows]
+        f"run in {len(sessions)} session(s) on {_machines(sessions) or '?'}. Per episode: objects confirmed (the "
+        "primary metric) and POS at the horizon (the probability of success of the team's looks, scored on a belief "
+        "map of the evaluation's own), IQM over seeds [95 % CI]; learners play their deterministic action.")
+    if tables:
+        names = list(dict.fromkeys(n for t in tables.values() for n in t["contestants"]))
+        header = " | ".join(f"{a}: {col}" for a in tables for col in ("objects confirmed", "POS at the horizon"))
+        lines += ["", f"| contestant | {header} |", "|" + " --- |" * (1 + 2 * len(tables))]
+        for name in names:
+            cells = []
+            for table in tables.values():
+                entry = table["contestants"].get(name)
+                cells += [_ci(entry["confirmed"]), _ci(entry.get("pos_at_horizon"))] if entry else ["–", "–"]
+            lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+        for action_type, table in tables.items():
+            poi = table["probability_of_improvement"]["confirmed"]
+            parts = [f"{name} {_ci(p, 'probability')}" for name, p in poi.items() if p]
+            sampled = [f"`{name}` {entry['confirmed_stochastic']['mean']:.2f}"
+                       for name, entry in table["contestants"].items()
+                       if (entry.get("confirmed_stochastic") or {}).get("n_runs")]
+            sentence = f"{action_type.capitalize()}: P(erppo > X) on objects confirmed: " + (", ".join(parts) or "–")
+            if sampled:
+                sentence += "; with sampled actions the learners confirm " + ", ".join(sampled)
+            lines += ["", *_wrap(sentence + ".")]
     if n_pending:
         lines += ["", *_wrap(f"Not finished yet: {n_pending} run(s) of the profile's plan (listed in [{page}]({page})).")]
     lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: [{page}]({page})."), "", END]

@@ -194,3 +194,31 @@ def test_readme_block_merges_the_action_types_and_says_what_is_missing():
     # an aggregate without its profile's settings (a unit test's) still gets a block
     bare = make_report.readme_block({**agg, "profile_settings": {}, "sessions": []})
     assert "? agent-steps for the PPO family" in " ".join(bare.split()) and "| `erppo` |" in bare
+
+
+def test_the_task_readme_block_is_one_table_in_the_tasks_units():
+    def entry(confirmed):
+        return {"confirmed": {"iqm": confirmed, "ci_low": confirmed - 0.1, "ci_high": confirmed + 0.1},
+                "pos_at_horizon": {"iqm": 0.5, "ci_low": 0.4, "ci_high": 0.6}}
+
+    poi = {"confirmed": {"greedy": {"probability": 0.6, "ci_low": 0.2, "ci_high": 1.0}}, "pos_at_horizon": {}}
+    sampled = {**entry(2.0), "confirmed_stochastic": {"mean": 2.2, "n_runs": 5}}
+    agg = {"profile": "sar", "profile_settings": {"preset": "sar", "seeds": [0, 1], "ppo_timesteps": 1000,
+                                                  "eval_episodes": 100, "env_config": {"reward": "pos"}},
+           "sessions": [],
+           "action_types": {
+               "continuous": {"contestants": {"greedy": entry(2.1)},
+                              "probability_of_improvement": {"confirmed": {}, "pos_at_horizon": {}}},
+               "discrete": {"contestants": {"erppo": sampled, "greedy": entry(2.0)},
+                            "probability_of_improvement": poi}}}
+    block = make_report.task_readme_block(agg, n_pending=2)
+    (table,) = _tables(block)
+    assert table[0] == ("| contestant | continuous: objects confirmed | continuous: POS at the horizon | "
+                        "discrete: objects confirmed | discrete: POS at the horizon |")
+    assert "| `erppo` | – | – | 2.00 [1.90, 2.10] | 0.50 [0.40, 0.60] |" in table
+    assert "| `greedy` | 2.10 [2.00, 2.20] | 0.50 [0.40, 0.60] | 2.00 [1.90, 2.10] | 0.50 [0.40, 0.60] |" in table
+    prose = " ".join(block.split())
+    assert "Discrete: P(erppo > X) on objects confirmed: greedy 0.60 [0.20, 1.00]; with sampled actions the" in prose
+    assert "[docs/benchmarks_sar.md](docs/benchmarks_sar.md)" in block and "Not finished yet: 2 run(s)" in prose
+    assert all(len(line) <= make_report.README_WIDTH for line in block.splitlines()[1:] if not line.startswith("|"))
+    assert "(docs/benchmarks.md)" in make_report.task_readme_block({**agg, "profile": "full"})
