@@ -13,7 +13,8 @@ import pytest
 from benchmarks import make_report, throughput_report
 
 ROOT = Path(__file__).resolve().parent.parent
-FULL_AGGREGATE = ROOT / "benchmarks" / "results" / "learning" / "full" / "aggregate" / "aggregate.json"
+RESULTS = ROOT / "benchmarks" / "results" / "learning"
+FULL_AGGREGATE = RESULTS / "full" / "aggregate" / "aggregate.json"
 
 
 def _report():
@@ -98,40 +99,48 @@ def _tables(text: str) -> list[list[str]]:
     return [*tables, current] if current else tables
 
 
-def _regenerate_full(tmp_path: Path, readme_text: str | None = None) -> tuple[Path, Path]:
+def _regenerate(tmp_path: Path, readme_text: str | None = None) -> tuple[Path, Path]:
+    """The README's block from the headline profile (``--readme-only``) and docs/benchmarks.md from ``full``."""
     readme, docs = tmp_path / "README.md", tmp_path / "docs"
     if readme_text is None:
         shutil.copy(ROOT / "README.md", readme)
     else:
         readme.write_text(readme_text)
-    assert make_report.main(["--profile", "full", "--readme", str(readme), "--docs-dir", str(docs)]) == 0
+    assert make_report.main(["--profile", make_report.README_PROFILE, "--readme-only", "--readme", str(readme)]) == 0
+    assert make_report.main(["--profile", "full", "--readme", str(tmp_path / "untouched.md"), "--docs-dir",
+                             str(docs)]) == 0
+    assert not (tmp_path / "untouched.md").exists()  # the full profile leaves the README alone
     return readme, docs / "benchmarks.md"
 
 
-def test_the_readme_gets_one_small_table_and_docs_benchmarks_the_full_report(tmp_path):
-    readme, page = _regenerate_full(tmp_path)
+def test_the_readme_gets_one_table_of_the_headline_task_and_docs_benchmarks_the_full_report(tmp_path):
+    readme, page = _regenerate(tmp_path)
     text = readme.read_text()
-    agg = json.loads(FULL_AGGREGATE.read_text())
-    assert text == (ROOT / "README.md").read_text(), "README.md is stale: run python benchmarks/make_report.py --profile full"
+    headline = RESULTS / make_report.README_PROFILE / "aggregate" / "aggregate.json"
+    agg = json.loads(headline.read_text())
+    assert text == (ROOT / "README.md").read_text(), \
+        "README.md is stale: run python benchmarks/make_report.py --profile sar --readme-only"
     assert len(text.splitlines()) <= 150
     assert max(len(line) for line in text.splitlines() if not line.startswith("|")) <= 127
     block = _block(text)
-    (table,) = _tables(block)  # exactly one table in the README's block, and it is the whole block's only table
+    (table,) = _tables(block)  # exactly one table in the README's block
     header, separator, *rows = table
-    assert header.count("normalized return, IQM [95 % CI]") == len(agg["action_types"])
+    assert header.count("objects confirmed") == len(agg["action_types"])
     assert set(separator) <= {"|", "-", " "}
     names = {name for t in agg["action_types"].values() for name in t["contestants"]}
     assert sorted(row.split(" | ")[0].strip("| `") for row in rows) == sorted(names)
     erppo = next(row for row in rows if row.startswith("| `erppo` |"))
-    cells = [make_report._ci(t["contestants"]["erppo"]["normalized_return"]) for t in agg["action_types"].values()]
-    assert erppo == f"| `erppo` | {' | '.join(cells)} | {' / '.join('5' for _ in cells)} |"
-    assert "[docs/benchmarks.md](docs/benchmarks.md)" in block
-    assert "The paper's claims, checked" not in block and "objects confirmed / episode, IQM" not in block
+    cells = [c for t in agg["action_types"].values()
+             for c in (make_report._ci(t["contestants"]["erppo"]["confirmed"]),
+                       make_report._ci(t["contestants"]["erppo"].get("pos_at_horizon")))]
+    assert erppo == f"| `erppo` | {' | '.join(cells)} |"
+    assert f"[docs/benchmarks_{make_report.README_PROFILE}.md]" in block
     # the full report is on docs/benchmarks.md: every table of the full block, the claims and the throughput table
+    full_agg = json.loads(FULL_AGGREGATE.read_text())
     report = page.read_text()
-    full = make_report.results_block(agg, sessions_link="[Sessions](#sessions)").replace("docs/benchmarks.md",
-                                                                                       "benchmarks.md")
-    full, _ = make_report.with_pending(full, "full")  # this page lists the unfinished runs that the README counts
+    full = make_report.results_block(full_agg, sessions_link="[Sessions](#sessions)").replace("docs/benchmarks.md",
+                                                                                            "benchmarks.md")
+    full, _ = make_report.with_pending(full, "full")  # this page lists the unfinished runs
     assert _block(report) == full
     assert "**The paper's claims, checked**" in report and "objects confirmed / episode, IQM" in report
     assert report.count("<!-- performance:start") == 1 and throughput_report.PERF_END in report
@@ -152,15 +161,15 @@ def test_generated_results_live_in_docs_benchmarks_alone():
 
 def test_a_stale_readme_block_is_replaced_and_the_rest_is_kept(tmp_path):
     before, after = "# title\n\nbefore\n", "\nafter\n"
-    readme, _ = _regenerate_full(tmp_path, before + "<!-- results:start (x) -->\nSTALE-BLOCK\n<!-- results:end -->" + after)
+    readme, _ = _regenerate(tmp_path, before + "<!-- results:start (x) -->\nSTALE-BLOCK\n<!-- results:end -->" + after)
     text = readme.read_text()
     assert text.startswith(before + "<!-- results:start (generated") and text.endswith(make_report.END + after)
     assert "STALE-BLOCK" not in text and "| `erppo` |" in text
     once = text
-    _regenerate_full(tmp_path, once)  # idempotent
+    _regenerate(tmp_path, once)  # idempotent
     assert readme.read_text() == once
     with pytest.raises(SystemExit, match="no results:start"):
-        _regenerate_full(tmp_path, "no markers here\n")
+        _regenerate(tmp_path, "no markers here\n")
 
 
 def _entry(iqm: float, n_runs: int = 5) -> dict:
