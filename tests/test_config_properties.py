@@ -47,6 +47,9 @@ def valid_configs(draw: st.DrawFn) -> dict:
         "confirm_threshold": draw(st.floats(0.05, 1.0)),
         "weather_change_std": draw(st.floats(0.0, 0.05)),
         "person_spread": draw(st.floats(0.0, 300.0)),
+        # explicit: the default map (cells about one footprint wide) of a tiny altitude band can exceed the 1024-cell
+        # limit, which validation refuses with its own message (tested in test_belief_observation)
+        "map_cells": draw(st.sampled_from([8, 16, 32])),
     }
     for name, weather in (("fog_range", "fog"), ("rain_range", "rain"), ("wave_length_range", "wave_length"),
                           ("wave_amplitude_range", "wave_amplitude")):
