@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import obs_as_tensor
 
@@ -187,6 +188,11 @@ class KickstartCallback(BaseCallback):
         self.done = True
 
     # ------------------------------------------------------------------ the kickstart
+    @property
+    def _discrete(self) -> bool:
+        """Categorical actions (the teacher's labels are class indices), else a Box."""
+        return isinstance(self.model.action_space, spaces.Discrete)
+
     def _teacher_policy(self, venv: Any) -> Callable[[Any], np.ndarray]:
         if callable(self.teacher):
             return self.teacher(venv)
@@ -212,7 +218,7 @@ class KickstartCallback(BaseCallback):
 
         rng = np.random.default_rng(int(model.seed or 0) + 7919)
         per_round = max(1, steps // (self.rounds * n_envs))  # env steps per round
-        discrete = not hasattr(model.action_space, "low")
+        discrete = self._discrete
         gamma = float(model.gamma)
         lr = self.learning_rate if self.learning_rate is not None else float(model.lr_schedule(1.0))
         optimizer = th.optim.Adam(policy.parameters(), lr=lr)
@@ -318,7 +324,7 @@ class KickstartCallback(BaseCallback):
         teacher's actions, plus ``vf_coef`` × the critic's squared error when ``critic``. Returns the last
         minibatch's NLL and squared error."""
         policy = self.model.policy
-        discrete = not hasattr(self.model.action_space, "low")
+        discrete = self._discrete
         obs, actions, returns = flat["obs"], flat["action"], flat["return"]
         n = len(actions)
         gen = np.random.default_rng(len(self.history) + len(self.anchor_history))
