@@ -204,6 +204,17 @@ PROFILES: dict[str, Profile] = {
         notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
               "from the greedy planner, the packaged YAML's)",
     ),
+    # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
+    # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
+    # rule, which a team that can fly only 200 m per episode makes strong
+    "paper": Profile(
+        name="paper", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "pos"},
+        ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+        off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
+        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
+        notes="paper preset (the paper's table), v1 env and POS reward, 2M agent-steps per learner (discrete learners: "
+              "1M of them kickstart from the greedy planner, the packaged YAML's)",
+    ),
 }
 
 
