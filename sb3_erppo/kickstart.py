@@ -79,6 +79,75 @@ def _positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
+class _SampleStore:
+    """The kickstart's labelled samples, preallocated once and written in place: a ring of the newest ``capacity``
+    env steps (× ``n_envs`` agent-steps), oldest first when read.
+
+    Keys that every UAV of an ocean sees alike (the critic's ``"state"`` of a maritime VecEnv) are kept once per ocean
+    while that holds; a step where the rows differ (a wrapper that changes them per agent) turns the key into a
+    per-agent one, copying what was stored. Nothing is concatenated when the fit reads: minibatches are gathered by
+    index. The peak is therefore the store itself, about (bytes of one agent's observation − (U − 1)/U of the shared
+    keys) per agent-step, where lists of per-step copies and their concatenation held two to three copies."""
+
+    def __init__(self, observation_space: spaces.Dict, action_space: spaces.Space, capacity: int, n_envs: int,
+                 n_uavs: int, shared: tuple[str, ...] = ("state",)) -> None:
+        self.capacity, self.n_envs, self.n_uavs = capacity, n_envs, n_uavs
+        self.n_copies = n_envs // n_uavs
+        self.shared = {k for k in shared if k in observation_space.spaces}
+        self.obs: dict[str, np.ndarray] = {}
+        for key, space in observation_space.spaces.items():
+            rows = self.n_copies if key in self.shared else n_envs
+            self.obs[key] = np.zeros((capacity, rows, *space.shape), dtype=space.dtype)
+        discrete = isinstance(action_space, spaces.Discrete)
+        self.action = np.zeros((capacity, n_envs, *(() if discrete else action_space.shape)),
+                               dtype=np.int64 if discrete else np.float32)
+        self.returns = np.zeros((capacity, n_envs), dtype=np.float32)
+        self.written = 0  # env steps written so far (the ring's next slot is written % capacity)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.obs.values()) + self.action.nbytes + self.returns.nbytes
+
+    def __len__(self) -> int:
+        """Agent-steps held."""
+        return min(self.written, self.capacity) * self.n_envs
+
+    def add(self, obs: Mapping[str, Any], action: np.ndarray) -> int:
+        """Store one env step (returns on :meth:`set_returns`); returns its step number."""
+        slot = self.written % self.capacity
+        for key, value in obs.items():
+            value = np.asarray(value)
+            if key in self.shared:
+                per_ocean = value.reshape(self.n_copies, self.n_uavs, *value.shape[1:])
+                if np.array_equal(per_ocean, np.broadcast_to(per_ocean[:, :1], per_ocean.shape)):
+                    self.obs[key][slot] = per_ocean[:, 0]
+                    continue
+                self._unshare(key)
+            self.obs[key][slot] = value
+        self.action[slot] = action
+        self.written += 1
+        return self.written - 1
+
+    def _unshare(self, key: str) -> None:
+        self.obs[key] = np.repeat(self.obs[key], self.n_uavs, axis=1)
+        self.shared.discard(key)
+
+    def set_returns(self, first_step: int, returns: np.ndarray) -> None:
+        """The returns (T, n_envs) of steps ``first_step … first_step + T − 1``; those already overwritten are
+        skipped."""
+        for t in range(max(first_step, self.written - self.capacity), first_step + len(returns)):
+            self.returns[t % self.capacity] = returns[t - first_step]
+
+    def batch(self, idx: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """Observations, actions and returns of the agent-steps ``idx`` (0 the oldest held)."""
+        held = min(self.written, self.capacity)
+        oldest = self.written - held
+        step, env = np.divmod(np.asarray(idx, dtype=np.int64), self.n_envs)
+        slot = (oldest + step) % self.capacity
+        obs = {k: (v[slot, env // self.n_uavs] if k in self.shared else v[slot, env]) for k, v in self.obs.items()}
+        return obs, self.action[slot, env], self.returns[slot, env]
+
+
 class KickstartCallback(BaseCallback):
     """Imitate ``teacher`` with DAgger before the first rollout (module docstring), then let the algorithm learn.
 
@@ -134,7 +203,7 @@ class KickstartCallback(BaseCallback):
         if isinstance(max_share, bool) or not isinstance(max_share, (int, float)) or not 0.0 < max_share <= 1.0:
             raise ValueError(f"max_share={max_share!r}: allowed a number in (0, 1]")
         self.max_share = float(max_share)
-        self._data: dict[str, Any] | None = None
+        self._data: _SampleStore | None = None
         self._anchor_optimizer: th.optim.Optimizer | None = None
         self._anchor_start = 0
         self._anchor_lr = 0.0
@@ -148,6 +217,8 @@ class KickstartCallback(BaseCallback):
         #: mean absolute gap between the learner's deterministic and the teacher's actions (continuous), or the
         #: share of equal actions (discrete), on the round's states before the fit
         self.history: list[dict[str, float]] = []
+        #: the bytes of the kickstart's sample store (allocated once, at its start; 0 before)
+        self.store_bytes = 0
         self.done = False
 
     # ------------------------------------------------------------------ SB3 hooks
@@ -224,11 +295,15 @@ class KickstartCallback(BaseCallback):
         optimizer = th.optim.Adam(policy.parameters(), lr=lr)
         obs = model._last_obs
         last_done = np.asarray(model._last_episode_starts, dtype=bool)
-        data: list[dict[str, Any]] = []
+        capacity = min(self.rounds * per_round, max(1, self.buffer_size // n_envs))  # env steps: the newest ones
+        store = _SampleStore(model.observation_space, model.action_space, capacity, n_envs, n_uavs)
+        self.store_bytes = store.nbytes
+        self.logger.record("kickstart/store_mb", store.nbytes / 2**20)
         for r in range(self.rounds):
             beta = 1.0 - r / (self.rounds - 1) if self.rounds > 1 else 1.0
             by_teacher = np.repeat(rng.random(n_copies) < beta, n_uavs)
-            rows: dict[str, list[Any]] = {"obs": [], "action": [], "reward": [], "done": []}
+            rows: dict[str, list[Any]] = {"reward": [], "done": []}
+            first_step = store.written
             gap: list[float] = []
             shares: list[float] = []
             for _ in range(per_round):
@@ -238,8 +313,7 @@ class KickstartCallback(BaseCallback):
                     mean, _ = policy.predict(obs, deterministic=True)
                 gap.append(np.mean(mean == label) if discrete else np.mean(np.abs(mean - label)))
                 flown = np.where(by_teacher if discrete else by_teacher[:, None], label, own)
-                rows["obs"].append({k: np.array(v) for k, v in obs.items()})
-                rows["action"].append(label)
+                store.add(obs, label)
                 shares.append(float(np.mean(by_teacher)))
                 obs, reward, done, infos = venv.step(flown)
                 last_done = np.asarray(done, dtype=bool)
@@ -252,13 +326,12 @@ class KickstartCallback(BaseCallback):
                 ended = np.asarray(done).reshape(n_copies, n_uavs).all(axis=1)
                 if ended.any():
                     by_teacher.reshape(n_copies, n_uavs)[ended] = (rng.random(int(ended.sum())) < beta)[:, None]
-            data.append(self._returns(rows, obs, gamma))
-            while sum(len(d["action"]) for d in data) > self.buffer_size and len(data) > 1:
-                data.pop(0)
+            returns = self._returns(rows, obs, gamma)
+            store.set_returns(first_step, returns)
             normalizer_v = getattr(policy, "value_normalizer", None)
             if normalizer_v is not None:  # as ERPPO's train() does with each rollout's returns
-                normalizer_v.update(th.as_tensor(data[-1]["return"], device=policy.device))
-            nll, mse = self._fit(self._flatten(data), optimizer)
+                normalizer_v.update(th.as_tensor(returns.reshape(-1), device=policy.device))
+            nll, mse = self._fit(store, optimizer)
             entry = {"round": r, "beta": beta, "agent_steps": per_round * n_envs, "actor_nll": nll, "critic_loss": mse,
                      "teacher_share": float(np.mean(shares)),
                      ("agreement" if discrete else "action_gap"): float(np.mean(gap))}
@@ -269,7 +342,7 @@ class KickstartCallback(BaseCallback):
                 print(f"kickstart round {r + 1}/{self.rounds}: " + ", ".join(f"{k} {v:.4g}" for k, v in entry.items()))
         model.num_timesteps += self.rounds * per_round * n_envs
         if self.anchor_steps > 0:
-            self._data, self._anchor_optimizer = self._flatten(data), th.optim.Adam(policy.parameters(), lr=lr)
+            self._data, self._anchor_optimizer = store, th.optim.Adam(policy.parameters(), lr=lr)
             self._anchor_start, self._anchor_lr = model.num_timesteps, lr
         model._last_obs = obs
         model._last_episode_starts = last_done
@@ -289,8 +362,8 @@ class KickstartCallback(BaseCallback):
         reward[cut] += gamma * values
         return reward
 
-    def _returns(self, rows: dict[str, list[Any]], last_obs: Any, gamma: float) -> dict[str, Any]:
-        """The round's flat samples with their discounted returns, bootstrapped by the critic at the round's end."""
+    def _returns(self, rows: dict[str, list[Any]], last_obs: Any, gamma: float) -> np.ndarray:
+        """The round's discounted returns (T, n_envs), bootstrapped by the critic at the round's end."""
         policy = self.model.policy
         with th.no_grad():
             bootstrap = policy.predict_values(obs_as_tensor(last_obs, policy.device)).cpu().numpy().reshape(-1)
@@ -300,9 +373,7 @@ class KickstartCallback(BaseCallback):
         for t in range(len(rewards) - 1, -1, -1):
             running = rewards[t] + gamma * running * (1.0 - dones[t])
             returns[t] = running
-        keys = rows["obs"][0].keys()
-        return {"obs": {k: np.concatenate([o[k] for o in rows["obs"]]) for k in keys},
-                "action": np.concatenate(rows["action"]), "return": returns.reshape(-1)}
+        return returns
 
     def _value_error(self, returns: th.Tensor, values: th.Tensor) -> th.Tensor:
         """The critic's loss as the algorithm computes it (ERPPO's ``_value_loss``: MAPPO's value normalizer and
@@ -312,21 +383,14 @@ class KickstartCallback(BaseCallback):
             return value_loss(returns, values, getattr(self.model.policy, "value_normalizer", None))
         return th.nn.functional.mse_loss(values, returns)
 
-    @staticmethod
-    def _flatten(data: list[dict[str, Any]]) -> dict[str, Any]:
-        return {"obs": {k: np.concatenate([d["obs"][k] for d in data]) for k in data[0]["obs"]},
-                "action": np.concatenate([d["action"] for d in data]),
-                "return": np.concatenate([d["return"] for d in data])}
-
-    def _fit(self, flat: dict[str, Any], optimizer: th.optim.Optimizer, batches: int | None = None,
+    def _fit(self, store: _SampleStore, optimizer: th.optim.Optimizer, batches: int | None = None,
              critic: bool = True) -> tuple[float, float]:
         """``epochs`` passes over the samples (or ``batches`` random minibatches of them): the actor's NLL of the
         teacher's actions, plus ``vf_coef`` × the critic's squared error when ``critic``. Returns the last
         minibatch's NLL and squared error."""
         policy = self.model.policy
         discrete = self._discrete
-        obs, actions, returns = flat["obs"], flat["action"], flat["return"]
-        n = len(actions)
+        n = len(store)
         gen = np.random.default_rng(len(self.history) + len(self.anchor_history))
         if batches is None:
             chunks = [order[i:i + self.batch_size] for order in (gen.permutation(n) for _ in range(self.epochs))
@@ -336,14 +400,15 @@ class KickstartCallback(BaseCallback):
         policy.set_training_mode(True)
         nll = mse = float("nan")
         for idx in chunks:
-            batch = obs_as_tensor({k: v[idx] for k, v in obs.items()}, policy.device)
-            act = th.as_tensor(actions[idx], device=policy.device)
+            obs, actions, returns = store.batch(idx)
+            batch = obs_as_tensor(obs, policy.device)
+            act = th.as_tensor(actions, device=policy.device)
             act = act.long() if discrete else act.float()
             values, log_prob, _ = policy.evaluate_actions(batch, act)
             actor = -log_prob.mean()
             loss = actor
             if critic:
-                target = th.as_tensor(returns[idx], device=policy.device)
+                target = th.as_tensor(returns, device=policy.device)
                 error = self._value_error(target, values.flatten())
                 loss = loss + self.vf_coef * error
                 mse = error.item()

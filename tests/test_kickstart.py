@@ -187,3 +187,42 @@ def test_the_dsa_learner_records_the_kickstarts_steps():
     assert kick.dsa_callback is dsa
     run.model.learn(960, callback=run.callbacks)
     assert len(dsa.buffer) > 0 and dsa.last_retrain_timestep == 0  # records from the kickstart, no early refit
+
+
+def test_the_sample_store_keeps_the_newest_steps_and_the_state_once_per_ocean():
+    from gymnasium import spaces
+
+    from sb3_erppo.kickstart import _SampleStore
+
+    space = spaces.Dict({"obs": spaces.Box(-1, 1, (2,)), "state": spaces.Box(-1, 1, (3,))})
+    store = _SampleStore(space, spaces.Discrete(7), capacity=3, n_envs=4, n_uavs=2)  # 2 oceans of 2 UAVs
+    steps = []
+    for t in range(5):  # 5 steps into a ring of 3: steps 2, 3, 4 are held
+        obs = {"obs": np.arange(8, dtype=np.float32).reshape(4, 2) + 10 * t,
+               "state": np.repeat(np.arange(6, dtype=np.float32).reshape(2, 3) + 100 * t, 2, axis=0)}
+        steps.append(obs)
+        store.add(obs, np.arange(4) + t)
+    store.set_returns(0, np.arange(20, dtype=np.float32).reshape(5, 4))  # steps 0 and 1 are gone: skipped
+    assert len(store) == 12 and store.obs["state"].shape == (3, 2, 3)  # one state row per ocean
+    obs, action, ret = store.batch(np.arange(12))
+    for i in range(12):
+        t, e = 2 + i // 4, i % 4
+        assert np.array_equal(obs["obs"][i], steps[t]["obs"][e]) and np.array_equal(obs["state"][i], steps[t]["state"][e])
+        assert action[i] == e + t and ret[i] == 4 * t + e
+    # a step whose UAVs see different states makes the key a per-agent one, keeping what was stored
+    odd = {"obs": steps[0]["obs"], "state": np.arange(12, dtype=np.float32).reshape(4, 3)}
+    store.add(odd, np.zeros(4))
+    assert "state" not in store.shared and store.obs["state"].shape == (3, 4, 3)
+    obs, _, _ = store.batch(np.arange(12))
+    assert np.array_equal(obs["state"][:4], steps[3]["state"]) and np.array_equal(obs["state"][8:], odd["state"])
+
+
+def test_a_small_buffer_fits_on_the_newest_steps_only():
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "buffer_size": 240, "anchor_steps": 10_000,
+            "max_share": 1.0}
+    run = _run(kickstart=kick, n_timesteps=1296)
+    run.model.learn(1296, callback=run.callbacks)
+    callback = run.callbacks[0]
+    # 12 agents: 240 agent-steps are the newest 20 env steps; the anchor kept the store for its rollout
+    assert callback._data is not None and len(callback._data) == 240
+    assert callback._data.written == 2 * (1200 // 24) and callback._data.obs["state"].shape[1] == 4  # 4 oceans

@@ -1,0 +1,106 @@
+"""What the kickstart's sample store costs in memory, at the packaged YAML (``MaritimeSearchDiscrete-v1``'s
+``kickstart:`` block in ``mappo.yml``, on the ``sar`` preset and the POS reward, 256 oceans of 5 UAVs).
+
+The kickstart alone runs (``KickstartCallback`` on a ``learn`` call whose budget it takes whole: ``max_share`` 1),
+for ``--steps`` agent-steps, in a fresh process per size, and reports:
+
+- the bytes of one agent's observation (every key of the Dict space) and the store's bytes per agent-step
+  (``KickstartCallback.store_bytes`` / agent-steps: the critic's ``"state"`` is kept once per ocean);
+- the process's peak resident memory above its resident memory before ``learn`` (``VmHWM`` − ``VmRSS`` of
+  ``/proc/self/status``), per agent-step: the store, the minibatches and whatever else the kickstart holds at its
+  peak.
+
+    python benchmarks/kickstart_memory.py                  # 128k and 256k agent-steps
+    python benchmarks/kickstart_memory.py --steps 64000
+
+Linux only (``/proc``). Writes ``benchmarks/results/kickstart_memory.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Any
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks._machine import git_commit, machine_info
+from sb3_erppo.common.files import atomic_write_json
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+ENV_ID = "MaritimeSearchDiscrete-v1"
+
+
+def _status_kb(field: str) -> int:
+    with open("/proc/self/status") as handle:
+        for line in handle:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"/proc/self/status has no {field}")
+
+
+def one(steps: int) -> dict[str, Any]:
+    """The kickstart alone for ``steps`` agent-steps (run in a fresh process: the peak is the process's)."""
+    import numpy as np
+    import torch
+
+    from sb3_erppo.zoo.run import RunSpec, build_run
+
+    torch.set_num_threads(1)
+    spec = RunSpec.from_config("mappo", ENV_ID, overrides={"dsa": None}, env_kwargs={"preset": "sar", "reward": "pos"},
+                               seed=0, n_timesteps=steps)
+    kick = dict(spec.hyperparams["kickstart"], steps=steps, max_share=1.0)
+    spec = spec.replace(hyperparams={**spec.hyperparams, "kickstart": kick})
+    run = build_run(spec, device="cpu", monitor=False)
+    space = run.model.observation_space
+    obs_bytes = sum(int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in space.spaces.values())
+    before_kb = _status_kb("VmRSS")
+    start = time.perf_counter()
+    run.model.learn(steps, callback=run.callbacks)
+    wall = time.perf_counter() - start
+    peak_kb = _status_kb("VmHWM")
+    kicked = sum(h["agent_steps"] for h in run.callbacks[0].history)
+    return {
+        "agent_steps": kicked, "n_envs": run.model.n_envs, "wall_s": wall,
+        "observation_bytes_per_agent_step": obs_bytes,
+        "store_bytes_per_agent_step": getattr(run.callbacks[0], "store_bytes", 0) / kicked or None,
+        "peak_growth_bytes_per_agent_step": (peak_kb - before_kb) * 1024 / kicked,
+        "peak_growth_mb": (peak_kb - before_kb) / 1024,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, nargs="+", default=[128_000, 256_000])
+    parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # the child process's size
+    args = parser.parse_args()
+    if args.one is not None:
+        print(json.dumps(one(args.one)))
+        return
+    rows = []
+    for steps in args.steps:
+        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", str(steps)], check=True,
+                             capture_output=True, text=True)
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(rows[-1])
+    # the slope between sizes: what each further agent-step costs, free of the fixed part (the teacher's maps, torch)
+    slope = None
+    if len(rows) >= 2:
+        a, b = rows[0], rows[-1]
+        slope = (b["peak_growth_mb"] - a["peak_growth_mb"]) * 2**20 / (b["agent_steps"] - a["agent_steps"])
+    result = {
+        "command": " ".join(["python benchmarks/kickstart_memory.py", *sys.argv[1:]]), "machine": machine_info(),
+        "commit": git_commit(), "env_id": ENV_ID, "preset": "sar", "runs": rows,
+        "peak_bytes_per_further_agent_step": slope,
+        "projected_peak_gb_at_1m": None if slope is None else (
+            rows[-1]["peak_growth_mb"] * 2**20 + slope * (1_000_000 - rows[-1]["agent_steps"])) / 2**30,
+    }
+    atomic_write_json(os.path.join(RESULTS, "kickstart_memory.json"), result)
+    print(json.dumps({k: v for k, v in result.items() if k not in ("machine", "runs")}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
