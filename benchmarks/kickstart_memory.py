@@ -10,8 +10,12 @@ for ``--steps`` agent-steps, in a fresh process per size, and reports:
   ``/proc/self/status``), per agent-step: the store, the minibatches and whatever else the kickstart holds at its
   peak.
 
-    python benchmarks/kickstart_memory.py                  # 128k and 256k agent-steps
-    python benchmarks/kickstart_memory.py --steps 64000
+    python benchmarks/kickstart_memory.py                          # 128k and 256k agent-steps
+    python benchmarks/kickstart_memory.py --baseline 676dddd       # and the same sizes on that commit's code
+
+``--baseline REV`` also measures the library of another commit (``git archive REV``, unpacked into a temporary
+folder and imported from there by the same measuring code), side by side in this run: the committed result compares
+the store with the per-step lists and concatenations that preceded it (``676dddd``).
 
 Linux only (``/proc``). Writes ``benchmarks/results/kickstart_memory.json``.
 """
@@ -23,12 +27,11 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from benchmarks._machine import git_commit, machine_info
-from sb3_erppo.common.files import atomic_write_json
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
 ENV_ID = "MaritimeSearchDiscrete-v1"
@@ -42,11 +45,14 @@ def _status_kb(field: str) -> int:
     raise RuntimeError(f"/proc/self/status has no {field}")
 
 
-def one(steps: int) -> dict[str, Any]:
-    """The kickstart alone for ``steps`` agent-steps (run in a fresh process: the peak is the process's)."""
+def one(steps: int, tree: str) -> dict[str, Any]:
+    """The kickstart alone for ``steps`` agent-steps with the library of ``tree`` (run in a fresh process: the peak
+    is the process's)."""
+    sys.path.insert(0, tree)
     import numpy as np
     import torch
 
+    import sb3_erppo
     from sb3_erppo.zoo.run import RunSpec, build_run
 
     torch.set_num_threads(1)
@@ -64,7 +70,8 @@ def one(steps: int) -> dict[str, Any]:
     peak_kb = _status_kb("VmHWM")
     kicked = sum(h["agent_steps"] for h in run.callbacks[0].history)
     return {
-        "agent_steps": kicked, "n_envs": run.model.n_envs, "wall_s": wall,
+        "library": os.path.relpath(os.path.dirname(sb3_erppo.__file__), tree), "agent_steps": kicked,
+        "n_envs": run.model.n_envs, "wall_s": wall,
         "observation_bytes_per_agent_step": obs_bytes,
         "store_bytes_per_agent_step": getattr(run.callbacks[0], "store_bytes", 0) / kicked or None,
         "peak_growth_bytes_per_agent_step": (peak_kb - before_kb) * 1024 / kicked,
@@ -76,30 +83,48 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, nargs="+", default=[128_000, 256_000])
     parser.add_argument("--one", type=int, default=None, help=argparse.SUPPRESS)  # the child process's size
+    parser.add_argument("--tree", default=ROOT, help=argparse.SUPPRESS)  # the child process's library
+    parser.add_argument("--baseline", default=None, help="a git revision whose library is measured too")
     args = parser.parse_args()
     if args.one is not None:
-        print(json.dumps(one(args.one)))
+        print(json.dumps(one(args.one, args.tree)))
         return
-    rows = []
-    for steps in args.steps:
-        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", str(steps)], check=True,
-                             capture_output=True, text=True)
-        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(rows[-1])
-    # the slope between sizes: what each further agent-step costs, free of the fixed part (the teacher's maps, torch)
-    slope = None
-    if len(rows) >= 2:
-        a, b = rows[0], rows[-1]
-        slope = (b["peak_growth_mb"] - a["peak_growth_mb"]) * 2**20 / (b["agent_steps"] - a["agent_steps"])
-    result = {
+    sys.path.insert(0, ROOT)
+    from benchmarks._machine import git_commit, machine_info
+    from sb3_erppo.common.files import atomic_write_json
+
+    if len(args.steps) < 2:
+        parser.error("--steps needs two sizes or more (the cost per further agent-step is the slope between them)")
+    root = ROOT
+    result: dict[str, Any] = {
         "command": " ".join(["python benchmarks/kickstart_memory.py", *sys.argv[1:]]), "machine": machine_info(),
-        "commit": git_commit(), "env_id": ENV_ID, "preset": "sar", "runs": rows,
-        "peak_bytes_per_further_agent_step": slope,
-        "projected_peak_gb_at_1m": None if slope is None else (
-            rows[-1]["peak_growth_mb"] * 2**20 + slope * (1_000_000 - rows[-1]["agent_steps"])) / 2**30,
+        "commit": git_commit(), "env_id": ENV_ID, "preset": "sar", "current": measure(root, args.steps),
     }
+    if args.baseline:
+        with tempfile.TemporaryDirectory() as tree:
+            archive = subprocess.run(["git", "-C", root, "archive", args.baseline], check=True, capture_output=True)
+            subprocess.run(["tar", "-x", "-C", tree], input=archive.stdout, check=True)
+            rev = subprocess.run(["git", "-C", root, "rev-parse", args.baseline], check=True, capture_output=True,
+                                 text=True).stdout.strip()
+            result["baseline"] = {"commit": rev, **measure(tree, args.steps)}
     atomic_write_json(os.path.join(RESULTS, "kickstart_memory.json"), result)
-    print(json.dumps({k: v for k, v in result.items() if k not in ("machine", "runs")}, indent=2))
+    print(json.dumps({k: v for k, v in result.items() if k != "machine"}, indent=2))
+
+
+def measure(tree: str, sizes: list[int]) -> dict[str, Any]:
+    """The runs of every size with the library of ``tree``, each in a fresh process, and the slope between the
+    smallest and the largest: what each further agent-step costs, free of the fixed part (the teacher's maps,
+    torch)."""
+    rows = []
+    for steps in sorted(sizes):
+        out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", str(steps), "--tree", tree],
+                             check=True, capture_output=True, text=True, cwd=tree)
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        print(rows[-1], flush=True)
+    a, b = rows[0], rows[-1]
+    slope = (b["peak_growth_mb"] - a["peak_growth_mb"]) * 2**20 / (b["agent_steps"] - a["agent_steps"])
+    return {"runs": rows, "peak_bytes_per_further_agent_step": slope,
+            "projected_peak_gb_at_1m": (b["peak_growth_mb"] * 2**20 + slope * (1_000_000 - b["agent_steps"])) / 2**30}
 
 
 if __name__ == "__main__":
