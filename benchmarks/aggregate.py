@@ -308,6 +308,11 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
                     out["runs"].append({"contestant": contestant_dir.name, "seed_dir": seed_dir.name, "error": error})
                     continue
                 result = json.loads(result_path.read_text())
+                if not out.get("ocean"):  # the ocean's ranges, from the first result that records them
+                    out["ocean"] = {k: v for k, v in (result.get("env_config") or {}).items() if k.endswith("_range")}
+                if result.get("kind") == "reference":  # scored in the same ocean, on the same episodes
+                    out.setdefault("_references", {}).setdefault(contestant_dir.name, []).append(result["summary"])
+                    continue
                 curve = _read_curve(seed_dir / "curve.csv")
                 steps = np.array([p["timesteps"] for p in curve], dtype=np.float64)
                 returns = np.array([p["return"] for p in curve], dtype=np.float64)
@@ -356,6 +361,16 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
             reason = None
         out["slope_ratio"] = e["slope_per_10pct_budget"] / m["slope_per_10pct_budget"] if reason is None else math.nan
         out["slope_ratio_reason"] = reason
+    references = out.pop("_references", {})
+    if references:
+        out["references"] = {}
+        for name, summaries in sorted(references.items()):
+            entry = {"n_runs": len(summaries)}
+            for key in ("return", "confirmed", "pos_at_horizon"):
+                values = [float(x[key]) for x in summaries if key in x and np.isfinite(x[key])]
+                mean, low, high = _t_interval(values)
+                entry[key], entry[key + "_ci"] = mean, [low, high]
+            out["references"][name] = entry
     out["_curves"] = curves
     return out
 

@@ -38,8 +38,11 @@ Profiles
 ``full``    ≥ 5 seeds, the ``paper`` preset, the YAMLs' own budgets (2e6 PPO-family, 1e6 off-policy steps). It does
             not finish on a laptop: it is resumable (finished runs are skipped) and runs on a cluster with
             ``--ray-address``.
-``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), continuous actions,
+``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), both action types,
             5M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
+``paper``   the paper's table (``paper`` preset) on the v1 env and the POS reward, 5 seeds, both action types, 2M
+            agent-steps per learner; its retraining scenario (discrete) retrains erppo and mappo for 1M agent-steps
+            in a sea state beyond the pretraining maximum (:data:`UNSEEN_SEA`), where the references are scored too.
 
 ``smoke``, ``quick`` and ``full`` train and evaluate with ``reward="information"`` (paper Eq. (value), the team's
 gain in best locational probability). The paper's detection-count reward is kept for the references only
@@ -162,6 +165,13 @@ class Profile:
 #: the unseen ocean of the retraining scenario: rougher and foggier than the pretraining ocean
 ROUGH_OCEAN = {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0), "wave_amplitude_range": (30.0, 80.0)}
 
+#: the unseen ocean of the paper profile's retraining scenario: a sea state beyond the pretraining maximum (wave
+#: amplitude 0.9-1.5 m, H_s 1.8-3 m, against at most 0.8 m), and with it, by the ocean model, a stronger wind, faster
+#: drift, more whitecaps and more trough hiding; fog and rain stay in their pretraining ranges
+UNSEEN_SEA = {"wave_amplitude_range": (90.0, 150.0)}
+#: the references scored in the retraining scenario's ocean, on the retraining runs' evaluation episodes
+RETRAIN_REFERENCES = ("random", "lawnmower", "datum", "greedy", "oracle")
+
 PROFILES: dict[str, Profile] = {
     "smoke": Profile(
         name="smoke", seeds=(0,), preset="easy", env_config={"reward": "information"},
@@ -212,6 +222,8 @@ PROFILES: dict[str, Profile] = {
         ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
         eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
+        retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
+                 "action_type": "discrete", "ocean": UNSEEN_SEA, "references": RETRAIN_REFERENCES},
         notes="paper preset (the paper's table), v1 env and POS reward, 2M agent-steps per learner (discrete learners: "
               "1M of them kickstart from the greedy planner, the packaged YAML's)",
     ),
@@ -910,6 +922,14 @@ def plan(profile: Profile, only: set[str] | None, reward_check: bool
                       "load_from": str(Path(main_dir) / "model.zip"),
                       "dir": str(run_dir(profile.name, r["action_type"], contestant, seed, "retrain"))}
                 chains.append([pre, re])
+        # the references in the same unseen ocean, on the same episodes: what the retrained learners are measured by
+        for contestant in r.get("references", ()):
+            if only and contestant not in only:
+                continue
+            for seed in profile.seeds:
+                tasks.append({"profile": profile.name, "contestant": contestant, "action_type": r["action_type"],
+                              "seed": seed, "scenario": "retrain", "ocean": r["ocean"],
+                              "dir": str(run_dir(profile.name, r["action_type"], contestant, seed, "retrain"))})
     return tasks, chains
 
 
@@ -1015,6 +1035,10 @@ def fingerprint(task: dict[str, Any]) -> str:
     simulator = {k: v for k, v in simulator.items() if not (k in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[k])}
     # the profile's settings a run depends on (not which other seeds, action types or presets the profile has)
     settings = {k: v for k, v in vars(profile).items() if k not in PLAN_ONLY_FIELDS}
+    if task.get("scenario", "main") != "retrain":
+        # what the retraining scenario does is not what a main or reference run measures (a main run that pretrains
+        # it says so by its task's save_model), so adding the scenario to a profile redoes none of its other runs
+        settings["retrain"] = None
     payload = json.dumps({"task": spec, "profile": settings, "protocol": PROTOCOL, "simulator": simulator},
                          sort_keys=True, default=_json_default)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]

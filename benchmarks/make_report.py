@@ -70,8 +70,8 @@ def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
     parts = [f"`{c}` slope {_f(v['slope_per_10pct_budget'], 4)} {_interval(v.get('slope_per_10pct_budget_ci'), 4)}"
              f" per 10 % of the retraining budget, late return {_f(v['late_return'], 3)} "
              f"{_interval(v.get('late_return_ci'), 3)} ({v['n_runs']} seeds)" for c, v in rc.items()]
-    text = ("Retraining in an unseen rougher, foggier ocean from the pretrained checkpoint (mean [95 % t-CI over "
-            "seeds]): " + "; ".join(parts))
+    text = (f"Retraining in an unseen ocean ({_ocean(retrain.get('ocean'))}) from the pretrained checkpoint (mean "
+            "[95 % t-CI over seeds]): " + "; ".join(parts))
     if "reward_gap_late_return" in retrain:
         text += (f"; reward gap (ERPPO − MAPPO, late return) {_f(retrain['reward_gap_late_return'], 3)} "
                  f"{_interval(retrain.get('reward_gap_late_return_ci'), 3)} (Welch)")
@@ -81,7 +81,20 @@ def _retrain_lines(retrain: dict[str, Any] | None) -> list[str]:
                  f"; no slope ratio (\"how many times as fast\"): {reason}.")
     else:
         text += "."
+    refs = retrain.get("references") or {}
+    if refs:
+        learners = "; ".join(f"`{c}` {_f(v['final_eval_confirmed'])}" for c, v in rc.items())
+        text += (" Objects confirmed per episode in that ocean, on the same episodes, after retraining: " + learners
+                 + "; the references: " + "; ".join(f"`{n}` {_f(v['confirmed'])} {_interval(v.get('confirmed_ci'))}"
+                                                    for n, v in refs.items()) + ".")
     return ["", text]
+
+
+def _ocean(ocean: dict[str, Any] | None) -> str:
+    """The retraining ocean's ranges as text (``wave_amplitude_range (90, 150)``), or a placeholder."""
+    if not ocean:
+        return "settings not recorded"
+    return ", ".join(f"`{k}` {tuple(v) if isinstance(v, (list, tuple)) else v}" for k, v in sorted(ocean.items()))
 
 
 PAPER_STEPS = "120,000,000"  # the paper's training budget (its Fig. 4); its ablation retrains for 4 × 10⁴ iterations
@@ -540,6 +553,37 @@ def contestant_lines() -> list[str]:
     return [*lines, ""]
 
 
+def _retrain_section(retrain: dict[str, Any], profile_dir: Path) -> list[str]:
+    """The page's retraining section: the scenario, one row per run and per reference, the plot."""
+    lines: list[str] = []
+    lines += ["## Retraining scenario", "",
+              "Pretrain in the profile's ocean (the main run, which keeps its model), then retrain from that checkpoint "
+              f"in an unseen ocean ({_ocean(retrain.get('ocean'))}), ERPPO vs MAPPO. "
+              "Slope: least-squares slope of the evaluation return over the retraining steps, per 10 % of the "
+              "retraining budget; late "
+              "return: mean evaluation return over the second half of the retraining curve; the curve's first point is "
+              "the pretrained policy's zero-shot score in the new ocean.", "",
+              "| contestant | seed | slope / 10 % of budget | zero-shot return | late return | final eval return "
+              "| final confirmed |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in retrain["runs"]:
+        if "slope_per_10pct_budget" in r:
+            lines.append(f"| `{r['contestant']}` | {r['seed']} | {_f(r['slope_per_10pct_budget'], 4)} | "
+                         f"{_f(r['first_curve_return'], 3)} | {_f(r['late_return'], 3)} | "
+                         f"{_f(r['final_eval_return'], 3)} | "
+                         f"{_f(r['final_eval_confirmed'])} |")
+        else:
+            lines.append(f"| `{r['contestant']}` | {r['seed_dir']} | not finished: {r['error']} | | | | |")
+    for name, v in (retrain.get("references") or {}).items():  # the same ocean and episodes, nothing trained
+        lines.append(f"| `{name}` (reference, mean of {v['n_runs']} seeds) | – | – | – | – | "
+                     f"{_f(v['return'], 3)} | {_f(v['confirmed'])} |")
+    png = profile_dir / "aggregate" / "retrain.png"
+    if png.exists():
+        lines += ["", f"![Retraining](../{_rel(png)})"]
+    lines.append("")
+    return lines
+
+
 def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
     rel = _rel(profile_dir)
     settings = agg.get("profile_settings", {})
@@ -578,30 +622,8 @@ def docs_page(agg: dict[str, Any], profile_dir: Path) -> str:
             png = profile_dir / "aggregate" / f"{kind}_{action_type}.png"
             if png.exists():
                 lines += [f"![{title}, {action_type}](../{_rel(png)})", ""]
-    retrain = agg.get("retrain")
-    if retrain:
-        lines += ["## Retraining scenario", "",
-                  "Pretrain in the profile's ocean (the main run, which keeps its model), then retrain from that checkpoint "
-                  "in an unseen ocean (rougher seas, fog and rain ranges above the pretraining ones), ERPPO vs MAPPO. "
-                  "Slope: least-squares slope of the evaluation return over the retraining steps, per 10 % of the "
-                  "retraining budget; late "
-                  "return: mean evaluation return over the second half of the retraining curve; the curve's first point is "
-                  "the pretrained policy's zero-shot score in the new ocean.", "",
-                  "| contestant | seed | slope / 10 % of budget | zero-shot return | late return | final eval return "
-                  "| final confirmed |",
-                  "| --- | --- | --- | --- | --- | --- | --- |"]
-        for r in retrain["runs"]:
-            if "slope_per_10pct_budget" in r:
-                lines.append(f"| `{r['contestant']}` | {r['seed']} | {_f(r['slope_per_10pct_budget'], 4)} | "
-                             f"{_f(r['first_curve_return'], 3)} | {_f(r['late_return'], 3)} | "
-                             f"{_f(r['final_eval_return'], 3)} | "
-                             f"{_f(r['final_eval_confirmed'])} |")
-            else:
-                lines.append(f"| `{r['contestant']}` | {r['seed_dir']} | not finished: {r['error']} | | | | |")
-        png = profile_dir / "aggregate" / "retrain.png"
-        if png.exists():
-            lines += ["", f"![Retraining](../{_rel(png)})"]
-        lines.append("")
+    if agg.get("retrain"):
+        lines += _retrain_section(agg["retrain"], profile_dir)
     detection = agg.get("references_detection_reward", {})
     if detection:
         lines += ["## Why the benchmark uses the information reward", "",

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import maritime_env
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -749,3 +751,43 @@ def test_action_types_option_splits_a_profile_and_rejects_others(capsys):
     with pytest.raises(SystemExit):
         learning.main(["--profile", "sar", "--action-types", "hover", "--list"])
     assert "--action-types ['hover'] not in profile 'sar': allowed ['continuous', 'discrete']" in capsys.readouterr().err
+
+
+def test_the_paper_retraining_has_references_in_its_unseen_ocean_and_redoes_no_other_run(monkeypatch):
+    from dataclasses import replace
+
+    profile = learning.PROFILES["paper"]
+    ocean = profile.retrain["ocean"]
+    base = maritime_env.make_config("paper")
+    for key, (low, high) in ocean.items():  # outside the pretraining ranges, not their harsher half
+        assert low > getattr(base, key)[1] or high < getattr(base, key)[0], key
+    tasks, chains = learning.plan(profile, None, reward_check=False)
+    refs = [t for t in tasks if t["scenario"] == "retrain"]
+    assert {t["contestant"] for t in refs} == set(learning.RETRAIN_REFERENCES)
+    assert all(t["ocean"] == ocean and "/retrain/discrete/" in t["dir"] for t in refs)
+    assert len(chains) == 2 * len(profile.seeds)
+    # the scenario changes no fingerprint but those of the runs that pretrain it (they keep their model)
+    after = {t["dir"]: learning.fingerprint(t) for t in tasks + [c[0] for c in chains]}
+    monkeypatch.setitem(learning.PROFILES, "paper", replace(profile, retrain=None))  # the profile without it
+    bare, _ = learning.plan(learning.PROFILES["paper"], None, reward_check=False)
+    before = {t["dir"]: learning.fingerprint(t) for t in bare}
+    changed = {d for d in before if before[d] != after[d]}
+    assert changed == {c[0]["dir"] for c in chains}
+
+
+def test_retrain_analysis_scores_the_references_of_the_unseen_ocean(tmp_path):
+    for seed in range(3):
+        _fake_retrain(tmp_path, "erppo", seed, 0.4, 0.3)
+        _fake_retrain(tmp_path, "mappo", seed, 0.2, 0.3)
+        folder = tmp_path / "retrain" / "continuous" / "greedy" / f"seed_{seed}"
+        folder.mkdir(parents=True)
+        (folder / "result.json").write_text(json.dumps({
+            "seed": seed, "kind": "reference", "env_config": {"preset": "paper", "wave_amplitude_range": [90.0, 150.0]},
+            "summary": {"return": 0.5, "confirmed": 1.0 + 0.5 * seed, "pos_at_horizon": 0.4}}))
+    out = agg.retrain_analysis(tmp_path)
+    assert set(out["contestants"]) == {"erppo", "mappo"}  # a reference has no curve: it is not a retraining contestant
+    greedy = out["references"]["greedy"]
+    assert greedy["confirmed"] == pytest.approx(1.5) and greedy["n_runs"] == 3 and greedy["confirmed_ci"][0] < 1.5
+    out.pop("_curves")
+    text = "\n".join(make_report._retrain_lines(out))
+    assert "`wave_amplitude_range` (90.0, 150.0)" in text and "`greedy` 1.50" in text
