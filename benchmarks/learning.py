@@ -40,6 +40,8 @@ Profiles
             ``--ray-address``.
 ``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), both action types,
             5M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
+``storm``   the ER ablation where ambiguity is highest: the ``storm`` preset, 5 seeds, continuous actions, sar's
+            budget; erppo and erppo_off (the same run at er_coef 0) and the references.
 ``paper``   the paper's table (``paper`` preset) on the v1 env and the POS reward, 5 seeds, both action types, 2M
             agent-steps per learner; its retraining scenario (discrete) retrains erppo and mappo for 1M agent-steps
             in a sea state beyond the pretraining maximum (:data:`UNSEEN_SEA`), where the references are scored too.
@@ -213,6 +215,16 @@ PROFILES: dict[str, Profile] = {
         eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
         notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
               "from the greedy planner, the packaged YAML's)",
+    ),
+    # sar in harsh, changing weather (the storm preset), where ambiguity is highest: the ER ablation's third ocean
+    # (the issue "benchmark v2" asks P(erppo > erppo_off) on sar, paper and storm); continuous actions, sar's budget
+    "storm": Profile(
+        name="storm", seeds=(0, 1, 2, 3, 4), preset="storm", env_config={"reward": "pos"},
+        ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+        off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
+        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous",),
+        notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per learner: the "
+              "ER ablation where ambiguity is highest",
     ),
     # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
     # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
