@@ -12,6 +12,9 @@ Contestants (names used in the result files)
 ``erppo_noamb``    the same without the DSA learner / ambiguity observation (every sample on the L2 branch)
 ``erppo_sigma``    sample gating with σ = 0.1: chosen for 0.1's DSA learner, whose M̂ rarely reached 0.5 (mean 0.04 on
                    ``paper``); with 0.2's learner (mean M̂ 0.9 on ``paper``) it puts nearly every sample on L1
+``erppo_off``      the ER ablation on identical settings: ``erppo``'s YAML, DSA learner and policy at ``er_coef=0``
+``erppo_scratch``  the kickstart's ablation (discrete only): ``erppo`` without its ``kickstart:`` block, at the step
+                   size the discrete entry had before it (5e-4)
 ``mappo``          hyperparams/mappo.yml: ERPPO with the term off and the official MAPPO recipe's options
 ``ippo``           hyperparams/ppo.yml: SB3 PPO, actor and critic on the local observation, parameter sharing
 ``sac``            hyperparams/sac.yml (continuous only), parameter sharing on the local observation
@@ -22,7 +25,9 @@ Contestants (names used in the result files)
                    torch 2.14.1 + CUDA wheels over the pinned CPU torch 2.13.0; torchrl 0.14.1 alone keeps it
 ``random``         uniform random actions
 ``lawnmower``      :func:`sb3_erppo.search.policies.lawnmower_policy` (parallel sweep, search-theory altitude)
-``oracle``         :func:`sb3_erppo.search.policies.oracle_policy` (knows the true positions; normalization)
+``datum``          :func:`sb3_erppo.search.policies.datum_policy` (every UAV to the datum at the confirm altitude)
+``greedy``         :func:`sb3_erppo.search.policies.greedy_pos_policy` (the greedy POS planner)
+``oracle``         :func:`sb3_erppo.search.policies.oracle_policy` (knows the true positions; privileged)
 =================  ====================================================================================
 
 The hyperparameters are read from the packaged YAMLs (``sb3_erppo/hyperparams``); a profile only overrides the
@@ -114,6 +119,9 @@ CONTESTANTS: dict[str, dict[str, Any]] = {
     "erppo_off": {"yaml": "erppo", "algo": "erppo", "dsa": True, "overrides": {"er_coef": 0.0}},
     "erppo_sigma": {"yaml": "erppo", "algo": "erppo", "dsa": True,
                     "overrides": {"er_gating": "sample", "ambiguity_threshold": 0.1}},
+    # the kickstart's ablation: erppo's discrete entry without it, at the step size the entry had before it
+    "erppo_scratch": {"yaml": "erppo", "algo": "erppo", "dsa": True,
+                      "overrides": {"kickstart": None, "learning_rate": 5e-4}, "action_types": ("discrete",)},
     "mappo": {"yaml": "mappo", "algo": "mappo", "dsa": False, "overrides": {}},
     "ippo": {"yaml": "ppo", "algo": "ppo", "dsa": False, "overrides": {}},
     "sac": {"yaml": "sac", "algo": "sac", "dsa": False, "overrides": {}, "action_types": ("continuous",)},

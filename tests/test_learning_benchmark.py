@@ -18,7 +18,8 @@ from benchmarks import aggregate as agg  # noqa: E402
 from benchmarks import learning, make_report  # noqa: E402
 
 CONTESTANT_NAMES = {"erppo", "erppo_detection", "erppo_sample", "erppo_noamb", "erppo_sigma", "mappo", "ippo", "sac",
-                    "ddqn", "qmix", "random", "lawnmower", "datum", "greedy", "oracle", "erppo_off"}
+                    "ddqn", "qmix", "random", "lawnmower", "datum", "greedy", "oracle", "erppo_off",
+                    "erppo_scratch"}
 
 
 def test_plan_covers_every_contestant_and_chains_the_retraining():
