@@ -292,16 +292,29 @@ def aggregate_action_type(rows: list[dict[str, Any]], action_type: str) -> dict[
 
 
 # ====================================================================== retraining scenario
-def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
+def retrain_analysis(profile_dir: Path, profile: str | None = None) -> dict[str, Any] | None:
+    """The retraining scenario's runs under ``profile_dir/retrain``: per contestant the slopes, late returns and
+    final scores, the ERPPO − MAPPO gap and slope ratio, and the references scored in the same ocean (keyed by
+    action type / name). With ``profile`` (a name in :data:`PROFILES`), results of other settings than its plan
+    holds now are left out as stale (:func:`mark_stale`), and the ocean is the profile's."""
     base = profile_dir / "retrain"
     if not base.exists():
         return None
+    stale: set[str] = set()
+    if profile in PROFILES:
+        found = [{"dir": _rel(p.parent), "status": "ok", "result": json.loads(p.read_text())}
+                 for p in base.glob("*/*/seed_*/result.json")]
+        stale = {r["dir"] for r in mark_stale(found, profile) if r["status"] == "stale"}
     out: dict[str, Any] = {"runs": [], "contestants": {}}
     curves: dict[str, list[list[dict[str, float]]]] = {}
     for action_dir in sorted(p for p in base.iterdir() if p.is_dir()):
         for contestant_dir in sorted(p for p in action_dir.iterdir() if p.is_dir() and not p.name.startswith("pretrain_")):
             for seed_dir in sorted(contestant_dir.glob("seed_*")):
                 result_path = seed_dir / "result.json"
+                if _rel(seed_dir) in stale:
+                    out["runs"].append({"contestant": contestant_dir.name, "seed_dir": seed_dir.name,
+                                        "error": "stale: made with other settings; rerun it"})
+                    continue
                 if not result_path.exists():
                     error = (seed_dir / "error.txt").read_text().splitlines()[0] if (seed_dir / "error.txt").exists() else \
                         "not finished"
@@ -311,7 +324,8 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
                 if not out.get("ocean"):  # the ocean's ranges, from the first result that records them
                     out["ocean"] = {k: v for k, v in (result.get("env_config") or {}).items() if k.endswith("_range")}
                 if result.get("kind") == "reference":  # scored in the same ocean, on the same episodes
-                    out.setdefault("_references", {}).setdefault(contestant_dir.name, []).append(result["summary"])
+                    key = f"{action_dir.name}/{contestant_dir.name}"
+                    out.setdefault("_references", {}).setdefault(key, []).append(result["summary"])
                     continue
                 curve = _read_curve(seed_dir / "curve.csv")
                 steps = np.array([p["timesteps"] for p in curve], dtype=np.float64)
@@ -361,6 +375,8 @@ def retrain_analysis(profile_dir: Path) -> dict[str, Any] | None:
             reason = None
         out["slope_ratio"] = e["slope_per_10pct_budget"] / m["slope_per_10pct_budget"] if reason is None else math.nan
         out["slope_ratio_reason"] = reason
+    if profile in PROFILES and PROFILES[profile].retrain:
+        out["ocean"] = dict(PROFILES[profile].retrain["ocean"])
     references = out.pop("_references", {})
     if references:
         out["references"] = {}
@@ -586,7 +602,7 @@ def aggregate(profile: str) -> dict[str, Any]:
         _plot_curves(runs, rows, action_type, out_dir / f"curves_{action_type}.png")
         _plot_profiles(rows, action_type, out_dir / f"profile_{action_type}.png")
     result["settings"]["bootstrap_implementation"] = BOOTSTRAP_IMPLEMENTATION
-    retrain = retrain_analysis(profile_dir)
+    retrain = retrain_analysis(profile_dir, profile)
     if retrain is not None:
         if retrain["_curves"]:
             _plot_retrain(retrain, out_dir / "retrain.png")

@@ -63,12 +63,16 @@ def one(steps: int, tree: str) -> dict[str, Any]:
     run = build_run(spec, device="cpu", monitor=False)
     space = run.model.observation_space
     obs_bytes = sum(int(np.prod(s.shape)) * np.dtype(s.dtype).itemsize for s in space.spaces.values())
+    with open("/proc/self/clear_refs", "w") as handle:  # the peak from here on: VmHWM starts again at VmRSS
+        handle.write("5")
     before_kb = _status_kb("VmRSS")
     start = time.perf_counter()
     run.model.learn(steps, callback=run.callbacks)
     wall = time.perf_counter() - start
     peak_kb = _status_kb("VmHWM")
     kicked = sum(h["agent_steps"] for h in run.callbacks[0].history)
+    if kicked <= 0:
+        raise RuntimeError(f"the kickstart flew no agent-steps with --steps {steps} (n_envs {run.model.n_envs})")
     return {
         "library": os.path.relpath(os.path.dirname(sb3_erppo.__file__), tree), "agent_steps": kicked,
         "n_envs": run.model.n_envs, "wall_s": wall,
@@ -102,7 +106,8 @@ def main() -> None:
     }
     if args.baseline:
         with tempfile.TemporaryDirectory() as tree:
-            archive = subprocess.run(["git", "-C", root, "archive", args.baseline], check=True, capture_output=True)
+            archive = subprocess.run(["git", "-C", root, "archive", args.baseline, "sb3_erppo", "maritime_env"],
+                                     check=True, capture_output=True)
             subprocess.run(["tar", "-x", "-C", tree], input=archive.stdout, check=True)
             rev = subprocess.run(["git", "-C", root, "rev-parse", args.baseline], check=True, capture_output=True,
                                  text=True).stdout.strip()
@@ -118,7 +123,9 @@ def measure(tree: str, sizes: list[int]) -> dict[str, Any]:
     rows = []
     for steps in sorted(sizes):
         out = subprocess.run([sys.executable, os.path.abspath(__file__), "--one", str(steps), "--tree", tree],
-                             check=True, capture_output=True, text=True, cwd=tree)
+                             capture_output=True, text=True, cwd=tree)
+        if out.returncode:
+            raise SystemExit(f"the measurement of {steps} agent-steps in {tree} failed:\n{out.stderr[-4000:]}")
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
         print(rows[-1], flush=True)
     a, b = rows[0], rows[-1]

@@ -46,7 +46,8 @@ Profiles
 ``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), both action types,
             5M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
 ``storm``   the ER ablation where ambiguity is highest: the ``storm`` preset, 5 seeds, continuous actions, sar's
-            budget; erppo and erppo_off (the same run at er_coef 0) and the references.
+            budget. Like every profile it plans every contestant; the ablation is ``--only erppo,erppo_off`` and the
+            references (``random,lawnmower,datum,greedy,oracle``).
 ``paper``   the paper's table (``paper`` preset) on the v1 env and the POS reward, 5 seeds, both action types, 2M
             agent-steps per learner; its retraining scenario (discrete) retrains erppo and mappo for 1M agent-steps
             in a sea state beyond the pretraining maximum (:data:`UNSEEN_SEA`), where the references are scored too.
@@ -556,7 +557,10 @@ def build_learner_run(task: dict[str, Any], out: Path) -> Any:
         from sb3_erppo.dsa import DSALearner
 
         pretrained = Path(task["load_from"]).parent / "dsa_learner.pt" if task.get("load_from") else None
-        learner = DSALearner.load(pretrained if pretrained is not None and pretrained.exists() else task["dsa_learner"])
+        if pretrained is not None and not pretrained.exists():  # never the shared learner in its place, silently
+            raise FileNotFoundError(f"{pretrained}: the pretraining run's DSA learner is missing (it is not committed; "
+                                    "the retraining chain reruns its pretraining run when it is gone)")
+        learner = DSALearner.load(pretrained if pretrained is not None else task["dsa_learner"])
     return build_run(spec, save_path=out, learner=learner, device="cpu", monitor=False, load_model=task.get("load_from"))
 
 
@@ -580,7 +584,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         if not held:
             return {"dir": _relative(out), "status": "busy", "wall_s": 0.0,
                     "error": "another process is running this task in the same folder"}
-        if is_done(task):
+        if is_done(task) and not task.get("redo_for_retrain"):
             return {"dir": _relative(out), "status": "skipped", "wall_s": 0.0}
         return _run_claimed(task, out)
 
@@ -1043,7 +1047,8 @@ def fingerprint(task: dict[str, Any]) -> str:
     import maritime_env
 
     # where the files go and how many threads a run uses are not what it measures
-    spec = {k: v for k, v in task.items() if k not in ("dir", "dsa_learner", "load_from", "torch_threads")}
+    spec = {k: v for k, v in task.items()
+            if k not in ("dir", "dsa_learner", "load_from", "torch_threads", "redo_for_retrain")}
     profile = PROFILES[task["profile"]]
     config = env_config(profile, task["action_type"], task.get("ocean"))
     if task.get("preset"):
@@ -1055,13 +1060,24 @@ def fingerprint(task: dict[str, Any]) -> str:
     simulator = {k: v for k, v in simulator.items() if not (k in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[k])}
     # the profile's settings a run depends on (not which other seeds, action types or presets the profile has)
     settings = {k: v for k, v in vars(profile).items() if k not in PLAN_ONLY_FIELDS}
-    if task.get("scenario", "main") != "retrain":
+    if task.get("scenario", "main") != "retrain" or CONTESTANTS[task["contestant"]]["algo"] == "reference":
         # what the retraining scenario does is not what a main or reference run measures (a main run that pretrains
-        # it says so by its task's save_model), so adding the scenario to a profile redoes none of its other runs
+        # it says so by its task's save_model; a reference in the retraining ocean has the ocean in its task), so
+        # adding the scenario to a profile, or changing it, redoes none of those runs
         settings["retrain"] = None
+    elif settings.get("retrain"):  # a retraining run: which references are scored beside it is not what it measures
+        settings["retrain"] = {k: v for k, v in settings["retrain"].items() if k != "references"}
     payload = json.dumps({"task": spec, "profile": settings, "protocol": PROTOCOL, "simulator": simulator},
                          sort_keys=True, default=_json_default)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def pretraining_files_missing(task: dict[str, Any]) -> bool:
+    """Whether a finished pretraining run lacks what its retraining run loads: ``model.zip`` and, for a contestant
+    with a DSA learner, ``dsa_learner.pt`` (neither is committed, so a fresh clone or another machine lacks them)."""
+    out = Path(task["dir"])
+    return not (out / "model.zip").exists() or (bool(CONTESTANTS[task["contestant"]].get("dsa"))
+                                                 and not (out / "dsa_learner.pt").exists())
 
 
 def is_done(task: dict[str, Any]) -> bool:
@@ -1132,9 +1148,13 @@ def main(argv: list[str] | None = None) -> int:
     tasks, chains = _select(parser, args, profile, *plan(profile, only, not args.no_reward_check))
 
     def pending(t: dict[str, Any]) -> bool:
-        if is_done(t):
+        if is_done(t) and not t.get("redo_for_retrain"):
             return False
         return args.retry_failed or not (Path(t["dir"]) / "error.txt").exists()
+
+    for pre, re in chains:  # a retraining run still to do needs its pretraining run's model and DSA learner on disk
+        if pending(re) and is_done(pre) and pretraining_files_missing(pre):
+            pre["redo_for_retrain"] = True
 
     if args.list:
         for t in tasks + [t for c in chains for t in c]:
@@ -1191,7 +1211,7 @@ def main(argv: list[str] | None = None) -> int:
     def run_chain(chain: list[dict[str, Any]]) -> list[dict[str, Any]]:
         outcomes = []
         for t in chain:
-            if is_done(t):
+            if is_done(t) and not t.get("redo_for_retrain"):
                 outcomes.append({"dir": _relative(t["dir"]), "status": "skipped"})
                 continue
             outcome = run_one(t)

@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks._machine import short_commit  # noqa: E402
 from benchmarks.aggregate import FLAT_MARGIN  # noqa: E402
-from benchmarks.learning import RESULTS_ROOT  # noqa: E402
+from benchmarks.learning import CONTESTANTS, RESULTS_ROOT  # noqa: E402
 
 START = re.compile(r"<!-- results:start[^>]*-->")
 END = "<!-- results:end -->"
@@ -540,8 +540,6 @@ def _throughput_lines() -> list[str]:
 
 def contestant_lines() -> list[str]:
     """The contestants as ``benchmarks/learning.py`` defines them (algorithm, YAML, DSA learner, overrides)."""
-    from benchmarks.learning import CONTESTANTS
-
     lines = ["## Contestants", "", "As defined in `benchmarks/learning.py` (`CONTESTANTS`; its docstring says why "
              "each exists):", "", "| name | algorithm | hyperparameters | DSA learner + `ambiguity` observation | "
              "overrides | action types |", "| --- | --- | --- | --- | --- | --- |"]
@@ -766,10 +764,12 @@ def pending_tasks(profile: str) -> list[dict[str, Any]]:
 
 def pending_runs(profile: str) -> dict[tuple[str, str], list[int]]:
     """The seeds of :func:`pending_tasks` per (contestant, action type); a retraining run's contestant is suffixed
-    " retraining"."""
+    " retraining" (a reference scored in the retraining ocean: " in the retraining ocean")."""
     pending: dict[tuple[str, str], list[int]] = {}
     for task in pending_tasks(profile):
-        label = task["contestant"] + (" retraining" if task["scenario"] == "retrain" else "")
+        reference = CONTESTANTS[task["contestant"]]["algo"] == "reference"
+        label = task["contestant"] + ((" in the retraining ocean" if reference else " retraining")
+                                      if task["scenario"] == "retrain" else "")
         pending.setdefault((label, task["action_type"]), []).append(task["seed"])
     return pending
 

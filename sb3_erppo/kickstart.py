@@ -32,6 +32,7 @@ In the packaged workflow, a YAML ``kickstart:`` block gives the callback's argum
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -114,6 +115,8 @@ class _SampleStore:
 
     def add(self, obs: Mapping[str, Any], action: np.ndarray) -> int:
         """Store one env step (returns on :meth:`set_returns`); returns its step number."""
+        if set(obs) != set(self.obs):
+            raise ValueError(f"observation keys {sorted(obs)} differ from the observation space's {sorted(self.obs)}")
         slot = self.written % self.capacity
         for key, value in obs.items():
             value = np.asarray(value)
@@ -129,6 +132,8 @@ class _SampleStore:
         return self.written - 1
 
     def _unshare(self, key: str) -> None:
+        warnings.warn(f"kickstart: the UAVs of an ocean see different {key!r} rows, so it is stored per agent from now "
+                      f"on ({self.n_uavs}x its memory)", stacklevel=3)
         self.obs[key] = np.repeat(self.obs[key], self.n_uavs, axis=1)
         self.shared.discard(key)
 
@@ -158,7 +163,8 @@ class KickstartCallback(BaseCallback):
     :param rounds: DAgger rounds (β falls from 1, the teacher alone, to 0, the learner alone, over them)
     :param epochs: passes over the aggregated data after each round
     :param batch_size: minibatch size of the fit
-    :param buffer_size: the most agent-steps kept for the fit (the newest)
+    :param buffer_size: the most agent-steps kept for the fit: the newest ``buffer_size // num_envs`` env steps
+        (at least one env step of the VecEnv's sub-envs)
     :param vf_coef: weight of the critic's squared error beside the actor's negative log-likelihood
     :param learning_rate: the fit's Adam step size (None: the model's learning rate at the start)
     :param anchor_steps: after the kickstart, keep imitating the stored teacher labels for this many agent-steps of
@@ -295,7 +301,10 @@ class KickstartCallback(BaseCallback):
         optimizer = th.optim.Adam(policy.parameters(), lr=lr)
         obs = model._last_obs
         last_done = np.asarray(model._last_episode_starts, dtype=bool)
-        capacity = min(self.rounds * per_round, max(1, self.buffer_size // n_envs))  # env steps: the newest ones
+        if self.buffer_size < n_envs:
+            raise ValueError(f"buffer_size={self.buffer_size} holds less than one step of the VecEnv's {n_envs} "
+                             f"sub-envs: allowed an integer >= {n_envs}")
+        capacity = min(self.rounds * per_round, self.buffer_size // n_envs)  # env steps: the newest ones
         store = _SampleStore(model.observation_space, model.action_space, capacity, n_envs, n_uavs)
         self.store_bytes = store.nbytes
         self.logger.record("kickstart/store_mb", store.nbytes / 2**20)

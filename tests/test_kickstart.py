@@ -209,12 +209,27 @@ def test_the_sample_store_keeps_the_newest_steps_and_the_state_once_per_ocean():
         t, e = 2 + i // 4, i % 4
         assert np.array_equal(obs["obs"][i], steps[t]["obs"][e]) and np.array_equal(obs["state"][i], steps[t]["state"][e])
         assert action[i] == e + t and ret[i] == 4 * t + e
-    # a step whose UAVs see different states makes the key a per-agent one, keeping what was stored
+    # a step whose UAVs see different states makes the key a per-agent one, keeping what was stored (and says so)
     odd = {"obs": steps[0]["obs"], "state": np.arange(12, dtype=np.float32).reshape(4, 3)}
-    store.add(odd, np.zeros(4))
+    with pytest.warns(UserWarning, match="'state' rows"):
+        store.add(odd, np.zeros(4))
     assert "state" not in store.shared and store.obs["state"].shape == (3, 4, 3)
     obs, _, _ = store.batch(np.arange(12))
     assert np.array_equal(obs["state"][:4], steps[3]["state"]) and np.array_equal(obs["state"][8:], odd["state"])
+    with pytest.raises(ValueError, match=r"observation keys \['obs'\] differ"):
+        store.add({"obs": steps[0]["obs"]}, np.zeros(4))
+
+    # continuous actions: float32 rows of the action's shape
+    boxed = _SampleStore(space, spaces.Box(-1, 1, (3,)), capacity=2, n_envs=4, n_uavs=2)
+    boxed.add(steps[0], np.full((4, 3), 0.25))
+    _, action, _ = boxed.batch(np.arange(4))
+    assert boxed.action.dtype == np.float32 and boxed.action.shape == (2, 4, 3) and np.all(action == 0.25)
+
+
+def test_a_buffer_smaller_than_one_step_is_refused():
+    run = _run(kickstart={"teacher": "lawnmower", "steps": 1200, "rounds": 2, "buffer_size": 5}, n_timesteps=2400)
+    with pytest.raises(ValueError, match="buffer_size=5 holds less than one step of the VecEnv's 12 sub-envs"):
+        run.model.learn(2400, callback=run.callbacks)
 
 
 def test_a_small_buffer_fits_on_the_newest_steps_only():

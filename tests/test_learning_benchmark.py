@@ -787,8 +787,33 @@ def test_retrain_analysis_scores_the_references_of_the_unseen_ocean(tmp_path):
             "summary": {"return": 0.5, "confirmed": 1.0 + 0.5 * seed, "pos_at_horizon": 0.4}}))
     out = agg.retrain_analysis(tmp_path)
     assert set(out["contestants"]) == {"erppo", "mappo"}  # a reference has no curve: it is not a retraining contestant
-    greedy = out["references"]["greedy"]
+    greedy = out["references"]["continuous/greedy"]
     assert greedy["confirmed"] == pytest.approx(1.5) and greedy["n_runs"] == 3 and greedy["confirmed_ci"][0] < 1.5
     out.pop("_curves")
     text = "\n".join(make_report._retrain_lines(out))
-    assert "`wave_amplitude_range` (90.0, 150.0)" in text and "`greedy` 1.50" in text
+    assert "`wave_amplitude_range` (90.0, 150.0)" in text and "`continuous/greedy` 1.50" in text
+
+
+def test_a_retraining_chain_reruns_its_pretraining_run_when_its_model_is_gone(tmp_path, monkeypatch):
+    profile = learning.PROFILES["paper"]
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+    _, chains = learning.plan(profile, {"erppo"}, reward_check=False)
+    pre, re = chains[0]
+    assert learning.pretraining_files_missing(pre)
+    out = Path(pre["dir"])
+    out.mkdir(parents=True)
+    (out / "model.zip").write_bytes(b"x")
+    assert learning.pretraining_files_missing(pre)  # erppo has a DSA learner: its file is needed too
+    (out / "dsa_learner.pt").write_bytes(b"x")
+    assert not learning.pretraining_files_missing(pre)
+    # the flag that reruns it is not part of what the run measures
+    assert learning.fingerprint({**pre, "redo_for_retrain": True}) == learning.fingerprint(pre)
+
+
+def test_a_missing_pretrained_dsa_learner_is_an_error_not_the_shared_one(tmp_path, monkeypatch):
+    monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
+    _, chains = learning.plan(learning.PROFILES["smoke"], {"erppo"}, reward_check=False)
+    _, re = chains[0]
+    re = {**re, "load_from": str(tmp_path / "pre" / "model.zip"), "dsa_learner": str(tmp_path / "shared.pt")}
+    with pytest.raises(FileNotFoundError, match="the pretraining run's DSA learner is missing"):
+        learning.build_learner_run(re, tmp_path / "out")
