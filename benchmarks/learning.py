@@ -142,7 +142,7 @@ NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum", "greedy")
 PPO_FAMILY = ("erppo", "ppo")
 #: simulator config fields added after results existed, with the value that reproduces the earlier flights: a
 #: fingerprint leaves a field out at that value
-NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_range": None}
+NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_range": None, "observe_weather": False}
 #: profile fields that say what the profile plans, not how a run runs: a fingerprint leaves them out
 PLAN_ONLY_FIELDS = ("seeds", "action_types", "reference_presets", "notes")
 OFF_POLICY = ("sac", "ddqn")

@@ -167,6 +167,13 @@ class MaritimeSearchConfig:
     optimal policy of the bonus/penalty task unchanged (Ng, Harada and Russell 1999) when it equals the learner's
     discount; the packaged YAMLs use 0.99."""
 
+    observe_weather: bool = False
+    """Append the observed weather to each agent's ``"obs"``, before the sensed visibility: fog, rain,
+    wave_length/20000, wave_amplitude/300 and the wind direction (cos, sin), the weather block of ``"state"``. Every
+    UAV then knows what a planner reading the state knows of the weather (the greedy POS planner plans its altitude
+    and its map's drift from it); without it an agent observes the weather only through the sensed visibility.
+    ``obs`` grows by 6 elements, so a model trained without it does not load with it."""
+
     # --- belief map (v1) ---
     belief_map: bool = True
     """Keep the team's belief map (probability of containment over a grid, :mod:`maritime_env.belief`) in every env:
@@ -460,7 +467,7 @@ def default_map_cells(config: MaritimeSearchConfig) -> int:
 
 
 def _check_map(cfg: MaritimeSearchConfig) -> None:
-    for name in ("belief_map",):
+    for name in ("belief_map", "observe_weather"):
         if not isinstance(getattr(cfg, name), bool):
             raise ValueError(f"{name}={getattr(cfg, name)!r}: allowed True or False")
     for name in ("confirm_bonus", "false_confirm_penalty", "pos_reward_scale"):

@@ -224,7 +224,7 @@ class SimulationCore:
         self._range_high = np.array([cfg.fog_range[1], cfg.rain_range[1], cfg.wave_length_range[1],
                                      cfg.wave_amplitude_range[1]])
         self._weather_scale_high = np.array([WEATHER_SCALES[k][1] for k in WEATHER_KEYS])
-        self.obs_dim = 3 + 1 + 2 + 3 * (n_u - 1) + 5 * cfg.max_detections + 1
+        self.obs_dim = 3 + 1 + 2 + 3 * (n_u - 1) + 5 * cfg.max_detections + (6 if cfg.observe_weather else 0) + 1
         self.state_dim = 3 * n_u + 6 * n_o + 8
 
         # --- the team's belief map (config.belief_map): planner state that the observations and the "pos" reward read
@@ -679,6 +679,10 @@ class SimulationCore:
             o += 3 * (n_u - 1)
         # written in place through a view: (B·U, D) rows, the slot columns, the last axis split into (k, 5)
         self._detection_slots(pos, obs.reshape(n_b * n_u, self.obs_dim)[:, o:o + 5 * k].reshape(n_b * n_u, k, 5))
+        if cfg.observe_weather:  # the state's weather block (config.observe_weather)
+            o += 5 * k
+            obs[..., o:o + 4] = (self.weather / self._weather_scale_high)[:, None, :]
+            obs[..., o + 4:o + 6] = self.wind_direction[:, None, :]
         obs[..., -1] = vis[:, None]
 
         state = self._rings["state"].take((n_b, self.state_dim), np.float32)

@@ -27,7 +27,7 @@ Each agent gets ``{"obs": local view, "state": global state}`` (float32, every e
 With ``U = n_uavs``, ``O = n_persons + n_ships``, ``k = max_detections``, A = ``area_size``,
 ``z_n = 2 (z - min_altitude)/(max_altitude - min_altitude) - 1``:
 
-``obs`` (``3 + 1 + 2 + 3(U-1) + 5k + 1`` elements):
+``obs`` (``3 + 1 + 2 + 3(U-1) + 5k + 1`` elements, 6 more with ``observe_weather=True``):
 
 ==================  ===========================================================================
 index               meaning
@@ -38,6 +38,8 @@ index               meaning
 6 … 6+3(U-1)        every other UAV (in agent order) relative: Δx/A, Δy/A, Δz/(altitude span)
 next 5k             k detection slots sorted by confidence: is_person, is_ship, confidence,
                     ΔX/A, ΔY/A (ground offset of the box centre from the UAV); empty slot = zeros
+next 6              with ``observe_weather=True`` only: the observed weather as in ``state`` (fog, rain,
+                    wave_length/20000, wave_amplitude/300, wind direction cos, sin)
 last                sensed visibility, log scale: 0 ↔ 50 m, 1 ↔ 20 km
 ==================  ===========================================================================
 

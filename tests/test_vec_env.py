@@ -115,6 +115,30 @@ def test_supersuit_and_batched_give_identical_trajectories(action_type):
     _assert_same(_trajectory("supersuit", action_type), _trajectory("batched", action_type))
 
 
+def test_observe_weather_gives_every_agent_the_states_weather_on_both_backends():
+    # storm: the weather changes within the episode, so the agents' copy must follow it step by step
+    kw = {"observe_weather": True}
+    batched = _trajectory("batched", "continuous", n_steps=25, **kw)
+    _assert_same(_trajectory("supersuit", "continuous", n_steps=25, **kw), batched)
+    plain = _trajectory("batched", "continuous", n_steps=25)
+    venv = make_vec_env(3, seed=11, backend="batched", preset="storm", observe_weather=True)
+    core = venv.core
+    n_u, k = core.n_uavs, core.config.max_detections
+    o = 6 + 3 * (n_u - 1) + 5 * k
+    w0 = 3 * n_u + 6 * core.n_objects
+    obs = venv.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        np.testing.assert_array_equal(obs["obs"][:, o:o + 6], obs["state"][:, w0:w0 + 6])
+        obs, *_ = venv.step(_actions(venv, rng))
+    assert venv.observation_space["obs"].shape[0] == make_vec_env(1, preset="storm").observation_space["obs"].shape[0] + 6
+    # the rest of the observation is the one without it, the sensed visibility still last (easy: 3 UAVs)
+    o_easy = 6 + 3 * 2 + 5 * k
+    np.testing.assert_array_equal(np.delete(batched[0]["obs"], np.s_[o_easy:o_easy + 6], axis=1), plain[0]["obs"])
+    with pytest.raises(ValueError, match="observe_weather=1: allowed True or False"):
+        make_vec_env(1, preset="easy", observe_weather=1)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_minimal_infos_same_trajectory_and_only_sb3_keys(backend):
     full = _trajectory(backend, "continuous", n_steps=45)

@@ -572,12 +572,12 @@ class RunSpec:
 
     def survey_config(self) -> dict[str, Any]:
         """The simulator overrides the DSA survey uses: it places the cameras itself (no action type, altitude or
-        horizontal control, speeds or backend),
+        horizontal control, speeds or backend) and reads no observation (no ``observe_weather``),
         and its detector is the ``dsa:`` block's (the env's ``detector_weights``/``detector_classes`` go along only
         when that detector reads weights, e.g. ``"onnx"``)."""
         # the survey sets the action path itself (it teleports the camera): no action type, altitude control or speeds
         dropped = {"backend", "infos", "action_type", "altitude_control", "horizontal_control", "waypoint_range",
-                   "max_speed", "max_climb_speed", "detector"}
+                   "max_speed", "max_climb_speed", "detector", "observe_weather"}
         if self.dsa is None or self.dsa.detector in ("analytic", "image"):
             dropped |= {"detector_weights", "detector_classes"}
         return {k: v for k, v in self.env_kwargs.items() if k not in dropped}
