@@ -97,7 +97,7 @@ import threading
 import time
 import traceback
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -1080,6 +1080,17 @@ def pretraining_files_missing(task: dict[str, Any]) -> bool:
                                                  and not (out / "dsa_learner.pt").exists())
 
 
+def mark_pretraining_redo(chains: list[list[dict[str, Any]]], pending: Callable[[dict[str, Any]], bool]) -> int:
+    """Flag (``redo_for_retrain``) each finished pretraining run whose retraining run is still ``pending`` but whose
+    files it loads are gone (:func:`pretraining_files_missing`), so the chain reruns it first; returns how many."""
+    flagged = 0
+    for pre, re in chains:
+        if pending(re) and is_done(pre) and pretraining_files_missing(pre):
+            pre["redo_for_retrain"] = True
+            flagged += 1
+    return flagged
+
+
 def is_done(task: dict[str, Any]) -> bool:
     """A finished run of the same task and settings (a result from other settings is stale and is redone)."""
     path = Path(task["dir"]) / "result.json"
@@ -1152,9 +1163,7 @@ def main(argv: list[str] | None = None) -> int:
             return False
         return args.retry_failed or not (Path(t["dir"]) / "error.txt").exists()
 
-    for pre, re in chains:  # a retraining run still to do needs its pretraining run's model and DSA learner on disk
-        if pending(re) and is_done(pre) and pretraining_files_missing(pre):
-            pre["redo_for_retrain"] = True
+    mark_pretraining_redo(chains, pending)
 
     if args.list:
         for t in tasks + [t for c in chains for t in c]:

@@ -799,15 +799,24 @@ def test_a_retraining_chain_reruns_its_pretraining_run_when_its_model_is_gone(tm
     monkeypatch.setattr(learning, "RESULTS_ROOT", tmp_path)
     _, chains = learning.plan(profile, {"erppo"}, reward_check=False)
     pre, re = chains[0]
-    assert learning.pretraining_files_missing(pre)
     out = Path(pre["dir"])
     out.mkdir(parents=True)
+    # the pretraining run finished (its result carries the current fingerprint), its model never left its machine
+    (out / "result.json").write_text(json.dumps({"fingerprint": learning.fingerprint(pre)}))
+    assert learning.is_done(pre) and learning.pretraining_files_missing(pre)
+    assert learning.mark_pretraining_redo([[pre, re]], lambda t: not learning.is_done(t)) == 1
+    assert pre["redo_for_retrain"]
+    # the flag that reruns it is not part of what the run measures
+    assert learning.fingerprint(pre) == learning.fingerprint({k: v for k, v in pre.items() if k != "redo_for_retrain"})
+    del pre["redo_for_retrain"]
     (out / "model.zip").write_bytes(b"x")
     assert learning.pretraining_files_missing(pre)  # erppo has a DSA learner: its file is needed too
     (out / "dsa_learner.pt").write_bytes(b"x")
     assert not learning.pretraining_files_missing(pre)
-    # the flag that reruns it is not part of what the run measures
-    assert learning.fingerprint({**pre, "redo_for_retrain": True}) == learning.fingerprint(pre)
+    assert learning.mark_pretraining_redo([[pre, re]], lambda t: not learning.is_done(t)) == 0
+    # nothing to redo once the retraining run is done
+    (out / "model.zip").unlink()
+    assert learning.mark_pretraining_redo([[pre, re]], lambda t: False) == 0
 
 
 def test_a_missing_pretrained_dsa_learner_is_an_error_not_the_shared_one(tmp_path, monkeypatch):

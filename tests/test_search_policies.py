@@ -103,3 +103,21 @@ def test_a_reference_flies_the_same_episodes_under_every_action_interface(name):
         assert [e["initial_state"] for e in other] == [e["initial_state"] for e in first]
         assert [e["confirmed"] for e in other] == [e["confirmed"] for e in first]
         np.testing.assert_allclose([e["pos_at_horizon"] for e in other], [e["pos_at_horizon"] for e in first], rtol=1e-6)
+
+
+def test_object_misses_splits_every_object_into_confirmed_seen_or_never_seen():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from benchmarks.object_misses import play
+    from sb3_erppo.evaluation import reference_policy
+
+    # the per-object tally is checked against evaluate_episodes' confirmations inside play
+    out = play(lambda venv: reference_policy("oracle", venv, seed=0), "continuous", "easy", 0, 4, 4)
+    for cls in ("person", "vessel"):
+        shares = out[cls]
+        assert shares["confirmed"] + shares["seen_not_confirmed"] + shares["never_seen"] == pytest.approx(1.0)
+    assert out["vessel"]["never_seen"] == 0.0 and out["confirmed"] >= 1.0  # the oracle flies to the vessel
+    lazy = play(lambda venv: (lambda obs: np.zeros((venv.num_envs, 3), dtype=np.float32)), "continuous", "easy", 0, 4, 4)
+    assert lazy["person"]["never_seen"] >= out["person"]["never_seen"]
