@@ -506,7 +506,15 @@ def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
             lines += ["", *_wrap(sentence + ".")]
     if n_pending:
         lines += ["", *_wrap(f"Not finished yet: {n_pending} run(s) of the profile's plan (listed in [{page}]({page})).")]
-    lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: [{page}]({page})."), "", END]
+    from benchmarks.learning import PROFILES
+
+    # the pages of the other profiles scored with this one's reward (the same task on other presets)
+    reward = PROFILES[agg["profile"]].env_config.get("reward") if agg["profile"] in PROFILES else None
+    others = [f"[`{name}`](docs/benchmarks_{name}.md)" for name in sorted(PROFILES)
+              if name != agg["profile"] and PROFILES[name].env_config.get("reward") == reward
+              and (ROOT / "docs" / f"benchmarks_{name}.md").exists()]
+    tail = f"; the other profiles: {', '.join(others)}" if others else ""
+    lines += ["", *_wrap(f"Curves, ERPPO's gate, per-seed numbers and sessions: [{page}]({page}){tail}."), "", END]
     return "\n".join(lines)
 
 

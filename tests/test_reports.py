@@ -150,7 +150,9 @@ def test_the_readme_gets_one_table_of_the_headline_task_and_docs_benchmarks_the_
 def test_generated_results_live_in_docs_benchmarks_alone():
     pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
     with_results = {p.name for p in pages if make_report.START.search(p.read_text())}
-    assert with_results == {"README.md", "benchmarks.md", "benchmarks_quick.md", "benchmarks_sar.md"}
+    # the README's block and one page per profile (docs/benchmarks.md for full, docs/benchmarks_<profile>.md), nowhere else
+    assert with_results == {"README.md", *(p.name for p in (ROOT / "docs").glob("benchmarks*.md"))}
+    assert {"benchmarks.md", "benchmarks_sar.md", "benchmarks_paper.md"} <= with_results
     with_performance = {p.name for p in pages if throughput_report.PERF_START.search(p.read_text())}
     assert with_performance == {"benchmarks.md"}
     erppo = (ROOT / "docs" / "erppo.md").read_text()
