@@ -45,7 +45,7 @@ Profiles
             ``--ray-address``.
 ``sar``     the headline task: 5 seeds, the ``sar`` preset on the v1 env (belief map, POS reward), both action types,
             5M agent-steps per learner; erppo, erppo_off, mappo and the references, in that order of value.
-``storm``   the ER ablation where ambiguity is highest: the ``storm`` preset, 5 seeds, continuous actions, sar's
+``storm``   the ER ablation in harsh, changing weather: the ``storm`` preset, 5 seeds, continuous actions, sar's
             budget. Like every profile it plans every contestant; the ablation is ``--only erppo,erppo_off`` and the
             references (``random,lawnmower,datum,greedy,oracle``).
 ``paper``   the paper's table (``paper`` preset) on the v1 env and the POS reward, 5 seeds, both action types, 2M
@@ -225,7 +225,7 @@ PROFILES: dict[str, Profile] = {
         notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
               "from the greedy planner, the packaged YAML's)",
     ),
-    # sar in harsh, changing weather (the storm preset), where ambiguity is highest: the ER ablation's third ocean
+    # sar in harsh, changing weather (the storm preset): the ER ablation's third ocean
     # (the issue "benchmark v2" asks P(erppo > erppo_off) on sar, paper and storm); continuous actions, sar's budget
     "storm": Profile(
         name="storm", seeds=(0, 1, 2, 3, 4), preset="storm", env_config={"reward": "pos"},
@@ -233,7 +233,7 @@ PROFILES: dict[str, Profile] = {
         off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
         eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous",),
         notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per learner: the "
-              "ER ablation where ambiguity is highest",
+              "ER ablation in harsh, changing weather",
     ),
     # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
     # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
@@ -396,9 +396,12 @@ def _process_alive(pid: int) -> bool:
 def run_state(task: dict[str, Any]) -> tuple[str, str]:
     """``(state, detail)`` of a planned run for ``--list``: ``done``; ``running`` (a fresh heartbeat, see the module
     notes; a retry of a failed run included) or ``stopped`` (a heartbeat whose writer is gone); ``failed``; ``stale``
-    (a result of other settings); ``todo``."""
+    (a result of other settings); ``todo`` (``redo`` for a finished pretraining run its retraining run needs again,
+    :func:`mark_pretraining_redo`)."""
     out = Path(task["dir"])
     if is_done(task):
+        if task.get("redo_for_retrain"):
+            return "redo", "(its model.zip or DSA learner is gone; the retraining run needs them: it reruns, same seed)"
         return "done", ""
     try:
         progress = json.loads((out / PROGRESS_FILE).read_text())
@@ -1082,7 +1085,9 @@ def pretraining_files_missing(task: dict[str, Any]) -> bool:
 
 def mark_pretraining_redo(chains: list[list[dict[str, Any]]], pending: Callable[[dict[str, Any]], bool]) -> int:
     """Flag (``redo_for_retrain``) each finished pretraining run whose retraining run is still ``pending`` but whose
-    files it loads are gone (:func:`pretraining_files_missing`), so the chain reruns it first; returns how many."""
+    files it loads are gone (:func:`pretraining_files_missing`), so the chain reruns it first; returns how many.
+    The rerun has the same task, seed and fingerprint, and replaces the run's result with its own (the same numbers
+    where the run is deterministic on that machine and thread count)."""
     flagged = 0
     for pre, re in chains:
         if pending(re) and is_done(pre) and pretraining_files_missing(pre):

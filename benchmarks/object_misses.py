@@ -1,15 +1,17 @@
 """Which objects a team misses, and why: per object class (person, vessel), the share of episodes in which it was
 confirmed, seen but never confirmed (some UAV's locational probability for it rose above 0 but stayed below
-``confirm_threshold``), or never seen at all, for every reference that knows no more than the agents (and the
+``confirm_threshold``), or never seen at all (no detection of it ever: outside every footprint, or inside one and not
+detected), for every reference that knows no more than the agents (and the
 oracle), on the same named episodes of the v1 env.
 
     python benchmarks/object_misses.py                                  # sar, both action types, 3 seeds x 100
     python benchmarks/object_misses.py --seeds 0 --episodes 20          # quicker
 
-What it explains: whether a team's missing confirmations come from coverage (objects never in a footprint in a
-detectable state) or from confirming (objects seen and not confirmed), and which class is missed. Misses are also
-split by the episode's sea state (wave amplitude below or above the preset range's middle), since sea state sets
-the drift the belief map assumes and what a camera resolves. The belief map (:mod:`maritime_env.belief`) models
+What it explains: whether a team's missing confirmations come from finding (objects never detected) or from
+confirming (objects seen and not confirmed), and which class is missed. Misses are also split by the episode's sea
+state at reset (wave amplitude below or above the preset range's middle; on a preset whose weather changes within an
+episode, such as ``storm``, that is the start's), since sea state sets the drift the belief map assumes and what a
+camera resolves. The belief map (:mod:`maritime_env.belief`) models
 where a *person* may be: the vessel, which starts at the datum and drifts with its own leeway (3 % of the wind
 against a person's 0.96 %), is in no planner's map, so a planner finds it only where its search of the persons' map
 happens to pass.
@@ -56,9 +58,11 @@ def play(policy_for: Any, action_type: str, preset: str, seed: int, n_episodes: 
 
     def on_step(env: Any, obs: Any, actions: Any, infos: Any, episode: np.ndarray) -> None:
         playing = episode.reshape(-1, n_u)[:, 0]
-        if actions is None:  # a reset: the episodes' sea state, drawn at reset
+        if actions is None:  # a reset: the episodes' sea state, drawn at reset, and what the first frames saw
+            lp = np.asarray(source.current_frames.locational_probabilities).reshape(-1, n_u, n_o).max(axis=1)
             for c in np.flatnonzero(playing >= 0):
                 waves[playing[c]] = core.weather[c, 3]
+                seen[playing[c]] |= lp[c] > 0
         elif "episode" in last:  # this step's frames belong to the episodes that played before it
             before = last["episode"]
             lp = np.asarray(source.step_frames.locational_probabilities).reshape(-1, n_u, n_o).max(axis=1)
@@ -68,6 +72,8 @@ def play(policy_for: Any, action_type: str, preset: str, seed: int, n_episodes: 
         last["episode"] = playing.copy()
 
     rows = evaluate_episodes(policy_for(venv), venv, episodes, on_step=on_step)
+    if np.isnan(waves).any():
+        raise RuntimeError("an episode's sea state was not read at its reset")
     confirmed = best >= cfg.confirm_threshold
     assert np.array_equal(confirmed.sum(axis=1), [r["confirmed"] for r in rows]), "per-object tally disagrees"
     classes = {"person": slice(0, cfg.n_persons), "vessel": slice(cfg.n_persons, n_o)}

@@ -171,7 +171,8 @@ class MaritimeSearchConfig:
     """Append the observed weather to each agent's ``"obs"``, before the sensed visibility: fog, rain,
     wave_length/20000, wave_amplitude/300 and the wind direction (cos, sin), the weather block of ``"state"``. Every
     UAV then knows what a planner reading the state knows of the weather (the greedy POS planner plans its altitude
-    and its map's drift from it); without it an agent observes the weather only through the sensed visibility.
+    and its map's drift from it); without it an agent's ``"obs"`` holds the weather only as the sensed visibility
+    (the ``"map"`` keys are drifted with the observed weather and scored with its POD, but do not show it).
     ``obs`` grows by 6 elements, so a model trained without it does not load with it."""
 
     # --- belief map (v1) ---

@@ -805,7 +805,7 @@ def test_a_retraining_chain_reruns_its_pretraining_run_when_its_model_is_gone(tm
     (out / "result.json").write_text(json.dumps({"fingerprint": learning.fingerprint(pre)}))
     assert learning.is_done(pre) and learning.pretraining_files_missing(pre)
     assert learning.mark_pretraining_redo([[pre, re]], lambda t: not learning.is_done(t)) == 1
-    assert pre["redo_for_retrain"]
+    assert pre["redo_for_retrain"] and learning.run_state(pre)[0] == "redo"
     # the flag that reruns it is not part of what the run measures
     assert learning.fingerprint(pre) == learning.fingerprint({k: v for k, v in pre.items() if k != "redo_for_retrain"})
     del pre["redo_for_retrain"]

@@ -318,7 +318,7 @@ def test_the_survey_uses_the_dsa_blocks_detector() -> None:
 def test_the_survey_sets_the_action_path_itself() -> None:
     """A run flown with the v0 climb-rate control or other speeds still surveys: the survey teleports its cameras."""
     kwargs = {"preset": "easy", "altitude_control": "rate", "horizontal_control": "waypoint", "waypoint_range": 90.0,
-              "max_speed": 12.0, "max_climb_speed": 4.0}
+              "max_speed": 12.0, "max_climb_speed": 4.0, "observe_weather": True}  # the survey reads no observation
     spec = RunSpec.from_config("erppo", "MaritimeSearch-v1", env_kwargs=kwargs, n_timesteps=10)
     assert spec.survey_config() == {"preset": "easy"}
     from sb3_erppo.dsa import survey

@@ -82,8 +82,8 @@ def test_distinct_seeds_per_copy_and_seed_method(backend):
     assert not np.array_equal(venv.reset()["state"], obs["state"])
 
 
-def _trajectory(backend, action_type, n_steps=45, **kw):
-    venv = make_vec_env(3, seed=11, backend=backend, preset="easy", action_type=action_type, max_steps=20, **kw)
+def _trajectory(backend, action_type, n_steps=45, preset="easy", **kw):
+    venv = make_vec_env(3, seed=11, backend=backend, preset=preset, action_type=action_type, max_steps=20, **kw)
     rng = np.random.default_rng(1)
     out = [venv.reset(), [dict(i) for i in venv.reset_infos]]
     for _ in range(n_steps):
@@ -116,10 +116,12 @@ def test_supersuit_and_batched_give_identical_trajectories(action_type):
 
 
 def test_observe_weather_gives_every_agent_the_states_weather_on_both_backends():
-    # storm: the weather changes within the episode, so the agents' copy must follow it step by step
     kw = {"observe_weather": True}
     batched = _trajectory("batched", "continuous", n_steps=25, **kw)
     _assert_same(_trajectory("supersuit", "continuous", n_steps=25, **kw), batched)
+    # storm: the weather changes within the episode, so the agents' copy must follow it step by step, on both backends
+    _assert_same(_trajectory("supersuit", "continuous", n_steps=25, preset="storm", **kw),
+                 _trajectory("batched", "continuous", n_steps=25, preset="storm", **kw))
     plain = _trajectory("batched", "continuous", n_steps=25)
     venv = make_vec_env(3, seed=11, backend="batched", preset="storm", observe_weather=True)
     core = venv.core

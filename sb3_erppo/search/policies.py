@@ -372,7 +372,8 @@ def search_altitude(config: MaritimeSearchConfig, weather: np.ndarray, pod: Any 
 def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1) -> Policy:
     """A greedy planner on the team's belief map: the search-theory reference (in the spirit of SAROPS). It knows
     what a team can know and nothing of the truth: the agents' observations, plus the observed weather and wind
-    direction (the weather columns of ``"state"``, which the agents' own observations summarize as a visibility).
+    direction (the weather columns of ``"state"``; the agents' ``"obs"`` holds them with ``observe_weather=True``,
+    else only as the sensed visibility).
 
     - **Belief**: one :class:`maritime_env.belief.BeliefMap` per env copy, reset from the datum in the observation
       (``obs[4:6]``) when a copy starts an episode, updated every step with the team's looks (each UAV's position from
