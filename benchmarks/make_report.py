@@ -477,13 +477,13 @@ def task_readme_block(agg: dict[str, Any], n_pending: int = 0) -> str:
     tables = {a: t for a, t in agg["action_types"].items() if "pos_at_horizon" in t["probability_of_improvement"]}
     lines = [START_TEXT, ""]
     lines += _wrap(
-        f"Profile **`{profile}`** of `benchmarks/learning.py`: preset `{settings.get('preset')}`, reward "
+        f"Profile **`{profile}`** (`benchmarks/learning.py`): preset `{settings.get('preset')}`, reward "
         f"`{settings.get('env_config', {}).get('reward')}`, {len(settings.get('seeds', []))} seeds, "
         f"{f'{steps:,}' if isinstance(steps, int) else '?'} agent-steps per PPO-family learner, each run scored on "
-        f"its seed's {settings.get('eval_episodes', '?')} named evaluation episodes, the references on the same ones; "
-        f"run in {len(sessions)} session(s) on {_machines(sessions) or '?'}. Per episode: objects confirmed (the "
-        "primary metric) and POS at the horizon (the probability of success of the team's looks, scored on a belief "
-        "map of the evaluation's own), IQM over seeds [95 % CI]; learners play their deterministic action.")
+        f"its seed's {settings.get('eval_episodes', '?')} named episodes, the references on the same ones; "
+        f"{_machines(sessions) or '?'}. Per episode, IQM over seeds [95 % CI]: objects confirmed (the primary "
+        "metric) and POS at the horizon (the team's probability of success on a belief map of the evaluation's own); "
+        "learners play their deterministic action.")
     if tables:
         names = list(dict.fromkeys(n for t in tables.values() for n in t["contestants"]))
         header = " | ".join(f"{a}: {col}" for a in tables for col in ("objects confirmed", "POS at the horizon"))
