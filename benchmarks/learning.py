@@ -183,6 +183,17 @@ UNSEEN_SEA = {"wave_amplitude_range": (90.0, 150.0)}
 #: the references scored in the retraining scenario's ocean, on the retraining runs' evaluation episodes
 RETRAIN_REFERENCES = ("random", "lawnmower", "datum", "greedy", "oracle")
 
+#: the headline task: the realistic sortie, the v1 env (belief map, POS reward), continuous actions first (the issue
+#: "benchmark v2" orders the budget: sar continuous, then sar discrete, paper, the other baselines, storm)
+_SAR_PROFILE = Profile(
+    name="sar", seeds=(0, 1, 2, 3, 4), preset="sar", env_config={"reward": "pos"},
+    ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
+    off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
+    eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
+    notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
+          "from the greedy planner, the packaged YAML's)",
+)
+
 PROFILES: dict[str, Profile] = {
     "smoke": Profile(
         name="smoke", seeds=(0,), preset="easy", env_config={"reward": "information"},
@@ -215,26 +226,14 @@ PROFILES: dict[str, Profile] = {
                                                         "wave_amplitude_range": (40.0, 80.0)}},
         notes="paper preset, the YAMLs' budgets; resumable, needs a cluster or days",
     ),
-    # the headline task: the realistic sortie, the v1 env (belief map, POS reward), continuous actions first (the
-    # issue "benchmark v2" orders the budget: sar continuous, then sar discrete, paper, the other baselines, storm)
-    "sar": Profile(
-        name="sar", seeds=(0, 1, 2, 3, 4), preset="sar", env_config={"reward": "pos"},
-        ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
-        off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
-        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
-        notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
-              "from the greedy planner, the packaged YAML's)",
-    ),
-    # sar in harsh, changing weather (the storm preset): the ER ablation's third ocean
-    # (the issue "benchmark v2" asks P(erppo > erppo_off) on sar, paper and storm); continuous actions, sar's budget
-    "storm": Profile(
-        name="storm", seeds=(0, 1, 2, 3, 4), preset="storm", env_config={"reward": "pos"},
-        ppo_timesteps=5_000_000, off_policy_timesteps=1_000_000, n_envs=None,
-        off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
-        eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous",),
-        notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per learner: the "
-              "ER ablation in harsh, changing weather",
-    ),
+    "sar": _SAR_PROFILE,
+    # sar in harsh, changing weather (the storm preset): the ER ablation's third ocean (the issue "benchmark v2" asks
+    # P(erppo > erppo_off) on sar, paper and storm); sar's settings and budget, continuous actions
+    "storm": replace(_SAR_PROFILE, name="storm", preset="storm", action_types=("continuous",),
+                     env_config=dict(_SAR_PROFILE.env_config), dsa_overrides=dict(_SAR_PROFILE.dsa_overrides),
+                     off_policy_overrides=dict(_SAR_PROFILE.off_policy_overrides),
+                     notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per "
+                           "learner: the ER ablation in harsh, changing weather"),
     # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
     # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
     # rule, which a team that can fly only 200 m per episode makes strong
