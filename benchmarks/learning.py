@@ -142,7 +142,10 @@ NON_PRIVILEGED_REFERENCES = ("lawnmower", "datum", "greedy")
 PPO_FAMILY = ("erppo", "ppo")
 #: simulator config fields added after results existed, with the value that reproduces the earlier flights: a
 #: fingerprint leaves a field out at that value
-NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_range": None, "observe_weather": False}
+NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_range": None, "observe_weather": False,
+                                  "map_objects": "persons"}
+#: what the profiles whose runs predate the vessel's map pin (their env_config): the persons' map only, as they ran
+PERSONS_MAP = {"map_objects": "persons"}
 #: profile fields that say what the profile plans, not how a run runs: a fingerprint leaves them out
 PLAN_ONLY_FIELDS = ("seeds", "action_types", "reference_presets", "notes")
 OFF_POLICY = ("sac", "ddqn")
@@ -206,7 +209,7 @@ PROFILES: dict[str, Profile] = {
         notes="pipeline check only", reference_presets=("paper",),
     ),
     "quick": Profile(
-        name="quick", seeds=(0, 1, 2), preset="easy", env_config={"reward": "information"},
+        name="quick", seeds=(0, 1, 2), preset="easy", env_config={"reward": "information", **PERSONS_MAP},
         ppo_timesteps=72_000, off_policy_timesteps=36_000, n_envs=4,
         off_policy_overrides={"learning_starts": 1_000, "buffer_size": 50_000, "gradient_steps": 1},
         dsa_overrides={"survey_samples": 5_000, "fit_epochs": 10, "retrain_freq": 24_000, "min_records": 500},
@@ -217,7 +220,7 @@ PROFILES: dict[str, Profile] = {
         reference_presets=("paper",),
     ),
     "full": Profile(
-        name="full", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "information"},
+        name="full", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "information", **PERSONS_MAP},
         ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={},
         eval_episodes=100, eval_envs=8, curve_points=20, curve_episodes=32,
@@ -229,16 +232,19 @@ PROFILES: dict[str, Profile] = {
     "sar": _SAR_PROFILE,
     # sar in harsh, changing weather (the storm preset): the ER ablation's third ocean (the issue "benchmark v2" asks
     # P(erppo > erppo_off) on sar, paper and storm); sar's settings and budget, continuous actions
+    # (its runs predate the vessel's map: the persons' map only, PERSONS_MAP)
     "storm": replace(_SAR_PROFILE, name="storm", preset="storm", action_types=("continuous",),
-                     env_config=dict(_SAR_PROFILE.env_config), dsa_overrides=dict(_SAR_PROFILE.dsa_overrides),
+                     env_config={**_SAR_PROFILE.env_config, **PERSONS_MAP},
+                     dsa_overrides=dict(_SAR_PROFILE.dsa_overrides),
                      off_policy_overrides=dict(_SAR_PROFILE.off_policy_overrides),
                      notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per "
                            "learner: the ER ablation in harsh, changing weather"),
     # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
     # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
-    # rule, which a team that can fly only 200 m per episode makes strong
+    # rule, which a team that can fly only 200 m per episode makes strong (its runs predate the vessel's map: the
+    # persons' map only, PERSONS_MAP)
     "paper": Profile(
-        name="paper", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "pos"},
+        name="paper", seeds=(0, 1, 2, 3, 4), preset="paper", env_config={"reward": "pos", **PERSONS_MAP},
         ppo_timesteps=2_000_000, off_policy_timesteps=1_000_000, n_envs=None,
         off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
         eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
@@ -1060,8 +1066,13 @@ def fingerprint(task: dict[str, Any]) -> str:
     # a config field added later is left out at the value that flies as before it existed, so adding one with such a
     # default redoes nothing
     simulator = {k: v for k, v in simulator.items() if not (k in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[k])}
-    # the profile's settings a run depends on (not which other seeds, action types or presets the profile has)
+    if not simulator.get("belief_map", True):  # no map (v0): what a map would model does not matter
+        simulator.pop("map_objects", None)
+    # the profile's settings a run depends on (not which other seeds, action types or presets the profile has); a
+    # neutral field pinned in its env_config is the simulator's business, above
     settings = {k: v for k, v in vars(profile).items() if k not in PLAN_ONLY_FIELDS}
+    settings["env_config"] = {k: v for k, v in settings["env_config"].items()
+                              if not (k in NEUTRAL_FIELDS and v == NEUTRAL_FIELDS[k])}
     if task.get("scenario", "main") != "retrain" or CONTESTANTS[task["contestant"]]["algo"] == "reference":
         # what the retraining scenario does is not what a main or reference run measures (a main run that pretrains
         # it says so by its task's save_model; a reference in the retraining ocean has the ocean in its task), so

@@ -23,6 +23,14 @@ A grid of ``cells × cells`` over the search area, one per env of a batch, vecto
   map's 1 − M̂, for instance), so that this package never imports a learner.
 
 The map is a planner's state, not the simulator's truth: the simulator never reads it.
+
+**The vessel** (``map_objects="all"``, the default) has a map of its own, ``BeliefMap(..., object_class=1)``: the
+vessel in distress starts at the datum itself (the datum is its last known position), so its prior is the datum's
+cell; it drifts with a vessel's leeway (3 % of the wind against a person's 0.96 %) and the Stokes drift its hull
+feels, and spreads with a vessel's leeway σ; its POD is :class:`SensorPOD` of the vessel (never hidden by troughs).
+:func:`map_weights` pools the two by count: POS = w_person · POS_person + w_vessel · POS_vessel, the expected share
+of the objects found, and the pooled POC the expected share of the objects not found yet per cell. Further ships
+(``n_ships > 1``) start anywhere in the area and are in no map.
 """
 
 from __future__ import annotations
@@ -36,7 +44,8 @@ from maritime_env import camera, detection, ocean
 from maritime_env import weather as atmosphere
 from maritime_env.config import MaritimeSearchConfig, default_map_cells
 
-__all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity"]
+__all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity",
+           "map_weights", "vessel_map"]
 
 _PHASES = (np.arange(8) + 0.5) * (2.0 * math.pi / 8)
 #: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
@@ -52,14 +61,18 @@ class PODProvider(Protocol):
 
 
 class SensorPOD:
-    """The analytic detector's probability of confirming a person in the footprint, per frame, from what a UAV
-    knows: its altitude and the observed weather. Steps 2-7 of :mod:`maritime_env.detection`, averaged over what a
-    planner cannot know: the person's wave phase (8 phases; troughs hide it) and its place in the footprint (the
-    root-mean-square slant range). P = P_detect(N_eff) · (1 − P_confused) · P(confidence ≥ confirm_threshold), the
-    last a normal tail of the confidence's log-odds noise."""
+    """The analytic detector's probability of confirming a person (``object_class`` 0; the vessel: 1) in the
+    footprint, per frame, from what a UAV knows: its altitude and the observed weather. Steps 2-7 of
+    :mod:`maritime_env.detection`, averaged over what a planner cannot know: a person's wave phase (8 phases; troughs
+    hide it, never the vessel) and the object's place in the footprint (the root-mean-square slant range).
+    P = P_detect(N_eff) · (1 − P_confused) · P(confidence ≥ confirm_threshold), the last a normal tail of the
+    confidence's log-odds noise."""
 
-    def __init__(self, config: MaritimeSearchConfig) -> None:
+    def __init__(self, config: MaritimeSearchConfig, object_class: int = 0) -> None:
+        if object_class not in (0, 1):
+            raise ValueError(f"object_class={object_class!r}: allowed 0 (person) or 1 (vessel)")
         self.config = config
+        self.object_class = int(object_class)
         self._footprint_per_metre = tuple(float(v) for v in camera.footprint_size(
             1.0, config.camera_fov_deg, config.image_size, tangent="numpy"))
 
@@ -70,20 +83,23 @@ class SensorPOD:
         fog, rain, wave_amplitude = w[:, 0], w[:, 1], w[:, 3]
         gsd = camera.ground_sampling_distance(z, cfg.camera_fov_deg, cfg.image_size[0], tangent="numpy")[:, None]
         height = ocean.wave_height_m(wave_amplitude)[:, None]
-        # the person's wave phase is unknown: average over it (uniform phases); the trough hides strength · max(0, −sin φ)
-        strength = np.clip(height - ocean.PERSON_HEAD_HEIGHT_M, 0.0, 0.9)
+        # a person's wave phase is unknown: average over it (uniform phases); the trough hides strength · max(0, −sin φ)
+        person = self.object_class == 0
+        strength = np.clip(height - ocean.PERSON_HEAD_HEIGHT_M, 0.0, 0.9) if person else np.zeros_like(height)
         visible = 1.0 - strength * np.maximum(0.0, -np.sin(_PHASES))[None, :]
         # the person anywhere in the footprint: the root-mean-square slant range, z √(1 + (W² + H²) / (12 z²))
         w_per_z, h_per_z = self._footprint_per_metre
         slant = z[:, None] * math.sqrt(1.0 + (w_per_z ** 2 + h_per_z ** 2) / 12.0)
-        critical = math.sqrt(cfg.person_size[0] * cfg.person_size[1])
+        size = cfg.person_size if person else cfg.ship_size
+        critical = math.sqrt(size[0] * size[1])
+        sea = ocean.person_sea_factor(height) if person else ocean.ship_sea_factor(height)
         n_eff = detection.effective_pixels(critical, visible, gsd, slant, atmosphere.total_extinction(fog, rain)[:, None],
-                                           detection.INHERENT_CONTRAST[0], ocean.person_sea_factor(height),
+                                           detection.INHERENT_CONTRAST[self.object_class], sea,
                                            atmosphere.rain_image_factor(rain)[:, None], cfg.contrast_threshold)
         p_detect = detection.ttp_probability(n_eff / cfg.detection_n50)
         p_confused = cfg.confusion_scale * (1.0 - detection.ttp_probability(n_eff / cfg.recognition_n50))
         p_detect = p_detect * (1.0 - p_confused)  # a confused detection reports the wrong class: not a confirmation
-        c_max = float(cfg.max_confidence[0])
+        c_max = float(cfg.max_confidence[self.object_class])
         if cfg.confirm_threshold >= c_max:
             return np.zeros_like(z)
         needed = math.log(cfg.confirm_threshold / (c_max - cfg.confirm_threshold))  # logit the confidence must reach
@@ -99,23 +115,29 @@ def _erf(x: np.ndarray) -> np.ndarray:
     return erf(x)
 
 
-def known_drift_velocity(config: MaritimeSearchConfig, weather: np.ndarray, wind_direction: np.ndarray) -> np.ndarray:
-    """The drift (B, 2) [m/s] of a person that a planner can know from the observed weather: the mean downwind
-    leeway for the wind the sea state implies (no per-person offset, the crosswind side unknown: its mean is 0),
-    plus the surface Stokes drift of the dominant wave, along the wind direction (B, 2)."""
+def known_drift_velocity(config: MaritimeSearchConfig, weather: np.ndarray, wind_direction: np.ndarray,
+                         object_class: int = 0) -> np.ndarray:
+    """The drift (B, 2) [m/s] of a person (``object_class`` 0; the vessel: 1) that a planner can know from the
+    observed weather: the class's mean downwind leeway for the wind the sea state implies (no per-object offset, the
+    crosswind side unknown: its mean is 0), plus the surface Stokes drift of the dominant wave (the share a vessel's
+    hull feels, :func:`maritime_env.ocean.stokes_depth_factor`), along the wind direction (B, 2)."""
     w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
     wind = ocean.wind_speed_from_waves(w[:, 3])
-    downwind = ocean.LEEWAY[0, 0] * wind + ocean.stokes_drift_speed(w[:, 2], w[:, 3])
+    stokes = ocean.stokes_drift_speed(w[:, 2], w[:, 3])
+    if object_class:
+        stokes = stokes * ocean.stokes_depth_factor(w[:, 2], np.array([object_class]))[:, 0]
+    downwind = ocean.LEEWAY[object_class, 0] * wind + stokes
     return downwind[:, None] * np.asarray(wind_direction, dtype=np.float64).reshape(-1, 2)
 
 
-def drift_spread_rate(config: MaritimeSearchConfig, weather: np.ndarray) -> np.ndarray:
-    """The variance (B,) [m²/s²] per axis of a person's drift velocity about :func:`known_drift_velocity`, from the
-    published leeway spread (:data:`maritime_env.ocean.LEEWAY`): the downwind σ, and across the wind the crosswind
-    leeway of an unknown side plus its σ, averaged over the two axes (the map blurs isotropically)."""
+def drift_spread_rate(config: MaritimeSearchConfig, weather: np.ndarray, object_class: int = 0) -> np.ndarray:
+    """The variance (B,) [m²/s²] per axis of a person's (``object_class`` 0; the vessel's: 1) drift velocity about
+    :func:`known_drift_velocity`, from the published leeway spread (:data:`maritime_env.ocean.LEEWAY`): the downwind
+    σ, and across the wind the crosswind leeway of an unknown side plus its σ, averaged over the two axes (the map
+    blurs isotropically)."""
     w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
     wind = ocean.wind_speed_from_waves(w[:, 3])
-    _, down_sigma, cross, cross_sigma = ocean.LEEWAY[0]
+    _, down_sigma, cross, cross_sigma = ocean.LEEWAY[object_class]
     return 0.5 * (down_sigma ** 2 + (cross * wind) ** 2 + cross_sigma ** 2)
 
 
@@ -123,6 +145,23 @@ def default_cells(config: MaritimeSearchConfig) -> int:
     """Cells per side: the area divided into squares no wider than the camera footprint at the middle of the start
     altitude band (the altitudes a search flies at), so one look covers about one cell."""
     return default_map_cells(config)
+
+
+def map_weights(config: MaritimeSearchConfig) -> tuple[float, float]:
+    """(w_person, w_vessel): the weights that pool the person map and the vessel's into the team's map, each class's
+    share of the objects the maps model (``n_persons`` persons and, with ``map_objects="all"`` and a ship, one
+    vessel); w_vessel is 0 when no map models the vessel."""
+    vessel = 1 if config.map_objects == "all" and config.n_ships > 0 else 0
+    total = config.n_persons + vessel
+    if total == 0:
+        return 1.0, 0.0
+    return config.n_persons / total, vessel / total
+
+
+def vessel_map(config: MaritimeSearchConfig, n_envs: int, cells: int | None = None) -> BeliefMap | None:
+    """The vessel's map for ``n_envs`` envs (``object_class=1``, no coverage), or None when
+    :func:`map_weights` gives it no weight."""
+    return BeliefMap(config, n_envs, cells=cells, object_class=1) if map_weights(config)[1] > 0 else None
 
 
 class BeliefMap:
@@ -139,19 +178,27 @@ class BeliefMap:
     :param blocks: with ``coverage``, also keep the coverage pooled over ``blocks × blocks`` blocks of cells
         (:attr:`own_block_coverage`, :attr:`team_block_coverage`), updated with each look instead of summed over the
         whole map every step; ``cells`` must be a multiple of it. 0: not kept
+    :param object_class: what the map is of: 0 a person (the prior uniform within ``person_spread`` of the datum,
+        a person's leeway, trough hiding), 1 the vessel in distress (it starts at the datum itself: the prior is the
+        datum's cell; a vessel's leeway and the Stokes drift its hull feels; never hidden by troughs). The POD
+        default, the drift, the spread and the detections read (of that class) follow it
     """
 
     def __init__(self, config: MaritimeSearchConfig, n_envs: int, cells: int | None = None,
-                 pod: PODProvider | None = None, coverage: bool = False, blocks: int = 0) -> None:
+                 pod: PODProvider | None = None, coverage: bool = False, blocks: int = 0,
+                 object_class: int = 0) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
+        if isinstance(object_class, bool) or object_class not in (0, 1):
+            raise ValueError(f"object_class={object_class!r}: allowed 0 (person) or 1 (vessel)")
+        self.object_class = int(object_class)
         cells = default_cells(config) if cells is None else cells
         if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or not 1 <= cells <= 1024:
             raise ValueError(f"cells={cells!r}: allowed an integer in [1, 1024] (cells per side of the map)")
         self.config = config
         self.n_envs, self.cells = int(n_envs), int(cells)
         self.cell_size = config.area_size / self.cells
-        self._pod_provider: PODProvider = SensorPOD(config) if pod is None else pod
+        self._pod_provider: PODProvider = SensorPOD(config, self.object_class) if pod is None else pod
         g = self.cells
         # one trash row and column (index g) take the updates of footprint cells outside the map
         self._mass = np.zeros((self.n_envs, g + 1, g + 1), dtype=np.float64)
@@ -268,7 +315,8 @@ class BeliefMap:
         if len(datum) != len(idx) or not np.isfinite(datum).all():
             raise ValueError(f"datum must be {len(idx)} finite (x, y) pairs of metres, got {datum.tolist()!r}")
         c = self._centres
-        radius = max(self.config.person_spread, 0.5 * self.cell_size)  # at least the datum's own cell
+        spread = self.config.person_spread if self.object_class == 0 else 0.0
+        radius = max(spread, 0.5 * self.cell_size)  # at least the datum's own cell
         d2 = (c[None, :, None] - datum[:, None, None, 0]) ** 2 + (c[None, None, :] - datum[:, None, None, 1]) ** 2
         prior = (d2 <= radius * radius).astype(np.float64)
         empty = prior.sum(axis=(1, 2)) == 0
@@ -315,8 +363,9 @@ class BeliefMap:
                                  & np.all(wind_direction == self._drift_wind[rows], axis=1)))
         if stale.size:  # the drift changes only with the weather and the wind
             envs = rows[stale]
-            self._velocity[envs] = known_drift_velocity(self.config, weather[stale], wind_direction[stale])
-            self._spread[envs] = drift_spread_rate(self.config, weather[stale])
+            self._velocity[envs] = known_drift_velocity(self.config, weather[stale], wind_direction[stale],
+                                                        self.object_class)
+            self._spread[envs] = drift_spread_rate(self.config, weather[stale], self.object_class)
             self._drift_weather[envs] = weather[stale]
             self._drift_wind[envs] = wind_direction[stale]
         if env_indices is None:
@@ -464,10 +513,11 @@ class BeliefMap:
         return pod
 
     def raise_at(self, env_index: np.ndarray, ground_xy: np.ndarray, confidence: np.ndarray) -> None:
-        """Person detections (n,) of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2) [m] in envs
-        ``env_index``: each multiplies its cell's evidence by the likelihood ratio c / (1 − c) (capped at
+        """Detections (n,) of the map's class of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2)
+        [m] in envs ``env_index``: each multiplies its cell's evidence by the likelihood ratio c / (1 − c) (capped at
         :data:`MAX_LIKELIHOOD_RATIO`), and a confirmation (c ≥ ``confirm_threshold``) sets it to 0: that person is
-        found, and the map describes the ones not found yet. Outside the map they are ignored."""
+        found, and the map describes the ones not found yet; the vessel's map (one object) then reads 0 everywhere.
+        Outside the map they are ignored (a vessel's confirmation there still clears its map)."""
         env_index = np.asarray(env_index, dtype=np.int64).reshape(-1)
         if env_index.size == 0:
             return
@@ -477,13 +527,16 @@ class BeliefMap:
         c = np.clip(np.asarray(confidence, dtype=np.float64).reshape(-1), 0.0, 1.0)
         ratio = np.minimum(c / np.maximum(1.0 - c, 1e-9), MAX_LIKELIHOOD_RATIO)
         # a confirmation (c ≥ confirm_threshold) finds the person there: the map then describes the ones not found
-        ratio = np.where(c >= self.config.confirm_threshold, 0.0, ratio)
+        confirmed = c >= self.config.confirm_threshold
+        ratio = np.where(confirmed, 0.0, ratio)
         np.multiply.at(self._evidence, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
+        if self.object_class == 1 and confirmed.any():  # the vessel's map is of one object: confirmed, it is found
+            self._evidence[np.unique(env_index[confirmed])] = 0.0
 
     def _raise_detections(self, pos: np.ndarray, detections: np.ndarray, rows: np.ndarray) -> None:
         cfg = self.config
         width, height = cfg.detection_image_size
-        person = (detections[..., 0] == 0) & (detections[..., 1] > 0)  # (B, U, k)
+        person = (detections[..., 0] == self.object_class) & (detections[..., 1] > 0)  # (B, U, k): this map's class
         if not person.any():
             return
         b, u, s = np.nonzero(person)

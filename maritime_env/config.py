@@ -40,7 +40,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ACTION_TYPES", "ALTITUDE_CONTROLS", "DETECTORS", "HORIZONTAL_CONTROLS", "PRESETS", "REWARDS",
+__all__ = ["ACTION_TYPES", "ALTITUDE_CONTROLS", "DETECTORS", "HORIZONTAL_CONTROLS", "MAP_OBJECTS", "PRESETS", "REWARDS",
            "V0_OVERRIDES", "WEATHER_SCALES", "MaritimeSearchConfig", "make_config"]
 
 #: Allowed values of the string-valued fields.
@@ -51,6 +51,8 @@ HORIZONTAL_CONTROLS = ("velocity", "waypoint")
 #: name in :func:`maritime_env.detectors.registered_detectors`).
 DETECTORS = ("analytic", "image", "onnx")
 REWARDS = ("pos", "detections", "information")
+#: what the belief map models (``map_objects``)
+MAP_OBJECTS = ("all", "persons")
 
 #: The overrides that give a config the v0 interface (``MaritimeSearch-v0``, ``maritime_search_v0``): no belief map in
 #: the observation, the paper's detection-count reward.
@@ -180,6 +182,11 @@ class MaritimeSearchConfig:
     """Keep the team's belief map (probability of containment over a grid, :mod:`maritime_env.belief`) in every env:
     each agent's observation gains the keys ``"map"`` (an egocentric crop) and ``"map_coarse"`` (the whole map,
     pooled), and ``"state"`` the pooled team map. False: the v0 observation (``"obs"`` and ``"state"`` only)."""
+    map_objects: str = "all"
+    """Which search objects the belief map models. ``"all"``: every person and the vessel, each class on a grid of
+    its own (its prior, its known drift, its POD), pooled by count: the ``"map"`` keys' POC is the expected share of
+    the objects not found yet per cell, and the ``"pos"`` reward's POS the expected share found. ``"persons"``:
+    persons only (the vessel is in no map, and POS is a person's probability of success)."""
     map_cells: int | None = None
     """Cells per side of the belief map (cell size ``area_size / map_cells``). None: the smallest multiple of
     ``map_coarse`` at least :func:`maritime_env.belief.default_cells` (cells about one camera footprint wide at the
@@ -471,6 +478,8 @@ def _check_map(cfg: MaritimeSearchConfig) -> None:
     for name in ("belief_map", "observe_weather"):
         if not isinstance(getattr(cfg, name), bool):
             raise ValueError(f"{name}={getattr(cfg, name)!r}: allowed True or False")
+    if cfg.map_objects not in MAP_OBJECTS:
+        raise ValueError(f"map_objects={cfg.map_objects!r}: allowed {list(MAP_OBJECTS)}")
     for name in ("confirm_bonus", "false_confirm_penalty", "pos_reward_scale"):
         _check_nonnegative(cfg, name)
     if not _is_number(cfg.shaping_gamma) or not 0.0 < cfg.shaping_gamma <= 1.0:

@@ -24,7 +24,7 @@ import numpy as np
 
 from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
-from maritime_env.belief import BeliefMap
+from maritime_env.belief import BeliefMap, map_weights, vessel_map
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
 __all__ = ["DISCRETE_MOVES", "MAP_CHANNELS", "MAP_COARSE_CHANNELS", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays",
@@ -41,9 +41,9 @@ _RESET_OPTION_KEYS = ("weather", "uav_positions", "object_positions")
 #: POC values below this fraction of the map's peak are observed as 0 (module constant of :meth:`SimulationCore.observe_map`)
 MAP_FLOOR = 1e-6
 #: Channels of the observation key ``"map"`` (the egocentric crop); outside the map a cell reads POC 0, coverage 1.
-MAP_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates")
+MAP_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates", "vessel")
 #: Channels of ``"map_coarse"`` (the whole map in blocks).
-MAP_COARSE_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates", "self")
+MAP_COARSE_CHANNELS = ("poc", "own_coverage", "team_coverage", "teammates", "self", "vessel")
 
 
 class FrameArrays(NamedTuple):
@@ -229,10 +229,15 @@ class SimulationCore:
 
         # --- the team's belief map (config.belief_map): planner state that the observations and the "pos" reward read
         self.belief: BeliefMap | None = None
+        #: with ``map_objects="all"``: the vessel's map (:func:`maritime_env.belief.vessel_map`), pooled with the
+        #: persons' (``belief``) by :func:`maritime_env.belief.map_weights` into the POC the agents observe and the POS
+        self.vessel_belief: BeliefMap | None = None
+        self._map_weights = map_weights(cfg)
         if cfg.belief_map:
             self.map_cells, self.map_coarse, self.map_crop = cfg.map_shape
             self.belief = BeliefMap(cfg, n_b, cells=self.map_cells, coverage=True, blocks=self.map_coarse)
-            self.state_dim += 2 * self.map_coarse ** 2
+            self.vessel_belief = vessel_map(cfg, n_b, cells=self.map_cells)
+            self.state_dim += 3 * self.map_coarse ** 2
             self._rings["map"] = BufferRing()
             self._rings["map_coarse"] = BufferRing()
         self._map_version = 0  # bumped by every step and reset: the pooled map is computed once per version
@@ -355,7 +360,21 @@ class SimulationCore:
         belief.reset(idx, self.ship_initial_position[idx])
         belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections, env_indices=idx)
         belief.advect(self.weather, self.wind_direction, env_indices=idx)
-        self.pos[idx] = belief.found[idx]
+        vessel = self.vessel_belief
+        if vessel is not None:
+            vessel.reset(idx, self.ship_initial_position[idx])
+            vessel.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections,
+                          env_indices=idx)
+            vessel.advect(self.weather, self.wind_direction, env_indices=idx)
+        self.pos[idx] = self.map_found()[idx]
+
+    def map_found(self) -> np.ndarray:
+        """(B,) the team's probability of success on its belief map: the persons' map's, pooled with the vessel's
+        (``map_objects="all"``) by :func:`maritime_env.belief.map_weights`, the expected share of the objects found."""
+        if self.vessel_belief is None:
+            return self.belief.found
+        w_person, w_vessel = self._map_weights
+        return w_person * self.belief.found + w_vessel * self.vessel_belief.found
 
     # ================================================================== step
     def actions_to_velocity(self, actions: np.ndarray) -> np.ndarray:
@@ -424,7 +443,11 @@ class SimulationCore:
             self.tracks[np.arange(self.n_envs), np.minimum(self.steps, cfg.max_steps)] = self.uav_positions[..., :2]
             self.belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation), self.detections)
             self.belief.advect(self.weather, self.wind_direction)
-            found = self.belief.found.copy()  # the potential after this step's looks
+            if self.vessel_belief is not None:
+                self.vessel_belief.update(self.uav_positions, self.weather, np.rad2deg(self.sun_elevation),
+                                          self.detections)
+                self.vessel_belief.advect(self.weather, self.wind_direction)
+            found = self.map_found().copy()  # the potential after this step's looks
         terminated = np.all(self.confirmed, axis=1)
         correct = self.correct
         if cfg.reward == "pos":
@@ -700,13 +723,14 @@ class SimulationCore:
         state[:, o + 4:o + 6] = self.wind_direction
         state[:, o + 6] = vis
         state[:, o + 7] = time_fraction
-        if self.belief is not None:  # the pooled team map: POC blocks, then team-coverage blocks
+        if self.belief is not None:  # the pooled team map: POC blocks, team-coverage blocks, the vessel's POC blocks
             pooled = self._pooled()
             poc, team = pooled["poc_blocks"], pooled["team_blocks"]
             o += 8
             n_c = self.map_coarse ** 2
             state[:, o:o + n_c] = poc.reshape(n_b, -1)
             state[:, o + n_c:o + 2 * n_c] = team.reshape(n_b, -1)
+            state[:, o + 2 * n_c:o + 3 * n_c] = pooled["vessel_blocks"].reshape(n_b, -1)
         return obs, state
 
     def observation_arrays(self) -> dict[str, np.ndarray]:
@@ -726,6 +750,22 @@ class SimulationCore:
         if self._map_cache[0] == self._map_version:
             return self._map_cache[1]
         belief = self.belief
+        poc, poc_blocks = self._scaled(belief)
+        vessel = self.vessel_belief
+        if vessel is None:
+            vessel_poc, vessel_blocks = np.zeros_like(poc), np.zeros_like(poc_blocks)
+        else:
+            vessel_poc, vessel_blocks = self._scaled(vessel)
+        team_blocks = belief.team_block_coverage
+        cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size).astype(np.int64)
+        pooled = {"poc_blocks": poc_blocks, "team_blocks": team_blocks, "poc": poc, "cells": cells,
+                  "vessel": vessel_poc, "vessel_blocks": vessel_blocks}
+        self._map_cache = (self._map_version, pooled)
+        return pooled
+
+    def _scaled(self, belief: BeliefMap) -> tuple[np.ndarray, np.ndarray]:
+        """A map's POC per cell (B, g+1, g+1) scaled to its largest cell (0 in the trash row and column) and per block
+        (B, G, G) scaled to its largest block."""
         g = self.map_cells
         mass = np.zeros_like(belief._mass)
         np.multiply(belief._mass[:, :g, :g], belief._evidence, out=mass[:, :g, :g])
@@ -738,11 +778,7 @@ class SimulationCore:
         peak = blocks.reshape(self.n_envs, -1).max(axis=1)[:, None, None]
         poc_blocks = np.divide(blocks, peak, out=np.zeros_like(blocks), where=peak > 0)
         poc_blocks[poc_blocks < MAP_FLOOR] = 0.0
-        team_blocks = belief.team_block_coverage
-        cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size).astype(np.int64)
-        pooled = {"poc_blocks": poc_blocks, "team_blocks": team_blocks, "poc": poc, "cells": cells}
-        self._map_cache = (self._map_version, pooled)
-        return pooled
+        return poc, poc_blocks
 
     def _block_sums(self, grids: np.ndarray) -> np.ndarray:
         """(N, g+1, g+1) → (N, G, G) sums over blocks of f × f cells (the trash row and column left out), by strided
@@ -761,12 +797,14 @@ class SimulationCore:
         return out
 
     def observe_map(self) -> dict[str, np.ndarray]:
-        """The belief map's observation keys of every agent (``config.belief_map``): ``"map"`` (B, U, 4, L, L), the
-        L × L cells around the UAV's own cell (:data:`MAP_CHANNELS`: POC scaled to the map's largest cell, the
-        UAV's own coverage, the team's, and the number of teammates in the cell over U − 1; outside the map POC 0
-        and coverage 1), and ``"map_coarse"`` (B, U, 5, G, G), the whole map in G × G blocks
-        (:data:`MAP_COARSE_CHANNELS`: POC per block scaled to the largest block, mean own and team coverage,
-        teammates per block over U − 1, and the block the UAV is in). float32 in [0, 1]; x is the first spatial axis."""
+        """The belief map's observation keys of every agent (``config.belief_map``): ``"map"`` (B, U, 5, L, L), the
+        L × L cells around the UAV's own cell (:data:`MAP_CHANNELS`: a person's POC scaled to the map's largest cell,
+        the UAV's own coverage, the team's, the number of teammates in the cell over U − 1, and the vessel's POC
+        scaled to its largest cell, 0 everywhere once it is confirmed or with ``map_objects="persons"``; outside the
+        map POC 0 and coverage 1), and ``"map_coarse"`` (B, U, 6, G, G), the whole map in G × G blocks
+        (:data:`MAP_COARSE_CHANNELS`: a person's POC per block scaled to the largest block, mean own and team
+        coverage, teammates per block over U − 1, the block the UAV is in, and the vessel's POC per block). float32 in
+        [0, 1]; x is the first spatial axis."""
         if self.belief is None:
             raise RuntimeError("observe_map() needs the belief map: the config has belief_map=False")
         belief = self.belief
@@ -797,6 +835,7 @@ class SimulationCore:
         mates_crop = np.zeros((n_b, n_u, side, side), dtype=np.float32)
         np.add.at(mates_crop, (b_i, i_i, offset[b_i, i_i, j_i, 0] + r, offset[b_i, i_i, j_i, 1] + r), mates)
         crop[:, :, 3] = mates_crop
+        crop[:, :, 4] = pooled["vessel"].reshape(-1)[flat]
         coarse = self._rings["map_coarse"].take((n_b, n_u, len(MAP_COARSE_CHANNELS), n_c, n_c), np.float32)
         coarse[:, :, 0] = pooled["poc_blocks"][:, None]
         coarse[:, :, 1] = belief.own_block_coverage.transpose(1, 0, 2, 3)
@@ -808,6 +847,7 @@ class SimulationCore:
         mine[bu[0], bu[1], cells[..., 0][inside] // f, cells[..., 1][inside] // f] = 1.0
         coarse[:, :, 3] = (block_counts[:, None] - mine) * mates
         coarse[:, :, 4] = mine
+        coarse[:, :, 5] = pooled["vessel_blocks"][:, None]
         return {"map": crop, "map_coarse": coarse}
 
     def _detection_slots(self, pos: np.ndarray, slots: np.ndarray) -> None:

@@ -196,16 +196,19 @@ def _initial_states(venv: VecEnv, n_copies: int, n_uavs: int) -> list[str]:
 class _POSScorer:
     """The search-theory probability of success of the team's looks in each copy's episode: a
     :class:`maritime_env.belief.BeliefMap` (the sensor's POD) fed with every UAV's pose at every step, reset from
-    the datum at the batch's reset. Policy-independent: it scores any policy's looks the same way. Needs the Dict
-    observation's ``"state"`` (for the observed wind direction)."""
+    the datum at the batch's reset, pooled with the vessel's map as the env pools them
+    (:func:`maritime_env.belief.map_weights`). Policy-independent: it scores any policy's looks the same way. Needs
+    the Dict observation's ``"state"`` (for the observed wind direction)."""
 
     def __init__(self, venv: VecEnv, n_copies: int, n_uavs: int) -> None:
-        from maritime_env.belief import BeliefMap
+        from maritime_env.belief import BeliefMap, map_weights, vessel_map
         from sb3_erppo.search.policies import vec_env_config
 
         self.config = vec_env_config(venv)
         self.n_copies, self.n_uavs = n_copies, n_uavs
         self.map = BeliefMap(self.config, n_copies)
+        self.vessel = vessel_map(self.config, n_copies, cells=self.map.cells)
+        self.weights = map_weights(self.config)
         self.source = frames_source(venv)
         self.venv = venv
         self.wind_at = 3 * n_uavs + 6 * self.config.n_objects + 4  # the wind direction's columns in "state"
@@ -227,11 +230,20 @@ class _POSScorer:
         """The reset (``infos`` None: the prior, then the first looks) or one step's looks, then a step of drift."""
         u = self.n_uavs
         pose, weather, sun, datum = self._looks(infos, current=infos is None)
-        if infos is None:
-            self.map.reset(np.arange(self.n_copies), datum[::u])
-        self.map.update(pose.reshape(self.n_copies, u, 3), weather[::u], sun[::u])
         wind = np.asarray(obs["state"], dtype=np.float64)[::u, self.wind_at:self.wind_at + 2]
-        self.map.advect(weather[::u], wind)
+        for belief in (self.map, self.vessel):
+            if belief is None:
+                continue
+            if infos is None:
+                belief.reset(np.arange(self.n_copies), datum[::u])
+            belief.update(pose.reshape(self.n_copies, u, 3), weather[::u], sun[::u])
+            belief.advect(weather[::u], wind)
+
+    def found(self, copy: int) -> float:
+        """The copy's probability of success so far, the maps pooled."""
+        if self.vessel is None:
+            return float(self.map.found[copy])
+        return float(self.weights[0] * self.map.found[copy] + self.weights[1] * self.vessel.found[copy])
 
 
 def evaluate_episodes(
@@ -290,7 +302,7 @@ def evaluate_episodes(
             for copy, metrics in zip(ended.tolist(), finished, strict=True):
                 if copy < scored and copy not in first:
                     if scorer is not None:
-                        metrics = {**metrics, "pos_at_horizon": float(scorer.map.found[copy])}
+                        metrics = {**metrics, "pos_at_horizon": scorer.found(copy)}
                     first[copy] = metrics
             playing[ended] = -1  # their obs rows now start an episode that is not scored
             if on_step is not None:

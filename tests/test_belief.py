@@ -201,3 +201,78 @@ def test_the_sensor_pod_agrees_with_the_simulator(fog, rain, amplitude):
     simulated = detection_profile(cfg, altitudes, 0, n_weather=32)["p_confirm"]
     pod = SensorPOD(cfg)(altitudes, np.tile([fog, rain, 3000.0, amplitude], (4, 1)), np.full(4, 45.0))
     np.testing.assert_allclose(pod, simulated, atol=0.15)
+
+
+def test_the_vessel_map_starts_at_the_datum_and_drifts_with_a_vessels_leeway():
+    """map_objects="all": the vessel's map (object_class 1) is the datum's cell at reset and moves with the vessel's
+    known drift (3 % leeway, the hull's share of the Stokes drift); the simulator's vessel follows it on average."""
+    from maritime_env.belief import drift_spread_rate, vessel_map
+
+    m = vessel_map(SAR, 1, cells=40)
+    m.reset([0], [[1010.0, 990.0]])
+    assert m.object_class == 1 and m.mass[0].sum() == pytest.approx(1.0)
+    assert np.count_nonzero(m.mass[0]) == 1 and m.mass[0][20, 19] == 1.0  # 50 m cells: (1010, 990) is cell (20, 19)
+    rough = np.array([[0.1, 0.5, 3000.0, 70.0]])
+    wind = np.array([[1.0, 0.0]])
+    person, vessel = known_drift_velocity(SAR, rough, wind), known_drift_velocity(SAR, rough, wind, object_class=1)
+    assert vessel[0, 0] != pytest.approx(person[0, 0]) and vessel[0, 1] == 0.0
+    assert drift_spread_rate(SAR, rough, 1)[0] < drift_spread_rate(SAR, rough)[0]  # a vessel's leeway spreads less
+    # the simulator's vessels, over many episodes, drift as the known drift says (the hidden draws average out)
+    cfg = SAR.replace(wave_amplitude_range=(60.0, 80.0))
+    core = SimulationCore(cfg, 200)
+    core.reset(None, list(range(200)))
+    start, weather, wind = core.object_positions[:, cfg.n_persons].copy(), core.weather.copy(), core.wind_direction.copy()
+    for _ in range(50):
+        core.step(np.zeros((200, cfg.n_uavs, 3)))
+    moved = core.object_positions[:, cfg.n_persons] - start
+    expected = 50 * cfg.step_duration_s * known_drift_velocity(cfg, weather, wind, object_class=1)
+    along = np.sum((moved - expected) * wind, axis=1)
+    assert abs(along.mean()) < 5.0 and np.linalg.norm(expected, axis=1).mean() > 20.0  # metres over 100 s
+    with pytest.raises(ValueError, match="object_class=2: allowed 0"):
+        BeliefMap(SAR, 1, object_class=2)
+
+
+def test_the_vessel_pod_agrees_with_the_simulator_and_a_confirmation_clears_its_map():
+    from sb3_erppo.search.policies import detection_profile
+
+    cfg = SAR.replace(fog_range=(0.28, 0.28), rain_range=(0.9, 0.9), wave_amplitude_range=(75.0, 75.0))
+    altitudes = np.array([15.0, 60.0, 120.0])
+    simulated = detection_profile(cfg, altitudes, 1, n_weather=32)["p_confirm"]
+    pod = SensorPOD(cfg, object_class=1)(altitudes, np.tile([0.28, 0.9, 3000.0, 75.0], (3, 1)), np.full(3, 45.0))
+    np.testing.assert_allclose(pod, simulated, atol=0.15)
+    assert (pod > SensorPOD(cfg)(altitudes, np.tile([0.28, 0.9, 3000.0, 75.0], (3, 1)), np.full(3, 45.0))).all()
+    from maritime_env.belief import vessel_map
+
+    m = vessel_map(SAR, 2, cells=40)
+    m.reset([0, 1], np.tile([1000.0, 1000.0], (2, 1)))
+    m.raise_at(np.array([0, 1]), np.array([[1000.0, 1000.0], [1000.0, 1000.0]]), np.array([0.5, 0.99]))
+    assert m.poc[0].sum() == pytest.approx(1.0) and m.poc[1].sum() == 0.0  # confirmed in env 1: nothing left to find
+    assert vessel_map(SAR.replace(map_objects="persons"), 2) is None
+
+
+def test_map_weights_pool_the_classes_by_count():
+    from maritime_env.belief import map_weights
+
+    assert map_weights(SAR) == pytest.approx((2 / 3, 1 / 3))
+    assert map_weights(SAR.replace(map_objects="persons")) == (1.0, 0.0)
+    assert map_weights(SAR.replace(n_persons=0)) == (0.0, 1.0)
+    assert map_weights(PRESETS["easy"]) == pytest.approx((0.5, 0.5))
+
+
+def test_the_greedy_planner_finds_the_vessel_with_its_map_and_names_a_bad_aim():
+    """Rough seas, where persons are confirmed only from low altitudes: with the vessel's map the planner confirms
+    more objects than with the persons' map alone, on the same episodes (the vessel it otherwise finds by chance)."""
+    from sb3_erppo.evaluation import EpisodeList, evaluate_episodes
+    from sb3_erppo.search.policies import greedy_pos_policy
+    from sb3_erppo.zoo.run import maritime_vec_env
+
+    episodes = EpisodeList.for_seed(0, 8)
+    confirmed = {}
+    for objects in ("all", "persons"):
+        venv = maritime_vec_env("MaritimeSearchDiscrete-v1", 8, episodes.base_seed,
+                                {"preset": "sar", "map_objects": objects, "max_steps": 100,
+                                 "wave_amplitude_range": (60.0, 80.0)})
+        confirmed[objects] = np.mean([r["confirmed"] for r in evaluate_episodes(greedy_pos_policy(venv), venv, episodes)])
+    assert confirmed["all"] >= confirmed["persons"] + 0.25, confirmed  # objects per episode (2 persons, 1 vessel)
+    with pytest.raises(ValueError, match="aim='middle': allowed"):
+        greedy_pos_policy(venv, aim="middle")

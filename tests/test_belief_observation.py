@@ -9,6 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import CombinedExtractor
 
 import maritime_env
+from maritime_env.belief import map_weights
 from maritime_env.config import V0_OVERRIDES, make_config
 from maritime_env.core import MAP_CHANNELS, MAP_COARSE_CHANNELS
 from sb3_erppo import ERPPO
@@ -69,7 +70,17 @@ def test_a_look_lowers_poc_and_raises_coverage_where_the_uav_looks():
     assert core.belief.mass[0].sum() < before  # looking without finding takes probability away
     assert datum_uav["map"][1, r, r] > first[1, r, r]  # looking again covers more
     assert datum_uav["map"][0, r, r] < first[0, r, r] or first[0, r, r] == 0.0  # and leaves less to find there
-    assert core.pos[0] == pytest.approx(1.0 - core.belief.mass[0].sum(), abs=1e-9)
+    # POS pools the persons' map and the vessel's by count (map_objects="all"): the vessel starts at the datum, so
+    # looking there finds most of its probability
+    w_person, w_vessel = map_weights(cfg)
+    vessel_found = 1.0 - core.vessel_belief.mass[0].sum()
+    assert core.pos[0] == pytest.approx(w_person * (1.0 - core.belief.mass[0].sum()) + w_vessel * vessel_found, abs=1e-9)
+    assert vessel_found > 0.5
+    # the vessel's channel: its POC under the UAV until it is confirmed, then 0 everywhere (its map is of one object)
+    vessel_confirmed = bool(core.confirmed[0, cfg.n_persons])
+    assert (datum_uav["map"][4].max() == 0.0) == vessel_confirmed
+    assert (datum_uav["map_coarse"][5].max() == 0.0) == vessel_confirmed
+    assert first[4, r, r] > 0.0 or bool(core.best_probability[0, cfg.n_persons] >= cfg.confirm_threshold)
 
 
 def test_pos_reward_is_potential_based_shaping_plus_the_confirmation_terms():
@@ -121,6 +132,7 @@ def test_both_backends_give_the_same_maps():
     ({"belief_map": False}, r"reward='pos' needs the belief map"),
     ({"shaping_gamma": 0.0}, r"shaping_gamma=0.0: allowed \(0, 1\]"),
     ({"map_coarse": 0}, r"map_coarse=0: allowed an integer >= 1"),
+    ({"map_objects": "ships"}, r"map_objects='ships': allowed \['all', 'persons'\]"),
     ({"map_cells": 16, "map_crop": 17}, r"allowed an odd number <= 15"),
     ({"area_size": 1e5}, r"map_cells=None gives 1544 cells per side .* set map_cells"),
 ])

@@ -48,10 +48,11 @@ def test_metadata_and_cached_spaces():
     assert env.observation_space("uav_0") is env.observation_space("uav_0")
     assert env.action_space("uav_3") is env.action_space("uav_3")
     assert env.observation_space("uav_0")["obs"].shape == (59,)
-    # v1: the pooled 8 × 8 team map (POC and team coverage) after the 41 numbers of v0, and the two map keys
-    assert env.observation_space("uav_0")["state"].shape == (41 + 2 * 64,)
-    assert env.observation_space("uav_0")["map"].shape == (4, 7, 7)  # 8 cells of 62.5 m: the largest odd crop is 7
-    assert env.observation_space("uav_0")["map_coarse"].shape == (5, 8, 8)
+    # v1: the pooled 8 × 8 team map (a person's POC, team coverage, the vessel's POC) after the 41 numbers of v0, and
+    # the two map keys
+    assert env.observation_space("uav_0")["state"].shape == (41 + 3 * 64,)
+    assert env.observation_space("uav_0")["map"].shape == (5, 7, 7)  # 8 cells of 62.5 m: the largest odd crop is 7
+    assert env.observation_space("uav_0")["map_coarse"].shape == (6, 8, 8)
     v0 = maritime_env.parallel_env(**V0_OVERRIDES)
     assert list(v0.observation_space("uav_0").spaces) == ["obs", "state"]
     assert v0.observation_space("uav_0")["state"].shape == (41,)

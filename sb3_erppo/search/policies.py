@@ -50,6 +50,7 @@ from maritime_env.config import MaritimeSearchConfig
 from maritime_env.core import SimulationCore
 
 __all__ = [
+    "AIMS",
     "datum_policy",
     "detection_profile",
     "greedy_pos_policy",
@@ -369,7 +370,11 @@ def search_altitude(config: MaritimeSearchConfig, weather: np.ndarray, pod: Any 
     return grid[np.argmax(p * area[None], axis=1)]
 
 
-def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1) -> Policy:
+#: where the greedy planner aims inside its target cell (:func:`greedy_pos_policy`)
+AIMS = ("spread", "centre")
+
+
+def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1, aim: str = "spread") -> Policy:
     """A greedy planner on the team's belief map: the search-theory reference (in the spirit of SAROPS). It knows
     what a team can know and nothing of the truth: the agents' observations, plus the observed weather and wind
     direction (the weather columns of ``"state"``; the agents' ``"obs"`` holds them with ``observe_weather=True``,
@@ -379,12 +384,22 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
       (``obs[4:6]``) when a copy starts an episode, updated every step with the team's looks (each UAV's position from
       its own observation, the sensor's POD for the observed weather) and the person detections in the observations,
       and drifted with the known drift of the observed weather and wind direction (the weather part of ``"state"``;
-      never the objects' part).
+      never the objects' part). With ``map_objects="all"`` (the default) a second map tracks the vessel the same
+      way (its prior the datum's cell, its own drift and POD, the ship detections), and the two are pooled by count
+      (:func:`maritime_env.belief.map_weights`), as in the env's own map and POS.
     - **Altitude**: :func:`search_altitude` for the copy's weather, the altitude that sweeps the most probability per
       look.
-    - **Score** of a target cell for a UAV: the probability a look centred there would remove, Σ POC · POD · overlap
-      over the footprint at the search altitude, per step of travel plus the look (Chebyshev distance for continuous
-      actions, which move every axis at once, Manhattan for discrete ones, at ``max_speed``).
+    - **Score** of a target cell for a UAV: the probability a look centred there would remove, Σ w · POC · POD ·
+      overlap over the footprint at the search altitude, summed over the maps (w their pooling weights, each map's
+      POD its class's), per step of travel plus the look (Chebyshev distance for continuous actions, which move every
+      axis at once, Manhattan for discrete ones, at ``max_speed``).
+    - **Aim** (``aim="spread"``): the target is a point of the chosen cell, not its centre: the R2 low-discrepancy
+      sequence (Roberts 2018) indexed by the copy's step and the UAV, deterministic and the same in any batch. The
+      map's update spreads a look over the cells it overlaps (each look removes POD · overlap of a cell's
+      probability, as if the object were anywhere in the cell: random search within a cell); a footprint narrower
+      than a cell (low altitudes, in rough seas) that returned to the cell's centre would look at the same patch
+      again and again while the map counted new ground (``aim="centre"``, kept for that comparison:
+      ``benchmarks/object_misses.py``).
     - **Horizon**: one target per UAV, re-planned every ``replan_every`` steps (greedy, one look ahead).
     - **Deconfliction**: UAVs choose in agent order; each chosen look is applied to a copy of the map (its footprint
       keeps 1 − POD · overlap of its POC) before the next UAV of the copy chooses, so two UAVs never count the same
@@ -393,8 +408,9 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
     :param venv: the maritime VecEnv; its observations must be the Dict (``"obs"``, and ``"state"`` for the weather)
     :param cells: the map's cells per side (None: :func:`maritime_env.belief.default_cells`)
     :param replan_every: steps between re-plans (≥ 1)
+    :param aim: ``"spread"`` (default) or ``"centre"`` (see **Aim**)
     """
-    from maritime_env.belief import BeliefMap
+    from maritime_env.belief import BeliefMap, map_weights, vessel_map
 
     cfg = vec_env_config(venv)
     n_u, n_o = cfg.n_uavs, cfg.n_objects
@@ -402,8 +418,12 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
         raise ValueError(f"num_envs={venv.num_envs} is not a multiple of n_uavs={n_u}: not a maritime VecEnv")
     if isinstance(replan_every, bool) or not isinstance(replan_every, int) or replan_every < 1:
         raise ValueError(f"replan_every={replan_every!r}: allowed an integer >= 1")
+    if aim not in AIMS:
+        raise ValueError(f"aim={aim!r}: allowed {list(AIMS)}")
     n_copies = venv.num_envs // n_u
     belief = BeliefMap(cfg, n_copies, cells=cells)
+    vessel = vessel_map(cfg, n_copies, cells=belief.cells)
+    maps = [(w, m) for w, m in zip(map_weights(cfg), (belief, vessel), strict=True) if m is not None and w > 0]
     g, c, a = belief.cells, belief.cell_size, cfg.area_size
     k = cfg.max_detections
     from maritime_env.config import WEATHER_SCALES
@@ -414,6 +434,7 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
     since = np.full(n_copies, replan_every, dtype=np.int64)
     started = np.zeros(n_copies, dtype=bool)
     centres = (np.arange(g) + 0.5) * c
+    age = np.zeros(n_copies, dtype=np.int64)  # steps since the copy's reset (the aim sequence's index)
 
     def act(obs: Any) -> np.ndarray:
         local, pose, state = _decode(cfg, obs)
@@ -426,49 +447,78 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
         new = ~started | (lead[:, 3] >= 1.0)
         if new.any():
             copies = np.flatnonzero(new)
-            belief.reset(copies, pose_c[copies, 0, :2] + lead[copies, 4:6] * a)
+            for _, m in maps:
+                m.reset(copies, pose_c[copies, 0, :2] + lead[copies, 4:6] * a)
             started[copies] = True
             since[copies] = replan_every
-        belief.update(pose_c, weather, np.full(n_copies, 45.0))
+            age[copies] = 0
         slots = local.reshape(n_copies, n_u, -1)[..., 6 + 3 * (n_u - 1):6 + 3 * (n_u - 1) + 5 * k].reshape(
             n_copies, n_u, k, 5)
-        person = (slots[..., 0] > 0.5) & (slots[..., 2] > 0)
-        if person.any():
-            b, u, s_ = np.nonzero(person)
-            ground = pose_c[b, u, :2] + slots[b, u, s_, 3:5] * a
-            belief.raise_at(b, ground, slots[b, u, s_, 2])
-        belief.advect(weather, wind)  # where the map will be when the actions land
+        for _, m in maps:
+            m.update(pose_c, weather, np.full(n_copies, 45.0))
+            of_class = (slots[..., m.object_class] > 0.5) & (slots[..., 2] > 0)  # is-person, is-ship slots
+            if of_class.any():
+                b, u, s_ = np.nonzero(of_class)
+                ground = pose_c[b, u, :2] + slots[b, u, s_, 3:5] * a
+                m.raise_at(b, ground, slots[b, u, s_, 2])
+            m.advect(weather, wind)  # where the map will be when the actions land
         plan = np.flatnonzero(since >= replan_every)
         if plan.size:
             z_star = search_altitude(cfg, weather[plan])
-            poc = belief.poc[plan]
-            pod = belief.pod(z_star, weather[plan], np.full(plan.size, 45.0))
+            # per map: its weight times the probability that its object is in a cell and not found yet (POC times the
+            # mass left); the vessel's frame drifts on its own, so its grid is shifted onto the persons' below
+            pocs = [w * m.poc[plan] * m.mass[plan].sum(axis=(1, 2))[:, None, None] for w, m in maps]
+            pods = [m.pod(z_star, weather[plan], np.full(plan.size, 45.0)) for _, m in maps]
             for j, b in enumerate(plan.tolist()):
                 size = camera.footprint_size(z_star[j], cfg.camera_fov_deg, cfg.image_size, tangent="numpy")
                 kx, ky = _overlap_kernel(size[0], c), _overlap_kernel(size[1], c)
                 rx, ry = len(kx) // 2, len(ky) // 2
-                left = poc[j].copy()  # the POC the UAVs before this one leave after their looks
+                # the POC the UAVs before this one leave after their looks, each map's on the persons' grid
+                lefts = [_shift_onto(pocs[i][j], maps[i][1].offset[b] - belief.offset[b], c) for i in range(len(maps))]
                 here = belief.to_map(pose_c[b, :, :2], b)  # (U, 2) in the map frame
                 for u in range(n_u):
-                    value = pod[j] * _separable_sum(left, kx, ky)  # the POC a look centred on each cell removes
+                    value = sum(pods[i][j] * _separable_sum(lefts[i], kx, ky) for i in range(len(maps)))
                     dx = np.abs(centres[:, None] - here[u, 0])
                     dy = np.abs(centres[None, :] - here[u, 1])
                     travel = (np.maximum(dx, dy) if cfg.action_type == "continuous" else dx + dy) / cfg.max_speed
                     score = value / (travel + 1.0)
                     i, jj = np.unravel_index(int(np.argmax(score)), score.shape)
-                    targets[b, u, :2] = (np.array([i, jj]) + 0.5) * c + belief.offset[b]
+                    # the aim inside the cell: the R2 low-discrepancy sequence over the copy's steps and UAVs
+                    inside = np.modf(0.5 + (age[b] * n_u + u) * _R2)[0] if aim == "spread" else 0.5
+                    targets[b, u, :2] = (np.array([i, jj]) + inside) * c + belief.offset[b]
                     targets[b, u, 2] = z_star[j]
                     # claim: the chosen look's footprint removes its share for the UAVs after this one
                     x0, x1, y0, y1 = max(i - rx, 0), min(i + rx + 1, g), max(jj - ry, 0), min(jj + ry + 1, g)
                     kernel = np.outer(kx[x0 - (i - rx):len(kx) - (i + rx + 1 - x1)],
                                       ky[y0 - (jj - ry):len(ky) - (jj + ry + 1 - y1)])
-                    left[x0:x1, y0:y1] *= 1.0 - pod[j] * kernel
+                    for m_i, left in enumerate(lefts):
+                        left[x0:x1, y0:y1] *= 1.0 - pods[m_i][j] * kernel
             since[plan] = 0
         since[:] += 1
+        age[:] += 1
         return _steer(cfg, pose, targets.reshape(-1, 3))
 
     act.belief = belief  # type: ignore[attr-defined]
+    act.vessel_belief = vessel  # type: ignore[attr-defined]
     return act
+
+
+#: the R2 sequence's step (1/φ, 1/φ²) with φ the plastic number, the real root of x³ = x + 1
+_PLASTIC = 1.324717957244746
+_R2 = np.array([1.0 / _PLASTIC, 1.0 / _PLASTIC ** 2])
+
+
+def _shift_onto(grid: np.ndarray, shift: np.ndarray, cell: float) -> np.ndarray:
+    """``grid`` (g, g) of a map whose frame lies ``shift`` (2,) metres from another's, resampled onto that other
+    map's cells (nearest whole cell; what leaves the grid is dropped)."""
+    di, dj = (int(v) for v in np.rint(np.asarray(shift, dtype=np.float64) / cell))
+    out = np.zeros_like(grid)
+    g = grid.shape[0]
+    if abs(di) >= g or abs(dj) >= g:
+        return out
+    src = grid[max(0, -di):g - max(0, di), max(0, -dj):g - max(0, dj)]
+    out[max(0, di):max(0, di) + src.shape[0], max(0, dj):max(0, dj) + src.shape[1]] = src
+    return out
 
 
 def _overlap_kernel(width: float, cell: float) -> np.ndarray:
