@@ -1,7 +1,8 @@
 """What the team belief map costs, against the budgets of the map policy, side by side in one process:
 
 1. the batched VecEnv's step at 256 envs with the map (``belief_map=True``, v1) and without it (v0), and the map's
-   share of the step: its update (drift and Bayes' rule, ``BeliefMap.advect`` / ``update``) and the assembly of the
+   share of the step: its update (drift and Bayes' rule, ``BeliefMap.advect`` / ``update``, of the persons' map and
+   the vessel's) and the assembly of the
    observation keys ``"map"`` / ``"map_coarse"`` (``SimulationCore.observe_map``), timed inside the step;
 2. end-to-end training with the packaged YAML (``erppo.yml``, its DSA block included) on ``MaritimeSearch-v1``
    against ``MaritimeSearch-v0``, in agent-steps per second of ``model.learn`` after one warm-up rollout;
@@ -51,8 +52,10 @@ def measure_step(preset: str, n_envs: int, steps: int, with_map: bool, seed: int
                 spent[key] += time.perf_counter() - t
                 return out
             return wrapper
-        core.belief.update = timed(core.belief.update, "update")
-        core.belief.advect = timed(core.belief.advect, "update")
+        for belief in (core.belief, core.vessel_belief):  # the persons' map and the vessel's (map_objects="all")
+            if belief is not None:
+                belief.update = timed(belief.update, "update")
+                belief.advect = timed(belief.advect, "update")
         core.observe_map = timed(core.observe_map, "observation")
     actions = np.random.default_rng(seed).uniform(-1, 1, (steps, venv.num_envs, 3)).astype(np.float32)
     venv.reset()

@@ -209,6 +209,7 @@ class BeliefMap:
         self._age = np.zeros(self.n_envs)  # seconds since the episode's reset
         self._velocity = np.zeros((self.n_envs, 2))  # the known drift and spread, cached per weather and wind
         self._spread = np.zeros(self.n_envs)
+        self._support = np.zeros((self.n_envs, 4), dtype=np.int64)  # cells that may hold mass: x0, x1, y0, y1
         # coverage as the probability of having missed a person in the cell: (U, B, g+1, g+1) per UAV, (B, g+1, g+1);
         # the trash row and column hold 0 (outside the map counts as covered: there is nothing to find)
         self.coverage = bool(coverage)
@@ -325,6 +326,10 @@ class BeliefMap:
             prior[np.flatnonzero(empty), cell[:, 0], cell[:, 1]] = 1.0
         self._mass[idx] = 0.0
         self._mass[idx, :-1, :-1] = prior / prior.sum(axis=(1, 2), keepdims=True)
+        along_x, along_y = prior.any(axis=2), prior.any(axis=1)  # the prior's box of cells, (x0, x1, y0, y1)
+        g = self.cells
+        self._support[idx] = np.stack([np.argmax(along_x, axis=1), g - 1 - np.argmax(along_x[:, ::-1], axis=1),
+                                       np.argmax(along_y, axis=1), g - 1 - np.argmax(along_y[:, ::-1], axis=1)], axis=1)
         self._evidence[idx] = 1.0
         # a new episode's first looks ask the provider (the table is for weather that stays): the map of an episode
         # then depends on nothing before its reset
@@ -394,6 +399,9 @@ class BeliefMap:
                 sigma = math.sqrt(n * quantum) / self.cell_size
                 self._mass[envs, :g, :g] = gaussian_filter(self._mass[envs, :g, :g], sigma=(0.0, sigma, sigma),
                                                            mode="reflect", truncate=3.0)
+                reach = int(3.0 * sigma + 0.5)  # scipy's kernel radius at truncate=3
+                self._support[envs, 0::2] = np.maximum(self._support[envs, 0::2] - reach, 0)
+                self._support[envs, 1::2] = np.minimum(self._support[envs, 1::2] + reach, g - 1)
                 self._evidence[envs] = 1.0 + gaussian_filter(self._evidence[envs] - 1.0, sigma=(0.0, sigma, sigma),
                                                              mode="reflect", truncate=3.0)
                 self._pending[envs] -= n * quantum
@@ -403,7 +411,34 @@ class BeliefMap:
         """Bayes' rule for one step of looks: ``uav_positions`` (B, U, 3), ``weather`` (B, 4) (simulator order),
         ``sun_elevation`` (B,), ``detections`` (B, U, k, 7) rows ``class_id, confidence, u, v, w, h, object_id``
         (the object id is never read) in the detector's pixels. With ``env_indices`` (n,) only those envs look (the
-        arrays are still the whole batch's). Returns the probability of success gained (B,), or (n,) for a subset."""
+        arrays are still the whole batch's). Returns the probability of success gained (B,), or (n,) for a subset.
+
+        The vessel's map (``object_class`` 1) holds its mass in a few cells: a look of the whole batch visits only
+        the envs where some footprint meets the cells that hold mass (the others would remove nothing)."""
+        if self.object_class == 1 and env_indices is None:
+            near = self._near(np.asarray(uav_positions, dtype=np.float64))
+            if near.size < self.n_envs:
+                gained = np.zeros(self.n_envs)
+                if near.size:
+                    gained[near] = self._update(uav_positions, weather, sun_elevation, None, near)
+                if detections is not None:
+                    self._raise_detections(np.asarray(uav_positions, dtype=np.float64), np.asarray(detections),
+                                           np.arange(self.n_envs))
+                return gained
+        return self._update(uav_positions, weather, sun_elevation, detections, env_indices)
+
+    def _near(self, pos: np.ndarray) -> np.ndarray:
+        """Envs (n,) where some UAV's footprint meets the box of cells that may hold mass (``_support``: the prior's
+        cells, widened by every blur's reach; looks only remove mass)."""
+        c = self.cell_size
+        low, high = self._support[:, None, 0::2] * c, (self._support[:, None, 1::2] + 1) * c  # (B, 1, 2) metres
+        half = pos[..., 2:3] * self._half_per_metre  # (B, U, 2)
+        centre = pos[..., :2] - self.offset[:, None, :]
+        meets = np.all((centre + half > low) & (centre - half < high), axis=-1)  # (B, U)
+        return np.flatnonzero(meets.any(axis=1))
+
+    def _update(self, uav_positions: np.ndarray, weather: np.ndarray, sun_elevation: np.ndarray,
+                detections: np.ndarray | None, env_indices: np.ndarray | None) -> np.ndarray:
         pos = np.asarray(uav_positions, dtype=np.float64)
         n_all, n_u = pos.shape[:2]
         if n_all != self.n_envs:

@@ -6,8 +6,8 @@ Actions             continuous ``Box(-1, 1, (3,))`` or discrete ``Discrete(7)``
 Parallel API        yes (``maritime_env.env()`` is the AEC version)
 Manual control      no
 Agents              ``agents = ["uav_0", …, "uav_{n_uavs-1}"]`` (5 in the paper preset)
-Observation shape   ``Dict(map=Box(4, L, L), map_coarse=Box(5, G, G), obs=Box(obs_dim,), state=Box(state_dim,))``;
-                    paper preset: L = 7, G = 8, 59 and 169; ``belief_map=False`` (v0): ``obs`` and ``state`` (41)
+Observation shape   ``Dict(map=Box(5, L, L), map_coarse=Box(6, G, G), obs=Box(obs_dim,), state=Box(state_dim,))``;
+                    paper preset: L = 7, G = 8, 59 and 233; ``belief_map=False`` (v0): ``obs`` and ``state`` (41)
                     only; ``observation_format="flat"``: one Box of all keys flattened
 Observation values  ``obs``, ``state`` in [-1, 1]; ``map``, ``map_coarse`` in [0, 1]
 Render modes        ``"human"`` (pygame window, optional extra), ``"rgb_array"``
@@ -43,17 +43,19 @@ next 6              with ``observe_weather=True`` only: the observed weather as 
 last                sensed visibility, log scale: 0 ↔ 50 m, 1 ↔ 20 km
 ==================  ===========================================================================
 
-``state`` (``3U + 6O + 8 + 2G²`` elements): every UAV pose (as above, 3 each); every object (persons first, then
+``state`` (``3U + 6O + 8 + 3G²`` elements): every UAV pose (as above, 3 each); every object (persons first, then
 ships): 2x/A - 1, 2y/A - 1, is_person, is_ship, confirmed, team's best locational probability so far; weather: fog,
 rain (sliders), wave_length/20000, wave_amplitude/300; wind direction (cos, sin); sensed visibility;
-elapsed time step/max_steps; with the belief map, POC per block of the pooled map (scaled to the largest block),
-then the team's mean coverage per block (G² each, x-major).
+elapsed time step/max_steps; with the belief map, a person's POC per block of the pooled map (scaled to the largest
+block), the team's mean coverage per block, then the vessel's POC per block (G² each, x-major).
 
-``map`` (4, L, L) and ``map_coarse`` (5, G, G), with the belief map (``belief_map=True``, the v1 default): the team's
+``map`` (5, L, L) and ``map_coarse`` (6, G, G), with the belief map (``belief_map=True``, the v1 default): the team's
 probability of containment of a person (:mod:`maritime_env.belief`) around the UAV (L = ``map_crop`` cells; channels
-POC scaled to the map's peak, own coverage, team coverage, teammates / (U - 1); outside the map POC 0, coverage 1)
-and over the whole map in G × G blocks (G = ``map_coarse``; channels POC per block scaled to the largest block, own
-and team coverage, teammates / (U - 1), the UAV's own block). Coverage is 1 - Π(1 - POD · overlap) of the looks.
+POC scaled to the map's peak, own coverage, team coverage, teammates / (U - 1), the vessel's POC scaled to its peak;
+outside the map POC 0, coverage 1) and over the whole map in G × G blocks (G = ``map_coarse``; channels POC per block
+scaled to the largest block, own and team coverage, teammates / (U - 1), the UAV's own block, the vessel's POC per
+block). Coverage is 1 - Π(1 - POD · overlap) of the looks. The vessel's channels read 0 once it is confirmed, and
+always with ``map_objects="persons"``.
 
 Flat observations (``observation_format="flat"``): each agent's observation is one float32 Box of every key
 flattened in the Dict space's (sorted) key order: exactly ``gymnasium.spaces.flatten(dict_space, observation)`` of
@@ -127,7 +129,10 @@ Version history
 - v1: the team belief map in every env (``map``, ``map_coarse``, the pooled map in ``state``) and the ``"pos"``
   reward as the default, and the continuous action's third component a target altitude (``altitude_control="target"``;
   v0's climb rate is ``"rate"``); ``horizontal_control="waypoint"`` is an option. The physics is v0's.
-  ``parallel_env(**maritime_env.config.V0_OVERRIDES)`` is the v0 env, trajectories included.
+  ``parallel_env(**maritime_env.config.V0_OVERRIDES)`` is the v0 env, trajectories included. Before release, v1
+  gained the vessel's own map (``map_objects="all"``, the default: a fifth ``map`` channel, a sixth ``map_coarse``
+  one, G² more ``state`` elements, and POS pooled over the persons and the vessel); ``map_objects="persons"`` keeps
+  the earlier map and POS.
 - v0: initial release. Later v0 changes kept trajectories bit-identical for the same seeds and actions (faster
   reset, observation and info assembly; ``make_vec_env(..., infos="minimal")`` for VecEnvs that need only SB3's
   info keys); ``render_mode="human"`` and ``observation_format="flat"`` (interface only, same numbers); the info

@@ -276,3 +276,27 @@ def test_the_greedy_planner_finds_the_vessel_with_its_map_and_names_a_bad_aim():
     assert confirmed["all"] >= confirmed["persons"] + 0.25, confirmed  # objects per episode (2 persons, 1 vessel)
     with pytest.raises(ValueError, match="aim='middle': allowed"):
         greedy_pos_policy(venv, aim="middle")
+
+
+def test_the_vessel_map_skips_only_envs_where_no_look_meets_its_mass():
+    """A whole-batch look visits only the envs where a footprint meets the vessel's cells; forcing every env (the
+    env_indices path) gives the same map and the same gains."""
+    from maritime_env.belief import vessel_map
+
+    rng = np.random.default_rng(3)
+    skipping, every = vessel_map(SAR, 6, cells=32), vessel_map(SAR, 6, cells=32)
+    datum = rng.uniform(400, 1600, (6, 2))
+    weather = np.tile([0.1, 0.4, 3000.0, 60.0], (6, 1))
+    wind = np.tile([0.6, 0.8], (6, 1))
+    for m in (skipping, every):
+        m.reset(np.arange(6), datum)
+    for step in range(60):
+        near = datum[:, None, :] + rng.normal(0, 150, (6, 5, 2))  # UAVs around the datum, some over it
+        pos = np.concatenate([near, rng.uniform(20, 100, (6, 5, 1))], axis=-1)
+        a = skipping.update(pos, weather, np.full(6, 45.0))
+        b = every.update(pos, weather, np.full(6, 45.0), env_indices=np.arange(6))
+        np.testing.assert_allclose(a, b, atol=1e-12)
+        for m in (skipping, every):
+            m.advect(weather, wind)
+    np.testing.assert_allclose(skipping.mass, every.mass, atol=1e-12)
+    assert 0.2 < every.found.mean() < 1.0  # the looks did find part of it
