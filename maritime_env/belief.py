@@ -45,7 +45,7 @@ from maritime_env import weather as atmosphere
 from maritime_env.config import MaritimeSearchConfig, default_map_cells
 
 __all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity",
-           "map_weights", "vessel_map"]
+           "map_weights", "shift_onto", "vessel_map"]
 
 _PHASES = (np.arange(8) + 0.5) * (2.0 * math.pi / 8)
 #: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
@@ -162,6 +162,19 @@ def vessel_map(config: MaritimeSearchConfig, n_envs: int, cells: int | None = No
     """The vessel's map for ``n_envs`` envs (``object_class=1``, no coverage), or None when
     :func:`map_weights` gives it no weight."""
     return BeliefMap(config, n_envs, cells=cells, object_class=1) if map_weights(config)[1] > 0 else None
+
+
+def shift_onto(grid: np.ndarray, shift: np.ndarray, cell: float) -> np.ndarray:
+    """``grid`` (g, g) of a map whose frame lies ``shift`` (2,) metres from another's, resampled onto that other
+    map's cells (nearest whole cell; what leaves the grid is dropped)."""
+    di, dj = (int(v) for v in np.rint(np.asarray(shift, dtype=np.float64) / cell))
+    out = np.zeros_like(grid)
+    g = grid.shape[0]
+    if abs(di) >= g or abs(dj) >= g:
+        return out
+    src = grid[max(0, -di):g - max(0, di), max(0, -dj):g - max(0, dj)]
+    out[max(0, di):max(0, di) + src.shape[0], max(0, dj):max(0, dj) + src.shape[1]] = src
+    return out
 
 
 class BeliefMap:

@@ -150,6 +150,7 @@ from pettingzoo import ParallelEnv
 
 from maritime_env import camera
 from maritime_env.config import MaritimeSearchConfig, make_config
+from maritime_env.belief import shift_onto
 from maritime_env.core import MAP_CHANNELS, MAP_COARSE_CHANNELS, SimulationCore
 from maritime_env.viewer import HumanViewer, import_pygame
 
@@ -322,7 +323,12 @@ def render_rgb(core: SimulationCore, env_index: int) -> np.ndarray:
     belief = {}
     if core.belief is not None:  # the team's belief map under the UAVs, and their tracks
         g = core.map_cells
-        belief = {"poc": core._pooled()["poc"][b, :g, :g], "poc_offset": core.belief.offset[b],
+        pooled = core._pooled()
+        poc = pooled["poc"][b, :g, :g]
+        if core.vessel_belief is not None:  # the vessel's map on the persons' cells, each scaled to its own peak
+            poc = np.maximum(poc, shift_onto(pooled["vessel"][b, :g, :g],
+                                             core.vessel_belief.offset[b] - core.belief.offset[b], core.belief.cell_size))
+        belief = {"poc": poc, "poc_offset": core.belief.offset[b],
                   "tracks": core.tracks[b, :int(core.steps[b]) + 1]}
     mission = rendering.render_mission_map(
         cfg.area_size, core.uav_positions[b], footprints, core.object_positions[b], core.object_classes,

@@ -300,3 +300,16 @@ def test_the_vessel_map_skips_only_envs_where_no_look_meets_its_mass():
             m.advect(weather, wind)
     np.testing.assert_allclose(skipping.mass, every.mass, atol=1e-12)
     assert 0.2 < every.found.mean() < 1.0  # the looks did find part of it
+
+
+def test_shift_onto_moves_a_map_into_another_maps_frame():
+    """A cell i of a map whose frame lies one cell further along x is the other map's cell i + 1 (ground position
+    (i + 0.5) c + offset); what leaves the grid is dropped."""
+    from maritime_env.belief import shift_onto
+
+    grid = np.arange(16.0).reshape(4, 4)
+    out = shift_onto(grid, np.array([50.0, -50.0]), 50.0)
+    np.testing.assert_array_equal(out[1:, :3], grid[:3, 1:])
+    assert out[0].sum() == 0 and out[:, 3].sum() == 0
+    assert shift_onto(grid, np.array([400.0, 0.0]), 50.0).sum() == 0
+    np.testing.assert_array_equal(shift_onto(grid, np.array([10.0, -10.0]), 50.0), grid)  # under half a cell

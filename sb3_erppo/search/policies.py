@@ -410,7 +410,7 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
     :param replan_every: steps between re-plans (≥ 1)
     :param aim: ``"spread"`` (default) or ``"centre"`` (see **Aim**)
     """
-    from maritime_env.belief import BeliefMap, map_weights, vessel_map
+    from maritime_env.belief import BeliefMap, map_weights, shift_onto, vessel_map
 
     cfg = vec_env_config(venv)
     n_u, n_o = cfg.n_uavs, cfg.n_objects
@@ -474,7 +474,7 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
                 kx, ky = _overlap_kernel(size[0], c), _overlap_kernel(size[1], c)
                 rx, ry = len(kx) // 2, len(ky) // 2
                 # the POC the UAVs before this one leave after their looks, each map's on the persons' grid
-                lefts = [_shift_onto(pocs[i][j], maps[i][1].offset[b] - belief.offset[b], c) for i in range(len(maps))]
+                lefts = [shift_onto(pocs[i][j], maps[i][1].offset[b] - belief.offset[b], c) for i in range(len(maps))]
                 here = belief.to_map(pose_c[b, :, :2], b)  # (U, 2) in the map frame
                 for u in range(n_u):
                     value = sum(pods[i][j] * _separable_sum(lefts[i], kx, ky) for i in range(len(maps)))
@@ -506,19 +506,6 @@ def greedy_pos_policy(venv: Any, cells: int | None = None, replan_every: int = 1
 #: the R2 sequence's step (1/φ, 1/φ²) with φ the plastic number, the real root of x³ = x + 1
 _PLASTIC = 1.324717957244746
 _R2 = np.array([1.0 / _PLASTIC, 1.0 / _PLASTIC ** 2])
-
-
-def _shift_onto(grid: np.ndarray, shift: np.ndarray, cell: float) -> np.ndarray:
-    """``grid`` (g, g) of a map whose frame lies ``shift`` (2,) metres from another's, resampled onto that other
-    map's cells (nearest whole cell; what leaves the grid is dropped)."""
-    di, dj = (int(v) for v in np.rint(np.asarray(shift, dtype=np.float64) / cell))
-    out = np.zeros_like(grid)
-    g = grid.shape[0]
-    if abs(di) >= g or abs(dj) >= g:
-        return out
-    src = grid[max(0, -di):g - max(0, di), max(0, -dj):g - max(0, dj)]
-    out[max(0, di):max(0, di) + src.shape[0], max(0, dj):max(0, dj) + src.shape[1]] = src
-    return out
 
 
 def _overlap_kernel(width: float, cell: float) -> np.ndarray:
