@@ -146,6 +146,9 @@ NEUTRAL_FIELDS: dict[str, Any] = {"horizontal_control": "velocity", "waypoint_ra
                                   "map_objects": "persons"}
 #: what the profiles whose runs predate the vessel's map pin (their env_config): the persons' map only, as they ran
 PERSONS_MAP = {"map_objects": "persons"}
+#: their notes say so, and what else changed since (not in a fingerprint: the code is the commit's)
+PREDATES = ("; its committed runs predate the vessel's map (map_objects='persons' pinned) and the greedy planner's "
+            "spread aim (its reference and kickstart runs aimed at cell centres)")
 #: profile fields that say what the profile plans, not how a run runs: a fingerprint leaves them out
 PLAN_ONLY_FIELDS = ("seeds", "action_types", "reference_presets", "notes")
 OFF_POLICY = ("sac", "ddqn")
@@ -216,7 +219,7 @@ PROFILES: dict[str, Profile] = {
         eval_episodes=100, eval_envs=8, curve_points=8, curve_episodes=32,
         retrain={"pretrain_timesteps": 72_000, "retrain_timesteps": 72_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": ROUGH_OCEAN},
-        notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence",
+        notes="easy preset, small budgets: a pipeline-scale comparison, far from convergence" + PREDATES,
         reference_presets=("paper",),
     ),
     "full": Profile(
@@ -227,7 +230,7 @@ PROFILES: dict[str, Profile] = {
         retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
                  "action_type": "continuous", "ocean": {"fog_range": (0.1, 0.3), "rain_range": (0.3, 1.0),
                                                         "wave_amplitude_range": (40.0, 80.0)}},
-        notes="paper preset, the YAMLs' budgets; resumable, needs a cluster or days",
+        notes="paper preset, the YAMLs' budgets; resumable, needs a cluster or days" + PREDATES,
     ),
     "sar": _SAR_PROFILE,
     # sar in harsh, changing weather (the storm preset): the ER ablation's third ocean (the issue "benchmark v2" asks
@@ -238,7 +241,7 @@ PROFILES: dict[str, Profile] = {
                      dsa_overrides=dict(_SAR_PROFILE.dsa_overrides),
                      off_policy_overrides=dict(_SAR_PROFILE.off_policy_overrides),
                      notes="storm preset (sar in harsh, changing weather), v1 env and POS reward, 5M agent-steps per "
-                           "learner: the ER ablation in harsh, changing weather"),
+                           "learner: the ER ablation in harsh, changing weather" + PREDATES),
     # the paper's table (area, altitude band, horizon, 1 m/step, weather ranges, team) on the v1 env and the POS
     # reward: the block after sar in the issue "benchmark v2"'s order; its question is whether ERPPO beats the datum
     # rule, which a team that can fly only 200 m per episode makes strong (its runs predate the vessel's map: the
@@ -251,7 +254,7 @@ PROFILES: dict[str, Profile] = {
         retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
                  "action_type": "discrete", "ocean": UNSEEN_SEA, "references": RETRAIN_REFERENCES},
         notes="paper preset (the paper's table), v1 env and POS reward, 2M agent-steps per learner (discrete learners: "
-              "1M of them kickstart from the greedy planner, the packaged YAML's)",
+              "1M of them kickstart from the greedy planner, the packaged YAML's)" + PREDATES,
     ),
 }
 

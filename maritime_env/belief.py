@@ -29,8 +29,9 @@ vessel in distress starts at the datum itself (the datum is its last known posit
 cell; it drifts with a vessel's leeway (3 % of the wind against a person's 0.96 %) and the Stokes drift its hull
 feels, and spreads with a vessel's leeway σ; its POD is :class:`SensorPOD` of the vessel (never hidden by troughs).
 :func:`map_weights` pools the two by count: POS = w_person · POS_person + w_vessel · POS_vessel, the expected share
-of the objects found, and the pooled POC the expected share of the objects not found yet per cell. Further ships
-(``n_ships > 1``) start anywhere in the area and are in no map.
+of the objects found. The observation keeps them apart (a channel each, read on the persons' cells, each scaled to
+its own peak). Further ships (``n_ships > 1``) start anywhere in the area and are in no map; their detections raise
+the vessel's map where it holds mass.
 """
 
 from __future__ import annotations
@@ -69,8 +70,7 @@ class SensorPOD:
     confidence's log-odds noise."""
 
     def __init__(self, config: MaritimeSearchConfig, object_class: int = 0) -> None:
-        if object_class not in (0, 1):
-            raise ValueError(f"object_class={object_class!r}: allowed 0 (person) or 1 (vessel)")
+        _check_class(object_class)
         self.config = config
         self.object_class = int(object_class)
         self._footprint_per_metre = tuple(float(v) for v in camera.footprint_size(
@@ -121,6 +121,7 @@ def known_drift_velocity(config: MaritimeSearchConfig, weather: np.ndarray, wind
     observed weather: the class's mean downwind leeway for the wind the sea state implies (no per-object offset, the
     crosswind side unknown: its mean is 0), plus the surface Stokes drift of the dominant wave (the share a vessel's
     hull feels, :func:`maritime_env.ocean.stokes_depth_factor`), along the wind direction (B, 2)."""
+    _check_class(object_class)
     w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
     wind = ocean.wind_speed_from_waves(w[:, 3])
     stokes = ocean.stokes_drift_speed(w[:, 2], w[:, 3])
@@ -135,6 +136,7 @@ def drift_spread_rate(config: MaritimeSearchConfig, weather: np.ndarray, object_
     :func:`known_drift_velocity`, from the published leeway spread (:data:`maritime_env.ocean.LEEWAY`): the downwind
     σ, and across the wind the crosswind leeway of an unknown side plus its σ, averaged over the two axes (the map
     blurs isotropically)."""
+    _check_class(object_class)
     w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
     wind = ocean.wind_speed_from_waves(w[:, 3])
     _, down_sigma, cross, cross_sigma = ocean.LEEWAY[object_class]
@@ -145,6 +147,11 @@ def default_cells(config: MaritimeSearchConfig) -> int:
     """Cells per side: the area divided into squares no wider than the camera footprint at the middle of the start
     altitude band (the altitudes a search flies at), so one look covers about one cell."""
     return default_map_cells(config)
+
+
+def _check_class(object_class: object) -> None:
+    if isinstance(object_class, bool) or object_class not in (0, 1):
+        raise ValueError(f"object_class={object_class!r}: allowed 0 (person) or 1 (vessel)")
 
 
 def map_weights(config: MaritimeSearchConfig) -> tuple[float, float]:
@@ -202,8 +209,7 @@ class BeliefMap:
                  object_class: int = 0) -> None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise ValueError(f"n_envs={n_envs!r}: allowed an integer >= 1")
-        if isinstance(object_class, bool) or object_class not in (0, 1):
-            raise ValueError(f"object_class={object_class!r}: allowed 0 (person) or 1 (vessel)")
+        _check_class(object_class)
         self.object_class = int(object_class)
         cells = default_cells(config) if cells is None else cells
         if isinstance(cells, bool) or not isinstance(cells, (int, np.integer)) or not 1 <= cells <= 1024:
@@ -428,15 +434,23 @@ class BeliefMap:
 
         The vessel's map (``object_class`` 1) holds its mass in a few cells: a look of the whole batch visits only
         the envs where some footprint meets the cells that hold mass (the others would remove nothing)."""
-        if self.object_class == 1 and env_indices is None:
-            near = self._near(np.asarray(uav_positions, dtype=np.float64))
+        if self.object_class == 1 and env_indices is None and not self.coverage:
+            pos = np.asarray(uav_positions, dtype=np.float64)
+            if pos.shape[0] != self.n_envs or pos.ndim != 3:
+                raise ValueError(f"uav_positions has shape {pos.shape}: allowed ({self.n_envs}, n_uavs, 3)")
+            near = self._near(pos)
             if near.size < self.n_envs:
                 gained = np.zeros(self.n_envs)
                 if near.size:
-                    gained[near] = self._update(uav_positions, weather, sun_elevation, None, near)
+                    gained[near] = self._update(pos, weather, sun_elevation, None, near)
+                far = np.setdiff1d(np.arange(self.n_envs), near, assume_unique=True)
+                # the far envs' POD bookkeeping (weather and sun seen, tables built) as if they had looked, so that
+                # a later look reads the POD the whole-batch path would
+                w = np.asarray(weather, dtype=np.float64).reshape(-1, 4)
+                sun = np.asarray(sun_elevation, dtype=np.float64).reshape(-1)
+                self._pod(pos[far, :, 2], w[far], sun[far], far, False)
                 if detections is not None:
-                    self._raise_detections(np.asarray(uav_positions, dtype=np.float64), np.asarray(detections),
-                                           np.arange(self.n_envs))
+                    self._raise_detections(pos, np.asarray(detections), np.arange(self.n_envs))
                 return gained
         return self._update(uav_positions, weather, sun_elevation, detections, env_indices)
 
@@ -564,8 +578,8 @@ class BeliefMap:
         """Detections (n,) of the map's class of confidence ``confidence`` at ground positions ``ground_xy`` (n, 2)
         [m] in envs ``env_index``: each multiplies its cell's evidence by the likelihood ratio c / (1 − c) (capped at
         :data:`MAX_LIKELIHOOD_RATIO`), and a confirmation (c ≥ ``confirm_threshold``) sets it to 0: that person is
-        found, and the map describes the ones not found yet; the vessel's map (one object) then reads 0 everywhere.
-        Outside the map they are ignored (a vessel's confirmation there still clears its map)."""
+        found, and the map describes the ones not found yet; the vessel's map (one object) then reads 0 everywhere,
+        if the confirmation lies in a cell that holds its mass. Outside the map they are ignored."""
         env_index = np.asarray(env_index, dtype=np.int64).reshape(-1)
         if env_index.size == 0:
             return
@@ -578,8 +592,12 @@ class BeliefMap:
         confirmed = c >= self.config.confirm_threshold
         ratio = np.where(confirmed, 0.0, ratio)
         np.multiply.at(self._evidence, (env_index[ok], cell[ok, 0], cell[ok, 1]), ratio[ok])
-        if self.object_class == 1 and confirmed.any():  # the vessel's map is of one object: confirmed, it is found
-            self._evidence[np.unique(env_index[confirmed])] = 0.0
+        # the vessel's map is of one object: confirmed where it may be (a cell that holds mass), it is found; a
+        # confirmation elsewhere (clutter, or another ship) does not clear it
+        where = confirmed & ok
+        if self.object_class == 1 and where.any():
+            held = self._mass[env_index[where], cell[where, 0], cell[where, 1]] > 0.0
+            self._evidence[np.unique(env_index[where][held])] = 0.0
 
     def _raise_detections(self, pos: np.ndarray, detections: np.ndarray, rows: np.ndarray) -> None:
         cfg = self.config

@@ -183,10 +183,10 @@ class MaritimeSearchConfig:
     each agent's observation gains the keys ``"map"`` (an egocentric crop) and ``"map_coarse"`` (the whole map,
     pooled), and ``"state"`` the pooled team map. False: the v0 observation (``"obs"`` and ``"state"`` only)."""
     map_objects: str = "all"
-    """Which search objects the belief map models. ``"all"``: every person and the vessel, each class on a grid of
-    its own (its prior, its known drift, its POD), pooled by count: the ``"map"`` keys' POC is the expected share of
-    the objects not found yet per cell, and the ``"pos"`` reward's POS the expected share found. ``"persons"``:
-    persons only (the vessel is in no map, and POS is a person's probability of success)."""
+    """Which search objects the belief map models. ``"all"``: the persons and the vessel, each class on a grid of
+    its own (its prior, its known drift, its POD): the ``"map"`` keys show each in its own channel, and the ``"pos"``
+    reward's POS pools them by count (the expected share of the objects found). ``"persons"``: persons only (the
+    vessel's channels read 0, and POS is a person's probability of success)."""
     map_cells: int | None = None
     """Cells per side of the belief map (cell size ``area_size / map_cells``). None: the smallest multiple of
     ``map_coarse`` at least :func:`maritime_env.belief.default_cells` (cells about one camera footprint wide at the

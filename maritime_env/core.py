@@ -750,12 +750,16 @@ class SimulationCore:
         if self._map_cache[0] == self._map_version:
             return self._map_cache[1]
         belief = self.belief
-        poc, poc_blocks = self._scaled(belief)
+        poc, poc_blocks = self._scaled(belief._mass, belief._evidence)
         vessel = self.vessel_belief
         if vessel is None:
             vessel_poc, vessel_blocks = np.zeros_like(poc), np.zeros_like(poc_blocks)
-        else:
-            vessel_poc, vessel_blocks = self._scaled(vessel)
+        else:  # the vessel's map drifts in a frame of its own: read on the persons' cells, which the UAVs' cells index
+            g = self.map_cells
+            shift = np.rint((vessel.offset - belief.offset) / belief.cell_size).astype(np.int64)  # (B, 2) cells
+            mass = _shift_cells(vessel._mass[:, :g, :g], shift)
+            evidence = _shift_cells(vessel._evidence, shift)
+            vessel_poc, vessel_blocks = self._scaled(np.pad(mass, ((0, 0), (0, 1), (0, 1))), evidence)
         team_blocks = belief.team_block_coverage
         cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size).astype(np.int64)
         pooled = {"poc_blocks": poc_blocks, "team_blocks": team_blocks, "poc": poc, "cells": cells,
@@ -763,12 +767,12 @@ class SimulationCore:
         self._map_cache = (self._map_version, pooled)
         return pooled
 
-    def _scaled(self, belief: BeliefMap) -> tuple[np.ndarray, np.ndarray]:
-        """A map's POC per cell (B, g+1, g+1) scaled to its largest cell (0 in the trash row and column) and per block
-        (B, G, G) scaled to its largest block."""
+    def _scaled(self, map_mass: np.ndarray, map_evidence: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A map's POC (its mass (B, g+1, g+1) times its evidence (B, g, g)) per cell (B, g+1, g+1) scaled to its
+        largest cell (0 in the trash row and column) and per block (B, G, G) scaled to its largest block."""
         g = self.map_cells
-        mass = np.zeros_like(belief._mass)
-        np.multiply(belief._mass[:, :g, :g], belief._evidence, out=mass[:, :g, :g])
+        mass = np.zeros_like(map_mass)
+        np.multiply(map_mass[:, :g, :g], map_evidence, out=mass[:, :g, :g])
         peak = mass.reshape(self.n_envs, -1).max(axis=1)[:, None, None]
         poc = mass / np.where(peak > 0, peak, 1.0)
         # below a millionth of the peak a cell reads 0: the blur leaves values that would be float32 denormals,
@@ -977,6 +981,20 @@ class SimulationCore:
         """A generator for display-only rendering that never perturbs the simulation's streams."""
         b = env_index
         return np.random.default_rng([int(self._render_keys[b]), int(self.episodes[b]), int(self.steps[b]), uav_index])
+
+
+def _shift_cells(grids: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """(B, g, g) grids moved by whole cells, ``shift`` (B, 2): ``out[b, i + dx, j + dy] = grids[b, i, j]``, 0 where
+    nothing lands (:func:`maritime_env.belief.shift_onto`, for a batch)."""
+    g = grids.shape[1]
+    if not shift.any():
+        return grids
+    i = np.arange(g)[None, :] - shift[:, :1]  # (B, g): the source row of each row
+    j = np.arange(g)[None, :] - shift[:, 1:]
+    ok_i, ok_j = (i >= 0) & (i < g), (j >= 0) & (j < g)
+    rows = np.take_along_axis(grids, np.clip(i, 0, g - 1)[:, :, None], axis=1)
+    out = np.take_along_axis(rows, np.clip(j, 0, g - 1)[:, None, :], axis=2)
+    return out * (ok_i[:, :, None] & ok_j[:, None, :])
 
 
 def _label_rows(rows: Any, scene: Any, k: int, name: str) -> np.ndarray:

@@ -125,9 +125,11 @@ def frames_source(venv: Any) -> Any:
 
 
 def set_pod_provider(venv: Any, pod: Any) -> int:
-    """Give every belief map of a maritime VecEnv (batched or SuperSuit, under any VecEnv wrappers) the POD provider
-    ``pod`` (:class:`maritime_env.belief.PODProvider`); returns how many oceans' maps it reached. The maps' POD tables are
-    rebuilt from it. Raises ``ValueError`` when the env keeps no belief map (``belief_map=False``)."""
+    """Give every persons' belief map of a maritime VecEnv (batched or SuperSuit, under any VecEnv wrappers) the POD
+    provider ``pod`` (:class:`maritime_env.belief.PODProvider`, a person's POD); returns how many oceans' maps it
+    reached. The maps' POD tables are rebuilt from it. The vessel's map (``map_objects="all"``) keeps the vessel's
+    :class:`~maritime_env.belief.SensorPOD`. Raises ``ValueError`` when the env keeps no belief map
+    (``belief_map=False``)."""
     env = venv
     while env is not None and not hasattr(env, "core") and not hasattr(env, "_copies"):
         env = getattr(env, "venv", None)

@@ -286,12 +286,14 @@ def test_the_vessel_map_skips_only_envs_where_no_look_meets_its_mass():
     rng = np.random.default_rng(3)
     skipping, every = vessel_map(SAR, 6, cells=32), vessel_map(SAR, 6, cells=32)
     datum = rng.uniform(400, 1600, (6, 2))
-    weather = np.tile([0.1, 0.4, 3000.0, 60.0], (6, 1))
+    weather = np.tile([0.9, 0.9, 3000.0, 75.0], (6, 1))  # a POD that the altitude table interpolates
     wind = np.tile([0.6, 0.8], (6, 1))
     for m in (skipping, every):
         m.reset(np.arange(6), datum)
     for step in range(60):
         near = datum[:, None, :] + rng.normal(0, 150, (6, 5, 2))  # UAVs around the datum, some over it
+        if step < 10:
+            near[5] += 1500.0  # env 5 looks far from the vessel first: its first look at it comes later
         pos = np.concatenate([near, rng.uniform(20, 100, (6, 5, 1))], axis=-1)
         a = skipping.update(pos, weather, np.full(6, 45.0))
         b = every.update(pos, weather, np.full(6, 45.0), env_indices=np.arange(6))
@@ -299,7 +301,7 @@ def test_the_vessel_map_skips_only_envs_where_no_look_meets_its_mass():
         for m in (skipping, every):
             m.advect(weather, wind)
     np.testing.assert_allclose(skipping.mass, every.mass, atol=1e-12)
-    assert 0.2 < every.found.mean() < 1.0  # the looks did find part of it
+    assert 0.05 < every.found.mean() < 1.0  # the looks did find part of it
 
 
 def test_shift_onto_moves_a_map_into_another_maps_frame():

@@ -229,3 +229,26 @@ def test_an_episode_replayed_from_its_seed_gives_the_same_map_and_rewards():
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
     np.testing.assert_array_equal(runs[0][2], runs[1][2])
+
+
+def test_the_vessel_channels_are_read_on_the_persons_cells_after_drift():
+    """The vessel's map drifts in a frame of its own (a vessel's leeway is about 3x a person's); its channels are
+    shifted onto the persons' cells, which the UAVs' crops and blocks index: after many steps of drift in a strong
+    wind, the vessel's peak in "map_coarse" and the state is where its own map puts it on the ground."""
+    from maritime_env.belief import shift_onto
+
+    env = maritime_env.parallel_env("sar", weather_change_std=0.0, max_steps=300)
+    env.reset(seed=5, options={"weather": {"fog": 0.0, "rain": 0.0, "wave_length": 600.0, "wave_amplitude": 80.0}})
+    core, cfg = env.core, env.config
+    hold = 2.0 * (100.0 - cfg.min_altitude) / (cfg.max_altitude - cfg.min_altitude) - 1.0  # hover high, far
+    away = {a: np.array([0.0, 0.0, hold], np.float32) for a in env.agents}
+    for _ in _play(env, 250, None, away):
+        pass
+    person, vessel = core.belief, core.vessel_belief
+    shift = (vessel.offset[0] - person.offset[0]) / person.cell_size
+    assert np.abs(shift).max() >= 1.5  # the frames have drifted apart by more than a cell
+    g = core.map_cells
+    expected = shift_onto(vessel.mass[0] * vessel._evidence[0], vessel.offset[0] - person.offset[0], person.cell_size)
+    pooled = core._pooled()["vessel"][0, :g, :g]
+    assert np.unravel_index(np.argmax(pooled), pooled.shape) == np.unravel_index(np.argmax(expected), expected.shape)
+    np.testing.assert_allclose(pooled, expected / expected.max(), atol=1e-6)

@@ -3,8 +3,9 @@
 
 M̂(x, t, W) is the probability that a look from a pose fails to confirm what is in view (the survey's label
 "unconfirmed"), so 1 − M̂ is a learned probability of detection: :class:`AmbiguityPOD` gives it to the simulator's
-belief map (``maritime_env.vec_env.set_pod_provider(venv, AmbiguityPOD(learner, config))``), whose ``"pos"``
-reward and map observations then follow what the learner has seen, instead of the analytic sensor model. The
+persons' belief map (``maritime_env.vec_env.set_pod_provider(venv, AmbiguityPOD(learner, config))``), whose part
+of the ``"pos"`` reward and map observations then follows what the learner has seen, instead of the analytic sensor
+model (the vessel's map keeps the vessel's sensor model). The
 provider's call has only (altitude, weather, sun); the learner's other inputs are fixed: the look is at the datum
 (``datum_distance`` 0) at the area's centre, at step 0. M̂ is fitted on looks at every object class in view, so on a
 task where ships dominate the survey it is an optimistic POD for persons; the default provider
