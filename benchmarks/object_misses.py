@@ -14,10 +14,10 @@ state at reset (wave amplitude below or above the preset range's middle; on a pr
 episode, such as ``storm``, that is the start's), since sea state sets the drift the belief map assumes and what a
 camera resolves.
 
-It also checks the belief map's calibration per sea-state band (``calibration``), at each episode's last step before
-its end: the persons' map's POS (what the map says the looks achieved), the team's coverage of each person's true
-cell (what the looks achieved where the persons really were, by the same per-look POD), and the share of persons
-confirmed by then (what happened). A map whose POS runs ahead of the confirmations while the coverage at the truth
+It also checks the belief map's calibration per sea-state band (``calibration``): at each episode's last step before
+its end, the persons' map's POS (what the map says the looks achieved) and the team's coverage of each person's true
+cell (what the looks achieved where the persons really were, by the same per-look POD), against the share of persons
+confirmed in the episode (what happened). A map whose POS runs ahead of the confirmations while the coverage at the truth
 keeps up with it counts looks it did not make: the greedy planner with ``aim="centre"`` (``greedy_centre``), whose
 footprint, narrower than a cell at the low altitudes of rough seas, keeps returning to the same patch of a cell
 while the map spreads each look over the whole cell.
@@ -68,11 +68,11 @@ def play(policy_for: Any, action_type: str, preset: str, seed: int, n_episodes: 
     waves = np.full(n_episodes, np.nan)
     last: dict[str, np.ndarray] = {}
     n_p = cfg.n_persons
-    # the map's calibration, at each episode's last step before its end (the env's map after it is the next one's):
-    # the persons' map's POS, the team's coverage of each person's true cell, and whether that person was confirmed
+    # the map's calibration: at each episode's last step before its end (the env's map after it is the next one's),
+    # the persons' map's POS and the team's coverage of each person's true cell; against whether each person was
+    # confirmed by the episode's end
     map_pos = np.full(n_episodes, np.nan)
     coverage = np.full((n_episodes, n_p), np.nan)
-    confirmed_then = np.zeros((n_episodes, n_p), dtype=bool)
 
     def on_step(env: Any, obs: Any, actions: Any, infos: Any, episode: np.ndarray) -> None:
         playing = episode.reshape(-1, n_u)[:, 0]
@@ -87,7 +87,6 @@ def play(policy_for: Any, action_type: str, preset: str, seed: int, n_episodes: 
             team = belief.team_coverage[rows_now[:, None], ij[..., 0], ij[..., 1]]
             coverage[playing[rows_now]] = np.where(on_map, team, 0.0)
             map_pos[playing[rows_now]] = belief.found[rows_now]
-            confirmed_then[playing[rows_now]] = core.confirmed[rows_now, :n_p]
         if actions is None:  # a reset: the episodes' sea state, drawn at reset, and what the first frames saw
             lp = np.asarray(source.current_frames.locational_probabilities).reshape(-1, n_u, n_o).max(axis=1)
             for c in np.flatnonzero(playing >= 0):
@@ -112,7 +111,7 @@ def play(policy_for: Any, action_type: str, preset: str, seed: int, n_episodes: 
     if n_p and not np.isnan(map_pos).any():
         out["calibration"] = {band: {"map_pos": float(np.mean(map_pos[sel])),
                                      "coverage_at_truth": float(np.mean(coverage[sel])),
-                                     "persons_confirmed": float(np.mean(confirmed_then[sel]))} if sel.any() else None
+                                     "persons_confirmed": float(np.mean(confirmed[sel, :n_p]))} if sel.any() else None
                               for band, sel in (("calm", ~rough), ("rough", rough))}
     for name, cols in classes.items():
         c, s = confirmed[:, cols], seen[:, cols]
