@@ -46,7 +46,7 @@ from maritime_env import weather as atmosphere
 from maritime_env.config import MaritimeSearchConfig, default_map_cells
 
 __all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity",
-           "map_weights", "shift_onto", "vessel_map"]
+           "map_weights", "shift_cells", "shift_onto", "vessel_map"]
 
 _PHASES = (np.arange(8) + 0.5) * (2.0 * math.pi / 8)
 #: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
@@ -174,14 +174,22 @@ def vessel_map(config: MaritimeSearchConfig, n_envs: int, cells: int | None = No
 def shift_onto(grid: np.ndarray, shift: np.ndarray, cell: float) -> np.ndarray:
     """``grid`` (g, g) of a map whose frame lies ``shift`` (2,) metres from another's, resampled onto that other
     map's cells (nearest whole cell; what leaves the grid is dropped)."""
-    di, dj = (int(v) for v in np.rint(np.asarray(shift, dtype=np.float64) / cell))
-    out = np.zeros_like(grid)
-    g = grid.shape[0]
-    if abs(di) >= g or abs(dj) >= g:
-        return out
-    src = grid[max(0, -di):g - max(0, di), max(0, -dj):g - max(0, dj)]
-    out[max(0, di):max(0, di) + src.shape[0], max(0, dj):max(0, dj) + src.shape[1]] = src
-    return out
+    cells = np.rint(np.asarray(shift, dtype=np.float64).reshape(1, 2) / cell).astype(np.int64)
+    return shift_cells(np.asarray(grid)[None], cells)[0]
+
+
+def shift_cells(grids: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """(B, g, g) grids moved by whole cells, ``shift`` (B, 2) ints: ``out[b, i + dx, j + dy] = grids[b, i, j]``, 0
+    where nothing lands (:func:`shift_onto` for a batch)."""
+    g = grids.shape[1]
+    if not shift.any():
+        return grids.copy()
+    i = np.arange(g)[None, :] - shift[:, :1]  # (B, g): the source row of each row
+    j = np.arange(g)[None, :] - shift[:, 1:]
+    ok_i, ok_j = (i >= 0) & (i < g), (j >= 0) & (j < g)
+    rows = np.take_along_axis(grids, np.clip(i, 0, g - 1)[:, :, None], axis=1)
+    out = np.take_along_axis(rows, np.clip(j, 0, g - 1)[:, None, :], axis=2)
+    return out * (ok_i[:, :, None] & ok_j[:, None, :])
 
 
 class BeliefMap:

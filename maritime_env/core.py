@@ -24,7 +24,7 @@ import numpy as np
 
 from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
-from maritime_env.belief import BeliefMap, map_weights, vessel_map
+from maritime_env.belief import BeliefMap, map_weights, shift_cells, vessel_map
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
 __all__ = ["DISCRETE_MOVES", "MAP_CHANNELS", "MAP_COARSE_CHANNELS", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays",
@@ -757,8 +757,8 @@ class SimulationCore:
         else:  # the vessel's map drifts in a frame of its own: read on the persons' cells, which the UAVs' cells index
             g = self.map_cells
             shift = np.rint((vessel.offset - belief.offset) / belief.cell_size).astype(np.int64)  # (B, 2) cells
-            mass = _shift_cells(vessel._mass[:, :g, :g], shift)
-            evidence = _shift_cells(vessel._evidence, shift)
+            mass = shift_cells(vessel._mass[:, :g, :g], shift)
+            evidence = shift_cells(vessel._evidence, shift)
             vessel_poc, vessel_blocks = self._scaled(np.pad(mass, ((0, 0), (0, 1), (0, 1))), evidence)
         team_blocks = belief.team_block_coverage
         cells = np.floor((self.uav_positions[..., :2] - belief.offset[:, None, :]) / belief.cell_size).astype(np.int64)
@@ -981,20 +981,6 @@ class SimulationCore:
         """A generator for display-only rendering that never perturbs the simulation's streams."""
         b = env_index
         return np.random.default_rng([int(self._render_keys[b]), int(self.episodes[b]), int(self.steps[b]), uav_index])
-
-
-def _shift_cells(grids: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """(B, g, g) grids moved by whole cells, ``shift`` (B, 2): ``out[b, i + dx, j + dy] = grids[b, i, j]``, 0 where
-    nothing lands (:func:`maritime_env.belief.shift_onto`, for a batch)."""
-    g = grids.shape[1]
-    if not shift.any():
-        return grids
-    i = np.arange(g)[None, :] - shift[:, :1]  # (B, g): the source row of each row
-    j = np.arange(g)[None, :] - shift[:, 1:]
-    ok_i, ok_j = (i >= 0) & (i < g), (j >= 0) & (j < g)
-    rows = np.take_along_axis(grids, np.clip(i, 0, g - 1)[:, :, None], axis=1)
-    out = np.take_along_axis(rows, np.clip(j, 0, g - 1)[:, None, :], axis=2)
-    return out * (ok_i[:, :, None] & ok_j[:, None, :])
 
 
 def _label_rows(rows: Any, scene: Any, k: int, name: str) -> np.ndarray:
