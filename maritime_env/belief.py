@@ -46,7 +46,8 @@ from maritime_env import weather as atmosphere
 from maritime_env.config import MaritimeSearchConfig, default_map_cells
 
 __all__ = ["BeliefMap", "PODProvider", "SensorPOD", "default_cells", "drift_spread_rate", "known_drift_velocity",
-           "map_weights", "shift_cells", "shift_onto", "vessel_map"]
+           "map_weights", "pooled_found", "shift_cells", "shift_onto",
+           "vessel_map"]
 
 _PHASES = (np.arange(8) + 0.5) * (2.0 * math.pi / 8)
 #: cap of a detection's likelihood ratio (a confidence of 0.99 and above counts as 0.99)
@@ -163,6 +164,15 @@ def map_weights(config: MaritimeSearchConfig) -> tuple[float, float]:
     if total == 0:
         return 1.0, 0.0
     return config.n_persons / total, vessel / total
+
+
+def pooled_found(person: BeliefMap, vessel: BeliefMap | None, config: MaritimeSearchConfig) -> np.ndarray:
+    """(B,) the probability of success of the persons' map pooled with the vessel's by :func:`map_weights` (the
+    expected share of the objects found); the persons' alone without a vessel's map."""
+    if vessel is None:
+        return person.found
+    w_person, w_vessel = map_weights(config)
+    return w_person * person.found + w_vessel * vessel.found
 
 
 def vessel_map(config: MaritimeSearchConfig, n_envs: int, cells: int | None = None) -> BeliefMap | None:

@@ -24,7 +24,7 @@ import numpy as np
 
 from maritime_env import camera, detection, ocean, weather
 from maritime_env._buffers import BufferRing
-from maritime_env.belief import BeliefMap, map_weights, shift_cells, vessel_map
+from maritime_env.belief import BeliefMap, pooled_found, shift_cells, vessel_map
 from maritime_env.config import WEATHER_SCALES, MaritimeSearchConfig
 
 __all__ = ["DISCRETE_MOVES", "MAP_CHANNELS", "MAP_COARSE_CHANNELS", "RNG_CHUNK", "WEATHER_KEYS", "FrameArrays",
@@ -229,10 +229,9 @@ class SimulationCore:
 
         # --- the team's belief map (config.belief_map): planner state that the observations and the "pos" reward read
         self.belief: BeliefMap | None = None
-        #: with ``map_objects="all"``: the vessel's map (:func:`maritime_env.belief.vessel_map`), pooled with the
-        #: persons' (``belief``) by :func:`maritime_env.belief.map_weights` into the POC the agents observe and the POS
+        #: with ``map_objects="all"``: the vessel's map (:func:`maritime_env.belief.vessel_map`): its own observation
+        #: channels, and pooled with the persons' (``belief``) into the POS (:meth:`map_found`)
         self.vessel_belief: BeliefMap | None = None
-        self._map_weights = map_weights(cfg)
         if cfg.belief_map:
             self.map_cells, self.map_coarse, self.map_crop = cfg.map_shape
             self.belief = BeliefMap(cfg, n_b, cells=self.map_cells, coverage=True, blocks=self.map_coarse)
@@ -371,10 +370,7 @@ class SimulationCore:
     def map_found(self) -> np.ndarray:
         """(B,) the team's probability of success on its belief map: the persons' map's, pooled with the vessel's
         (``map_objects="all"``) by :func:`maritime_env.belief.map_weights`, the expected share of the objects found."""
-        if self.vessel_belief is None:
-            return self.belief.found
-        w_person, w_vessel = self._map_weights
-        return w_person * self.belief.found + w_vessel * self.vessel_belief.found
+        return pooled_found(self.belief, self.vessel_belief, self.config)
 
     # ================================================================== step
     def actions_to_velocity(self, actions: np.ndarray) -> np.ndarray:

@@ -201,14 +201,13 @@ class _POSScorer:
     the Dict observation's ``"state"`` (for the observed wind direction)."""
 
     def __init__(self, venv: VecEnv, n_copies: int, n_uavs: int) -> None:
-        from maritime_env.belief import BeliefMap, map_weights, vessel_map
+        from maritime_env.belief import BeliefMap, vessel_map
         from sb3_erppo.search.policies import vec_env_config
 
         self.config = vec_env_config(venv)
         self.n_copies, self.n_uavs = n_copies, n_uavs
         self.map = BeliefMap(self.config, n_copies)
         self.vessel = vessel_map(self.config, n_copies, cells=self.map.cells)
-        self.weights = map_weights(self.config)
         self.source = frames_source(venv)
         self.venv = venv
         self.wind_at = 3 * n_uavs + 6 * self.config.n_objects + 4  # the wind direction's columns in "state"
@@ -241,9 +240,9 @@ class _POSScorer:
 
     def found(self, copy: int) -> float:
         """The copy's probability of success so far, the maps pooled."""
-        if self.vessel is None:
-            return float(self.map.found[copy])
-        return float(self.weights[0] * self.map.found[copy] + self.weights[1] * self.vessel.found[copy])
+        from maritime_env.belief import pooled_found
+
+        return float(pooled_found(self.map, self.vessel, self.config)[copy])
 
 
 def evaluate_episodes(
