@@ -197,7 +197,7 @@ _SAR_PROFILE = Profile(
     off_policy_overrides={}, dsa_overrides={"retrain_freq": 1_000_000},
     eval_episodes=100, eval_envs=20, curve_points=10, curve_episodes=32, action_types=("continuous", "discrete"),
     notes="sar preset, v1 env and POS reward, 5M agent-steps per learner (discrete learners: 1M of them kickstart "
-          "from the greedy planner, the packaged YAML's)",
+          "from the greedy planner, then a behaviour-cloning anchor on its labels holds, the packaged YAML's)",
 )
 
 PROFILES: dict[str, Profile] = {

@@ -42,7 +42,7 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import obs_as_tensor
 
-__all__ = ["KICKSTART_TEACHERS", "KickstartCallback", "kickstart_settings"]
+__all__ = ["ANCHOR_SCHEDULES", "KICKSTART_TEACHERS", "KickstartCallback", "kickstart_settings"]
 
 #: the reference policies a run may kickstart from: those that know no more than the agents
 KICKSTART_TEACHERS = ("greedy", "lawnmower", "datum")
@@ -51,8 +51,11 @@ KICKSTART_TEACHERS = ("greedy", "lawnmower", "datum")
 _SETTINGS: dict[str, type | tuple[type, ...]] = {
     "teacher": str, "steps": (int, float), "rounds": int, "epochs": int, "batch_size": int, "buffer_size": (int, float),
     "vf_coef": (int, float), "learning_rate": (int, float, type(None)), "anchor_steps": (int, float),
-    "anchor_batches": int, "max_share": (int, float),
+    "anchor_batches": int, "max_share": (int, float), "critic_warmup_steps": (int, float), "anchor_schedule": str,
 }
+
+#: how the anchor's step size goes over its ``anchor_steps``: falling linearly from the fit's to 0, or held at the fit's
+ANCHOR_SCHEDULES = ("linear", "constant")
 
 
 def kickstart_settings(mapping: Mapping[str, Any], source: str = "kickstart") -> dict[str, Any]:
@@ -171,6 +174,12 @@ class KickstartCallback(BaseCallback):
         learning: after each update, ``anchor_batches`` behaviour-cloning minibatches, with a step size that falls
         linearly from the fit's to 0 over them (0: no anchor; the algorithm's own updates alone)
     :param anchor_batches: behaviour-cloning minibatches before each rollout while the anchor holds
+    :param anchor_schedule: the anchor's step size over its ``anchor_steps``: ``"linear"`` falls from the fit's to 0,
+        ``"constant"`` keeps the fit's (with ``anchor_steps`` at least the run's budget, a behaviour-cloning term
+        that never fades: the updates improve on the teacher's search within reach of it)
+    :param critic_warmup_steps: after the kickstart, the algorithm's updates train the critic alone for this many
+        agent-steps: the actor's parameters are frozen (``requires_grad`` off, so the optimizer skips them) until
+        the critic has been fitted to the kickstarted policy's own returns (0: the actor learns from the first update)
     :param max_share: the largest share of the ``learn`` call's budget the kickstart may take (in (0, 1])
     :param dsa_callback: the run's :class:`~sb3_erppo.dsa.DSACallback`, if any: it records the kickstart's steps too
     :param verbose: 1 prints each round's losses
@@ -179,7 +188,9 @@ class KickstartCallback(BaseCallback):
     def __init__(self, teacher: str | Callable[[Any], Callable[[Any], np.ndarray]], steps: int | float = 1_000_000,
                  rounds: int = 4, epochs: int = 2, batch_size: int = 2048, buffer_size: int | float = 1_000_000,
                  vf_coef: float = 0.5, learning_rate: float | None = None, anchor_steps: int | float = 0,
-                 anchor_batches: int = 16, max_share: float = 0.5, dsa_callback: Any = None, verbose: int = 0) -> None:
+                 anchor_batches: int = 16, anchor_schedule: str = "linear", max_share: float = 0.5,
+                 critic_warmup_steps: int | float = 0,
+                 dsa_callback: Any = None, verbose: int = 0) -> None:
         super().__init__(verbose)
         if isinstance(teacher, str):
             if teacher not in KICKSTART_TEACHERS:
@@ -206,9 +217,19 @@ class KickstartCallback(BaseCallback):
             raise ValueError(f"anchor_steps={anchor_steps!r}: allowed an integer >= 0 (agent-steps)")
         self.anchor_steps = int(anchor_steps)
         self.anchor_batches = _positive_int("anchor_batches", anchor_batches)
+        if anchor_schedule not in ANCHOR_SCHEDULES:
+            raise ValueError(f"anchor_schedule={anchor_schedule!r}: allowed {list(ANCHOR_SCHEDULES)}")
+        self.anchor_schedule = anchor_schedule
         if isinstance(max_share, bool) or not isinstance(max_share, (int, float)) or not 0.0 < max_share <= 1.0:
             raise ValueError(f"max_share={max_share!r}: allowed a number in (0, 1]")
         self.max_share = float(max_share)
+        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, (int, float)) \
+                or critic_warmup_steps < 0 or critic_warmup_steps != int(critic_warmup_steps):
+            raise ValueError(f"critic_warmup_steps={critic_warmup_steps!r}: allowed an integer >= 0 (agent-steps)")
+        self.critic_warmup_steps = int(critic_warmup_steps)
+        #: the agent-step count at which the critic's warm-up ends (None: no warm-up pending)
+        self._warmup_end: int | None = None
+        self._frozen: list[th.nn.Parameter] = []
         self._data: _SampleStore | None = None
         self._anchor_optimizer: th.optim.Optimizer | None = None
         self._anchor_start = 0
@@ -244,7 +265,7 @@ class KickstartCallback(BaseCallback):
         if left <= 0.0:
             self._data, self._anchor_optimizer = None, None  # the anchor is over: free the labels
             return
-        lr = self._anchor_lr * left
+        lr = self._anchor_lr * (left if self.anchor_schedule == "linear" else 1.0)
         for group in self._anchor_optimizer.param_groups:
             group["lr"] = lr
         nll, _ = self._fit(self._data, self._anchor_optimizer, batches=self.anchor_batches, critic=False)
@@ -252,6 +273,47 @@ class KickstartCallback(BaseCallback):
         self.anchor_history.append(entry)
         self.logger.record("kickstart/anchor_lr", lr)
         self.logger.record("kickstart/anchor_nll", nll)
+
+    def _on_rollout_end(self) -> None:
+        """The critic's warm-up: before each update (SB3 calls this ahead of ``train()``), the actor is frozen while
+        the warm-up lasts, and thawed after it."""
+        if self._warmup_end is None:
+            return
+        frozen = self.model.num_timesteps <= self._warmup_end
+        if frozen and not self._frozen:
+            self._frozen = [p for p in self._actor_parameters() if p.requires_grad]
+            for p in self._frozen:
+                p.requires_grad_(False)
+        if not frozen:
+            self._thaw()
+            self._warmup_end = None
+        self.logger.record("kickstart/actor_frozen", float(frozen))
+
+    def _on_training_end(self) -> None:
+        self._thaw()  # a later learn() call, or a saved model, never inherits a frozen actor
+
+    def _thaw(self) -> None:
+        for p in self._frozen:
+            p.requires_grad_(True)
+        self._frozen = []
+
+    def _actor_parameters(self) -> list[th.nn.Parameter]:
+        """The parameters the critic does not use: the policy's minus the value function's (its own features
+        extractor, value layers and head; a features extractor shared with the critic stays trainable)."""
+        policy = self.model.policy
+        if hasattr(policy, "critic_parameters"):
+            critic = policy.critic_parameters()
+        else:  # SB3's ActorCriticPolicy
+            modules = [policy.mlp_extractor.value_net, policy.value_net]
+            if not getattr(policy, "share_features_extractor", True):
+                modules.append(policy.vf_features_extractor)
+            critic = [p for m in modules for p in m.parameters()]
+        critic_ids = {id(p) for p in critic}
+        if not getattr(policy, "share_features_extractor", False) or hasattr(policy, "critic_parameters"):
+            shared_ids: set[int] = set()
+        else:
+            shared_ids = {id(p) for p in policy.features_extractor.parameters()}
+        return [p for p in policy.parameters() if id(p) not in critic_ids and id(p) not in shared_ids]
 
     def _on_training_start(self) -> None:
         if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do
@@ -353,6 +415,8 @@ class KickstartCallback(BaseCallback):
         if self.anchor_steps > 0:
             self._data, self._anchor_optimizer = store, th.optim.Adam(policy.parameters(), lr=lr)
             self._anchor_start, self._anchor_lr = model.num_timesteps, lr
+        if self.critic_warmup_steps > 0:
+            self._warmup_end = model.num_timesteps + self.critic_warmup_steps
         model._last_obs = obs
         model._last_episode_starts = last_done
         self.logger.record("kickstart/agent_steps", self.rounds * per_round * n_envs)

@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_erppo.kickstart import KickstartCallback, kickstart_settings
 from sb3_erppo.zoo.run import RunSpec, build_run
@@ -79,9 +80,11 @@ def test_a_discrete_learner_kickstarts_by_cross_entropy():
     ({"teacher": "greedy", "rounds": 1.5}, "rounds=1.5"),
     ({"teacher": "greedy", "vf_coef": -1.0}, "vf_coef=-1.0"),
     ({"teacher": "greedy", "learning_rate": 0.0}, "learning_rate=0.0"),
+    ({"teacher": "greedy", "anchor_schedule": "cosine"}, "anchor_schedule='cosine': allowed ['linear', 'constant']"),
+    ({"teacher": "greedy", "critic_warmup_steps": -5}, "critic_warmup_steps=-5: allowed an integer >= 0"),
 ])
 def test_bad_kickstart_settings_are_named(kwargs, message):
-    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
         KickstartCallback(**kwargs)
 
 
@@ -114,6 +117,48 @@ def test_the_anchor_keeps_imitating_at_a_falling_step_size_then_frees_the_labels
     assert callback.anchor_history[0]["timesteps"] > start and callback._data is None
     with pytest.raises(ValueError, match="anchor_steps=-1"):
         KickstartCallback("greedy", anchor_steps=-1)
+
+
+def test_a_constant_anchor_keeps_the_fits_step_size():
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "anchor_steps": 10**9, "anchor_batches": 2,
+            "anchor_schedule": "constant"}
+    run = _run(kickstart=kick, n_timesteps=1200 + 960)
+    run.model.learn(2160, callback=run.callbacks)
+    callback = run.callbacks[0]
+    lr = float(run.model.lr_schedule(1.0))
+    assert len(callback.anchor_history) >= 4  # before every rollout after an update, to the end of the run
+    assert all(h["learning_rate"] == pytest.approx(lr) for h in callback.anchor_history)
+    assert callback._data is not None  # the labels are kept while the anchor lasts
+
+
+def test_the_critic_warms_up_on_the_kickstarted_policy_before_the_actor_learns():
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "critic_warmup_steps": 200, "max_share": 1.0}
+    run = _run(kickstart=kick, n_timesteps=1200 + 96 * 5)
+    callback, policy = run.callbacks[0], run.model.policy
+    actor = [n for n, _ in policy.named_parameters() if not n.startswith(("vf_features_extractor", "mlp_extractor.value",
+                                                                           "value_net"))]
+    critic = [n for n, _ in policy.named_parameters() if n not in actor]
+    assert actor and critic
+    snapshots = []
+
+    class Snap(BaseCallback):  # the weights each rollout acts with (after the previous update)
+        def _on_rollout_start(self) -> None:
+            snapshots.append({n: p.detach().clone() for n, p in policy.named_parameters()})
+
+        def _on_step(self) -> bool:
+            return True
+
+    run.model.learn(1200 + 96 * 5, callback=[*run.callbacks, Snap()])
+    # rollouts of 96 agent-steps after the kickstart: the updates after the first two (96, 192 <= 200 agent-steps)
+    # train the critic alone; from the third on the actor learns too
+    assert len(snapshots) == 5
+
+    def moved(a, b, names):
+        return any(not th.equal(a[n], b[n]) for n in names)
+
+    assert not moved(snapshots[0], snapshots[2], actor) and moved(snapshots[0], snapshots[2], critic)
+    assert moved(snapshots[2], snapshots[4], actor)
+    assert all(p.requires_grad for p in policy.parameters()) and callback._warmup_end is None
 
 
 def test_a_small_budget_caps_the_kickstart_at_its_share():

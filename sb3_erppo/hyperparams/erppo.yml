@@ -43,8 +43,10 @@ MaritimeSearchDiscrete-v0: &maritime_discrete
 
 # v1 (the belief map in the observation, the POS reward): the same settings; discrete actions kickstart from the
 # greedy POS planner (sb3_erppo.kickstart: 1M agent-steps of DAgger imitation, part of the budget), then learn at a
-# 5x smaller step size, so the updates refine the imitated search instead of unlearning it (docs/erppo.md,
-# "Kickstarting"; the sar learning benchmark compares it with the references on the same episodes).
+# 5x smaller step size with a behaviour-cloning anchor on the teacher's labels that never fades (16 minibatches after
+# each update, at the kickstart's step size, for the whole run: anchor_steps 1e9): without it the updates unlearn
+# the imitated search (benchmarks/kickstart_variants.py; docs/erppo.md, "Kickstarting"; the sar learning benchmark
+# compares it with the references on the same episodes).
 MaritimeSearch-v1: *maritime
 MaritimeSearchDiscrete-v1:
   <<: *maritime_discrete
@@ -55,3 +57,6 @@ MaritimeSearchDiscrete-v1:
     rounds: 4
     epochs: 2
     learning_rate: !!float 5e-4
+    anchor_steps: !!float 1e9
+    anchor_batches: 16
+    anchor_schedule: constant
