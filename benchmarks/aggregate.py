@@ -72,7 +72,9 @@ def _load_runs(profile_dir: Path) -> list[dict[str, Any]]:
 
 def mark_stale(runs: list[dict[str, Any]], profile: str) -> list[dict[str, Any]]:
     """The runs, each finished one whose result was made with other settings than the profile's plan holds now (its
-    fingerprint differs: another simulator version, budget or protocol) marked ``"stale"`` with the reason, so that
+    fingerprint differs: another simulator version, budget or protocol; or, in a profile of
+    :data:`benchmarks.learning.HYPERPARAMETERS_CHECKED`, its YAML's hyperparameters) marked ``"stale"`` with the
+    reason, so that
     no aggregate mixes it with current results. Profiles outside :data:`PROFILES` are taken as they are."""
     from benchmarks import learning
 
@@ -90,6 +92,10 @@ def mark_stale(runs: list[dict[str, Any]], profile: str) -> list[dict[str, Any]]
                 run = {k: v for k, v in run.items() if k not in ("result", "curve")} | {
                     "status": "stale", "error": f"stale: made with other settings (fingerprint "
                                                 f"{run['result'].get('fingerprint')}); rerun it"}
+            elif learning.hyperparameters_changed(task, run["result"]):
+                run = {k: v for k, v in run.items() if k not in ("result", "curve")} | {
+                    "status": "stale", "error": "stale: trained with other hyperparameters than its YAML gives now; "
+                                                "rerun it"}
         out.append(run)
     return out
 

@@ -152,6 +152,11 @@ PREDATES = ("; its committed runs predate the vessel's map (map_objects='persons
 #: profile fields that say what the profile plans, not how a run runs: a fingerprint leaves them out
 PLAN_ONLY_FIELDS = ("seeds", "action_types", "reference_presets", "notes")
 OFF_POLICY = ("sac", "ddqn")
+#: the profiles whose learner results are also stale when their packaged YAML's hyperparameters have changed since the
+#: run (the result's recorded ``hyperparameters`` against :func:`effective_hyperparameters` now); the fingerprint
+#: does not hold the YAMLs, and the older profiles' runs each ran with the YAML of their commit (their notes say
+#: what they predate)
+HYPERPARAMETERS_CHECKED = ("smoke", "sar", "storm")
 
 
 @dataclass
@@ -1115,9 +1120,23 @@ def is_done(task: dict[str, Any]) -> bool:
     if not path.exists():
         return False
     try:
-        return json.loads(path.read_text()).get("fingerprint") == fingerprint(task)
+        result = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return False
+    return result.get("fingerprint") == fingerprint(task) and not hyperparameters_changed(task, result)
+
+
+def hyperparameters_changed(task: dict[str, Any], result: dict[str, Any]) -> bool:
+    """Whether a learner's result was trained with other hyperparameters than its packaged YAML gives now (checked for
+    the profiles of :data:`HYPERPARAMETERS_CHECKED`; QMIX's are not a YAML's)."""
+    if task["profile"] not in HYPERPARAMETERS_CHECKED or result.get("kind") != "learner":
+        return False
+    if CONTESTANTS[task["contestant"]]["algo"] == "qmix" or "hyperparameters" not in result:
+        return False
+    current = effective_hyperparameters(task["contestant"], task["action_type"], PROFILES[task["profile"]],
+                                        task.get("timesteps"))
+    return (json.dumps(current, sort_keys=True, default=_json_default)
+            != json.dumps(result["hyperparameters"], sort_keys=True, default=_json_default))
 
 
 def _select(parser: argparse.ArgumentParser, args: argparse.Namespace, profile: Profile, tasks: list[dict[str, Any]],

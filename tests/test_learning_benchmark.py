@@ -745,6 +745,29 @@ def test_results_of_other_settings_are_left_out_of_the_aggregate(tmp_path, monke
     assert agg.mark_stale(runs, "not-a-profile") == runs  # a folder of no known profile is taken as it is
 
 
+def test_a_learner_trained_with_other_hyperparameters_is_stale(tmp_path, monkeypatch):
+    profile = learning.PROFILES["smoke"]
+    tasks, _ = learning.plan(profile, {"mappo"}, reward_check=False)
+    task = {**tasks[0], "dir": str(tmp_path / "run")}
+    hp = learning.effective_hyperparameters(task["contestant"], task["action_type"], profile, task.get("timesteps"))
+    result = {"kind": "learner", "fingerprint": learning.fingerprint(task), "hyperparameters": hp}
+    (tmp_path / "run").mkdir()
+    learning.write_json_atomic(tmp_path / "run" / "result.json", result)
+    assert learning.is_done(task) and not learning.hyperparameters_changed(task, result)
+    # the YAML's step size changes after the run: its result is stale, for the runner and for the aggregate
+    changed = {**result, "hyperparameters": {**hp, "learning_rate": 123.0}}
+    learning.write_json_atomic(tmp_path / "run" / "result.json", changed)
+    assert learning.hyperparameters_changed(task, changed) and not learning.is_done(task)
+    monkeypatch.setattr(agg, "_rel", lambda path: str(path))
+    monkeypatch.setattr(learning, "plan", lambda *a, **k: ([task], []))
+    run = {"action_type": task["action_type"], "contestant": task["contestant"], "seed": task["seed"],
+           "dir": task["dir"], "status": "ok", "result": changed, "curve": []}
+    marked = agg.mark_stale([run], "smoke")
+    assert marked[0]["status"] == "stale" and "other hyperparameters" in marked[0]["error"]
+    # a profile outside HYPERPARAMETERS_CHECKED keeps its runs (each ran with its commit's YAML)
+    assert not learning.hyperparameters_changed({**task, "profile": "full"}, changed)
+
+
 def test_action_types_option_splits_a_profile_and_rejects_others(capsys):
     assert learning.main(["--profile", "sar", "--only", "greedy", "--action-types", "discrete", "--list"]) == 0
     listed = [line.split()[-1] for line in capsys.readouterr().out.splitlines()]
