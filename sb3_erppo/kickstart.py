@@ -178,8 +178,9 @@ class KickstartCallback(BaseCallback):
         ``"constant"`` keeps the fit's (with ``anchor_steps`` at least the run's budget, a behaviour-cloning term
         that never fades: the updates improve on the teacher's search within reach of it)
     :param critic_warmup_steps: after the kickstart, the algorithm's updates train the critic alone for this many
-        agent-steps: the actor's parameters are frozen (``requires_grad`` off, so the optimizer skips them) until
-        the critic has been fitted to the kickstarted policy's own returns (0: the actor learns from the first update)
+        agent-steps: the actor's parameters (and a features extractor it shares with the critic) are frozen
+        (``requires_grad`` off, so the optimizer skips them) until the critic has been fitted to the kickstarted
+        policy's own returns; the anchor, if any, starts after it (0: the actor learns from the first update)
     :param max_share: the largest share of the ``learn`` call's budget the kickstart may take (in (0, 1])
     :param dsa_callback: the run's :class:`~sb3_erppo.dsa.DSACallback`, if any: it records the kickstart's steps too
     :param verbose: 1 prints each round's losses
@@ -261,6 +262,8 @@ class KickstartCallback(BaseCallback):
         if self._anchor_skip:  # the first rollout follows the kickstart itself: no update to anchor yet
             self._anchor_skip = False
             return
+        if self._frozen:  # the critic's warm-up: the actor stays as kickstarted, the anchor starts after it
+            return
         left = 1.0 - (self.model.num_timesteps - self._anchor_start) / self.anchor_steps
         if left <= 0.0:
             self._data, self._anchor_optimizer = None, None  # the anchor is over: free the labels
@@ -290,7 +293,10 @@ class KickstartCallback(BaseCallback):
         self.logger.record("kickstart/actor_frozen", float(frozen))
 
     def _on_training_end(self) -> None:
-        self._thaw()  # a later learn() call, or a saved model, never inherits a frozen actor
+        # a later learn() call, or a saved model, never inherits a frozen actor: a warm-up cut by the end of the budget
+        # is over (a saved and loaded model is not kickstarted again, so it has none either)
+        self._thaw()
+        self._warmup_end = None
 
     def _thaw(self) -> None:
         for p in self._frozen:
@@ -298,8 +304,9 @@ class KickstartCallback(BaseCallback):
         self._frozen = []
 
     def _actor_parameters(self) -> list[th.nn.Parameter]:
-        """The parameters the critic does not use: the policy's minus the value function's (its own features
-        extractor, value layers and head; a features extractor shared with the critic stays trainable)."""
+        """The parameters the warm-up freezes: the policy's minus the value function's own (its features extractor,
+        value layers and head). A features extractor shared by actor and critic (SB3's ``share_features_extractor``)
+        is frozen too, since the actor's loss would move it: the critic warms up on its own layers alone."""
         policy = self.model.policy
         if hasattr(policy, "critic_parameters"):
             critic = policy.critic_parameters()
@@ -309,11 +316,7 @@ class KickstartCallback(BaseCallback):
                 modules.append(policy.vf_features_extractor)
             critic = [p for m in modules for p in m.parameters()]
         critic_ids = {id(p) for p in critic}
-        if not getattr(policy, "share_features_extractor", False) or hasattr(policy, "critic_parameters"):
-            shared_ids: set[int] = set()
-        else:
-            shared_ids = {id(p) for p in policy.features_extractor.parameters()}
-        return [p for p in policy.parameters() if id(p) not in critic_ids and id(p) not in shared_ids]
+        return [p for p in policy.parameters() if id(p) not in critic_ids]
 
     def _on_training_start(self) -> None:
         if self.done or self.model.num_timesteps >= self.steps:  # resumed past the kickstart: nothing to do

@@ -120,14 +120,14 @@ def test_the_anchor_keeps_imitating_at_a_falling_step_size_then_frees_the_labels
 
 
 def test_a_constant_anchor_keeps_the_fits_step_size():
-    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "anchor_steps": 10**9, "anchor_batches": 2,
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "anchor_steps": 2000, "anchor_batches": 2,
             "anchor_schedule": "constant"}
     run = _run(kickstart=kick, n_timesteps=1200 + 960)
     run.model.learn(2160, callback=run.callbacks)
     callback = run.callbacks[0]
     lr = float(run.model.lr_schedule(1.0))
     assert len(callback.anchor_history) >= 4  # before every rollout after an update, to the end of the run
-    assert all(h["learning_rate"] == pytest.approx(lr) for h in callback.anchor_history)
+    assert all(h["learning_rate"] == lr for h in callback.anchor_history)  # linear would fall ~5 % per rollout
     assert callback._data is not None  # the labels are kept while the anchor lasts
 
 
@@ -159,6 +159,43 @@ def test_the_critic_warms_up_on_the_kickstarted_policy_before_the_actor_learns()
     assert not moved(snapshots[0], snapshots[2], actor) and moved(snapshots[0], snapshots[2], critic)
     assert moved(snapshots[2], snapshots[4], actor)
     assert all(p.requires_grad for p in policy.parameters()) and callback._warmup_end is None
+
+
+@pytest.mark.parametrize("share", [True, False])
+def test_the_warm_up_freezes_all_but_the_value_function_of_an_sb3_policy(share):
+    spec = RunSpec.from_config("ppo", "MaritimeSearch-v1", overrides={
+        "dsa": None, "n_steps": 8, "batch_size": 48, "policy": "MultiInputPolicy",
+        "policy_kwargs": f"dict(share_features_extractor={share})",
+        "kickstart": {"teacher": "datum", "steps": 600, "rounds": 2, "critic_warmup_steps": 10**6}},
+        env_kwargs={"preset": "easy"}, seed=0, n_timesteps=1200).replace(n_envs=2)
+    run = build_run(spec, device="cpu", monitor=False)
+    callback = run.callbacks[0]
+    callback.init_callback(run.model)
+    assert run.model.policy.share_features_extractor is share
+    frozen = {id(p) for p in callback._actor_parameters()}
+    value_own = [run.model.policy.value_net, run.model.policy.mlp_extractor.value_net]
+    if not share:
+        value_own.append(run.model.policy.vf_features_extractor)
+    value_ids = {id(p) for m in value_own for p in m.parameters()}
+    assert frozen and not frozen & value_ids  # the value function's own layers learn
+    assert frozen | value_ids == {id(p) for p in run.model.policy.parameters()}  # everything else is frozen
+    assert {id(p) for p in run.model.policy.action_net.parameters()} <= frozen
+    if share:
+        assert {id(p) for p in run.model.policy.features_extractor.parameters()} <= frozen
+
+
+def test_a_budget_that_ends_in_the_warm_up_thaws_the_actor_and_the_anchor_waits_for_it():
+    kick = {"teacher": "lawnmower", "steps": 1200, "rounds": 2, "critic_warmup_steps": 10**6, "anchor_steps": 10**6,
+            "anchor_batches": 2, "max_share": 1.0}
+    run = _run(kickstart=kick, n_timesteps=1200 + 96 * 3)
+    run.model.learn(1200 + 96 * 3, callback=run.callbacks)
+    callback = run.callbacks[0]
+    assert callback.anchor_history == []  # the actor stayed frozen: no anchor step moved it (nor raised)
+    assert all(p.requires_grad for p in run.model.policy.parameters()) and callback._warmup_end is None
+    before = {n: p.detach().clone() for n, p in run.model.policy.named_parameters()}
+    run.model.learn(96 * 2, callback=run.callbacks)  # a second learn(): the actor learns, the anchor holds
+    moved = [n for n, p in run.model.policy.named_parameters() if not th.equal(before[n], p)]
+    assert any(n.startswith("action_net") for n in moved) and len(callback.anchor_history) >= 1
 
 
 def test_a_small_budget_caps_the_kickstart_at_its_share():
