@@ -88,6 +88,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import gc
 import json
 import math
 import os
@@ -259,7 +260,8 @@ PROFILES: dict[str, Profile] = {
         retrain={"pretrain_timesteps": 2_000_000, "retrain_timesteps": 1_000_000, "contestants": ("erppo", "mappo"),
                  "action_type": "discrete", "ocean": UNSEEN_SEA, "references": RETRAIN_REFERENCES},
         notes="paper preset (the paper's table), v1 env and POS reward, 2M agent-steps per learner (discrete learners: "
-              "1M of them kickstart from the greedy planner, the packaged YAML's)" + PREDATES,
+              "1M of them kickstart from the greedy planner, as the packaged YAML did before its constant anchor)"
+              + PREDATES,
     ),
 }
 
@@ -602,7 +604,10 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
                     "error": "another process is running this task in the same folder"}
         if is_done(task) and not task.get("redo_for_retrain"):
             return {"dir": _relative(out), "status": "skipped", "wall_s": 0.0}
-        return _run_claimed(task, out)
+        try:
+            return _run_claimed(task, out)
+        finally:  # a run's model, callbacks and buffers hold reference cycles: free them before the next run
+            gc.collect()
 
 
 def _run_claimed(task: dict[str, Any], out: Path) -> dict[str, Any]:
@@ -1251,9 +1256,12 @@ def main(argv: list[str] | None = None) -> int:
     else:
         # address="local": always a fresh local instance, never a cluster some earlier process left registered
         ray.init(address="local", num_cpus=args.max_concurrent, include_dashboard=False, log_to_driver=False)
-    remote_run = ray.remote(num_cpus=1)(run_one)
+    # one worker process per run (max_calls=1): a run's memory (a kickstart anchor's labels hold ~3 GB at the sar
+    # YAML) goes back to the machine when it ends, instead of piling up in a reused worker until Ray's OOM killer
+    # stops a neighbour
+    remote_run = ray.remote(num_cpus=1, max_calls=1)(run_one)
 
-    @ray.remote(num_cpus=1)
+    @ray.remote(num_cpus=1, max_calls=1)
     def run_chain(chain: list[dict[str, Any]]) -> list[dict[str, Any]]:
         outcomes = []
         for t in chain:
