@@ -45,8 +45,8 @@ MaritimeSearchDiscrete-v0: &maritime_discrete
 # greedy POS planner (sb3_erppo.kickstart: 1M agent-steps of DAgger imitation, part of the budget), then learn at a
 # 5x smaller step size with a behaviour-cloning anchor on the teacher's labels that never fades (16 minibatches after
 # each update, at the kickstart's step size, for the whole run: anchor_steps 1e9): without it the updates unlearn
-# the imitated search (benchmarks/kickstart_variants.py; docs/erppo.md, "Kickstarting"; the sar learning benchmark
-# compares it with the references on the same episodes).
+# the imitated search (the sar learning benchmark before and after it, on the same episodes: docs/erppo.md,
+# "Kickstarting").
 MaritimeSearch-v1: *maritime
 MaritimeSearchDiscrete-v1:
   <<: *maritime_discrete
