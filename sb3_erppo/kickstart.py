@@ -83,6 +83,13 @@ def _positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
+def _agent_steps(name: str, value: Any) -> int:
+    """A count of agent-steps, 0 allowed."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 0 or value != int(value):
+        raise ValueError(f"{name}={value!r}: allowed an integer >= 0 (agent-steps)")
+    return int(value)
+
+
 class _SampleStore:
     """The kickstart's labelled samples, preallocated once and written in place: a ring of the newest ``capacity``
     env steps (× ``n_envs`` agent-steps), oldest first when read.
@@ -213,10 +220,7 @@ class KickstartCallback(BaseCallback):
                                           or learning_rate <= 0):
             raise ValueError(f"learning_rate={learning_rate!r}: allowed None or a number > 0")
         self.learning_rate = learning_rate
-        if isinstance(anchor_steps, bool) or not isinstance(anchor_steps, (int, float)) or anchor_steps < 0 \
-                or anchor_steps != int(anchor_steps):
-            raise ValueError(f"anchor_steps={anchor_steps!r}: allowed an integer >= 0 (agent-steps)")
-        self.anchor_steps = int(anchor_steps)
+        self.anchor_steps = _agent_steps("anchor_steps", anchor_steps)
         self.anchor_batches = _positive_int("anchor_batches", anchor_batches)
         if anchor_schedule not in ANCHOR_SCHEDULES:
             raise ValueError(f"anchor_schedule={anchor_schedule!r}: allowed {list(ANCHOR_SCHEDULES)}")
@@ -224,10 +228,7 @@ class KickstartCallback(BaseCallback):
         if isinstance(max_share, bool) or not isinstance(max_share, (int, float)) or not 0.0 < max_share <= 1.0:
             raise ValueError(f"max_share={max_share!r}: allowed a number in (0, 1]")
         self.max_share = float(max_share)
-        if isinstance(critic_warmup_steps, bool) or not isinstance(critic_warmup_steps, (int, float)) \
-                or critic_warmup_steps < 0 or critic_warmup_steps != int(critic_warmup_steps):
-            raise ValueError(f"critic_warmup_steps={critic_warmup_steps!r}: allowed an integer >= 0 (agent-steps)")
-        self.critic_warmup_steps = int(critic_warmup_steps)
+        self.critic_warmup_steps = _agent_steps("critic_warmup_steps", critic_warmup_steps)
         #: the agent-step count at which the critic's warm-up ends (None: no warm-up pending)
         self._warmup_end: int | None = None
         self._frozen: list[th.nn.Parameter] = []
