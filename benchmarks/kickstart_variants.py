@@ -25,6 +25,7 @@ the summary to ``benchmarks/results/kickstart_variants.json``. Two variants run 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import sys
@@ -72,8 +73,6 @@ def run_variant(variant: str, seed: int, timesteps: int, out_root: str) -> dict[
     result = L._run(task, out, start)
     curve = []
     with open(out / "curve.csv") as handle:
-        import csv
-
         for row in csv.DictReader(handle):
             curve.append({k: float(row[k]) for k in ("timesteps", "confirmed", "return", "pos_at_horizon")})
     kick = result.get("kickstart") or {}
